@@ -1,0 +1,28 @@
+"""Exceptions raised by forearm-sim.
+
+Domain errors subclass built-in exceptions so that callers can catch them generically,
+as dm_control's ``PhysicsError`` subclasses ``RuntimeError``.
+"""
+
+
+class MuscleStateError(RuntimeError):
+    """The muscle integrator met a state it cannot advance (non-finite or unsolvable).
+
+    The message carries the state (activation, CC length, inputs, time step) so that
+    the failing step can be reproduced.
+    """
+
+
+class InputFileError(ValueError):
+    """A user-supplied file is malformed. The message names the file, line and column."""
+
+    def __init__(self, path, message, *, line=None, column=None):
+        where = str(path)
+        if line is not None:
+            where += f", line {line}"
+        if column is not None:
+            where += f", column {column!r}"
+        super().__init__(f"{where}: {message}")
+        self.path = path
+        self.line = line
+        self.column = column

@@ -1,0 +1,513 @@
+"""The three-element Hill musculotendon and its implicit integrator.
+
+Contractile component (CC), fibre series elasticity (SECf) and tendon (SECt) in series
+carry one force F:
+
+    L_mtu = L_cc + x_f(F, act) + L_t(F)
+
+State: activation ``a`` and CC length ``L_cc``. Inputs per step: delayed stimulation
+``u`` and musculotendon length ``L_mtu`` at the step's end.
+
+The thesis advanced this explicitly (force from SECf stretch -> CC velocity from F-V ->
+integrate; fig. 3.3), which its chapter 5 names as a limitation: explicit updates blow
+up where the CC's F-V is stiff (fast stretches, activation near zero, force near Ps).
+Here each step is **backward Euler in L_cc**: find L such that
+
+    h(L) = F_sec(L_mtu - L, a) - F_cc(a, L, (L - L_cc_prev) / dt) = 0,
+
+the SEC force (SECf and tendon in series) equal to the CC force at the implied CC
+velocity. h is continuous and is bracketed by
+
+* L_lo = L_cc_prev - dt * b a Po / a_hill: the CC shortening at its unloaded speed at
+  full force-length, where F_cc <= 0 <= F_sec, so h(L_lo) >= 0;
+* L_hi = max(L_cc_prev, L_mtu - L_slack): the SEC slack and the CC not shortening, so
+  F_sec = 0 <= F_cc and h(L_hi) <= 0.
+
+A Newton iteration warm-started at the previous CC length falls back to bisection
+whenever it would leave the bracket, so it always converges. At zero activation the CC
+offers no resistance (Po_eff = 0), the root is the SEC going slack and the force relaxes
+to zero; there is no parallel elastic element (the thesis ignored it).
+
+The kernels are compiled with numba; ``step_kernel.py_func`` is the same code in plain
+Python (the reference path, used by the tests to check the compiled one).
+
+References:
+    Riek, S. (1996), PhD thesis, SFU, chapter 3 §2.3 (simulation routine), fig. 3.3.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from numba import njit
+
+from forearm_sim import curves
+from forearm_sim.activation import activation_step, check_stimulation, delayed
+from forearm_sim.errors import MuscleStateError
+from forearm_sim.parameters import ActivationParameters, MuscleParameters, activation_preset
+
+# Layout of the packed parameter vector read by the kernels.
+PO, LO, HILL_A, HILL_B, SATURATION, KF0, KF1, KFE, L_SLACK, CSA, TENDON, E_LINE = range(12)
+FL_W_SHORT, FL_W_LONG, TAU_RISE, TAU_FALL = range(12, 16)
+N_PARAMS = 16
+
+# Layout of one step's output vector.
+OUT_ACT, OUT_LCC, OUT_VCC, OUT_FORCE, OUT_XF, OUT_LT, OUT_ITER, OUT_STATUS = range(8)
+N_OUT = 8
+
+STATUS_OK, STATUS_NONFINITE, STATUS_NO_CONVERGENCE, STATUS_BAD_LENGTH = 0, 1, 2, 3
+_STATUS_TEXT = {
+    STATUS_NONFINITE: "non-finite input or state",
+    STATUS_NO_CONVERGENCE: "force balance did not converge",
+    STATUS_BAD_LENGTH: "musculotendon too short for its tendon (no CC length fits)",
+}
+_MAX_ITER = 100
+_FORCE_TOL = 1e-10  # relative to Po
+_LENGTH_TOL = 1e-15  # m
+
+
+def pack(params: MuscleParameters, activation: ActivationParameters) -> np.ndarray:
+    """Packs parameters into the float vector the compiled kernels read, shape (16,)."""
+    p = np.empty(N_PARAMS)
+    p[PO] = params.max_isometric_force
+    p[LO] = params.optimal_fiber_length
+    p[HILL_A] = params.hill_a
+    p[HILL_B] = params.hill_b
+    p[SATURATION] = params.eccentric_saturation
+    p[KF0] = params.secf_stiffness_passive
+    p[KF1] = params.secf_stiffness_gain
+    p[KFE] = params.secf_activation_exponent
+    p[L_SLACK] = params.tendon_slack_length
+    p[CSA] = params.tendon_csa
+    p[TENDON] = int(params.tendon_model)
+    p[E_LINE] = params.tendon_line_modulus
+    p[FL_W_SHORT] = params.fl_width_short
+    p[FL_W_LONG] = params.fl_width_long
+    p[TAU_RISE] = activation.tau_rise
+    p[TAU_FALL] = activation.tau_fall
+    return p
+
+
+@njit(cache=True)
+def series_force(x, kf, p):
+    """Force of SECf and tendon in series at total series length ``x`` = L_mtu - L_cc.
+
+    Returns:
+        (F, dF/dx, x_f, L_t): force N, series stiffness N/m, SECf stretch m, tendon
+        length m. A slack series (x <= L_slack) carries no force; its tendon length is x.
+    """
+    lts, csa, model, e_line = p[L_SLACK], p[CSA], int(p[TENDON]), p[E_LINE]
+    if x <= lts:
+        return 0.0, 0.0, 0.0, x
+    if model == 0:
+        compliance = 1.0 / kf + lts / (csa * e_line)
+        f = (x - lts) / compliance
+        strain = curves.tendon_strain(f / csa, model, e_line)
+        return f, 1.0 / compliance, f / kf, lts * (1.0 + strain)
+    # Curve tendon: solve A sigma(e) / kf + lts (1 + e) = x for the tendon strain e.
+    lo, hi = 0.0, (x - lts) / lts
+    e = hi
+    sig, dsig = curves.tendon_stress(e, model, e_line)
+    for _ in range(_MAX_ITER):
+        g = csa * sig / kf + lts * (1.0 + e) - x
+        dg = csa * dsig / kf + lts
+        if g > 0.0:
+            hi = e
+        else:
+            lo = e
+        e_new = e - g / dg
+        if not (lo < e_new < hi):
+            e_new = 0.5 * (lo + hi)
+        if abs(e_new - e) <= 1e-16:
+            e = e_new
+            break
+        e = e_new
+        sig, dsig = curves.tendon_stress(e, model, e_line)
+    sig, dsig = curves.tendon_stress(e, model, e_line)
+    f = csa * sig
+    if dsig > 0.0:
+        k = 1.0 / (1.0 / kf + lts / (csa * dsig))
+    else:
+        k = 0.0
+    strain = curves.tendon_strain(sig, model, e_line)
+    return f, k, f / kf, lts * (1.0 + strain)
+
+
+@njit(cache=True)
+def _balance(length, a, l_prev, l_mtu, dt, kf, p):
+    """h(L) of the module docstring and dh/dL."""
+    f_sec, k_sec, _, _ = series_force(l_mtu - length, kf, p)
+    fl, dfl = curves.force_length(length / p[LO], p[FL_W_SHORT], p[FL_W_LONG])
+    po_eff = a * fl * p[PO]
+    f_cc, df_dv, df_dpo = curves.force_velocity(
+        (length - l_prev) / dt, po_eff, p[HILL_A], p[HILL_B], p[SATURATION]
+    )
+    dh = -k_sec - df_dv / dt - df_dpo * a * p[PO] * dfl / p[LO]
+    return f_sec - f_cc, dh
+
+
+@njit(cache=True)
+def _next_iterate(x, h, dh, lo, hi, dx_old):
+    """Safeguarded Newton update (as Numerical Recipes' rtsafe) on a decreasing h.
+
+    Takes the Newton step unless it leaves the bracket [lo, hi] or would not halve the
+    previous step, in which case it bisects: convergence is guaranteed and quadratic
+    near the root. Returns (next x, step taken).
+    """
+    if dh < 0.0:
+        new = x - h / dh
+        if lo < new < hi and abs(2.0 * h) <= abs(dx_old * dh):
+            return new, new - x
+    new = 0.5 * (lo + hi)
+    return new, new - x
+
+
+@njit(cache=True)
+def step_kernel(p, a_prev, l_prev, u, l_mtu, dt, out):
+    """Advances the musculotendon by one implicit step.
+
+    Args:
+        p: Packed parameters, shape (16,) (see :func:`pack`).
+        a_prev: Activation at the step's start.
+        l_prev: CC length at the step's start, m.
+        u: Delayed stimulation over the step, in [0, 1].
+        l_mtu: Musculotendon length at the step's end, m.
+        dt: Step, s (> 0).
+        out: Output vector, shape (8,), written with activation, CC length, CC velocity,
+            force, SECf stretch, tendon length, iterations and status.
+    """
+    if not (
+        math.isfinite(a_prev) and math.isfinite(l_prev) and math.isfinite(u)
+        and math.isfinite(l_mtu) and math.isfinite(dt) and dt > 0.0
+    ):
+        out[OUT_STATUS] = STATUS_NONFINITE
+        return
+    a = activation_step(a_prev, u, dt, p[TAU_RISE], p[TAU_FALL])
+    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
+    lo = l_prev - dt * p[HILL_B] * a * p[PO] / p[HILL_A]
+    hi = max(l_prev, l_mtu - p[L_SLACK])
+    length = min(max(l_prev, lo), hi)
+    ftol = _FORCE_TOL * p[PO]
+    status = STATUS_NO_CONVERGENCE
+    dx = hi - lo
+    it = 0
+    while it < _MAX_ITER:
+        it += 1
+        h, dh = _balance(length, a, l_prev, l_mtu, dt, kf, p)
+        if h > 0.0:
+            lo = length
+        else:
+            hi = length
+        if abs(h) <= ftol or hi - lo <= _LENGTH_TOL:
+            status = STATUS_OK
+            break
+        length, dx = _next_iterate(length, h, dh, lo, hi, dx)
+    if length <= 0.0:
+        status = STATUS_BAD_LENGTH
+    f, _, xf, lt = series_force(l_mtu - length, kf, p)
+    out[OUT_ACT] = a
+    out[OUT_LCC] = length
+    out[OUT_VCC] = (length - l_prev) / dt
+    out[OUT_FORCE] = f
+    out[OUT_XF] = xf
+    out[OUT_LT] = lt
+    out[OUT_ITER] = it
+    out[OUT_STATUS] = status if math.isfinite(f) else STATUS_NONFINITE
+
+
+@njit(cache=True)
+def equilibrium_kernel(p, l_mtu, a):
+    """Isometric equilibrium CC length at (L_mtu, act): F_sec = act FL Po.
+
+    Bracketed on (0, L_mtu - L_slack]: at the lower end the SEC force exceeds any CC
+    force, at the upper end the SEC is slack. Returns (L_cc, status).
+    """
+    hi = l_mtu - p[L_SLACK]
+    if not (math.isfinite(l_mtu) and math.isfinite(a)):
+        return math.nan, STATUS_NONFINITE
+    if hi <= 0.0:
+        return math.nan, STATUS_BAD_LENGTH
+    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
+    lo = 0.0
+    length = min(p[LO], 0.5 * hi) if a > 0.0 else hi
+    dx = hi - lo
+    for _ in range(200):
+        f_sec, k_sec, _, _ = series_force(l_mtu - length, kf, p)
+        fl, dfl = curves.force_length(length / p[LO], p[FL_W_SHORT], p[FL_W_LONG])
+        h = f_sec - a * fl * p[PO]
+        if h > 0.0:
+            lo = length
+        else:
+            hi = length
+        if abs(h) <= _FORCE_TOL * p[PO] or hi - lo <= _LENGTH_TOL:
+            return length, STATUS_OK
+        dh = -k_sec - a * p[PO] * dfl / p[LO]
+        length, dx = _next_iterate(length, h, dh, lo, hi, dx)
+    return length, STATUS_NO_CONVERGENCE
+
+
+@njit(cache=True)
+def simulate_kernel(p, time, u, l_mtu, a0, l0, out):
+    """Runs :func:`step_kernel` over a trajectory; ``out`` has shape (n, 8).
+
+    Row 0 holds the initial state. Stops at the first failing step (its status is set).
+    """
+    n = time.shape[0]
+    out[0, OUT_ACT] = a0
+    out[0, OUT_LCC] = l0
+    out[0, OUT_VCC] = 0.0
+    kf = curves.secf_stiffness(a0, p[KF0], p[KF1], p[KFE])
+    f, _, xf, lt = series_force(l_mtu[0] - l0, kf, p)
+    out[0, OUT_FORCE] = f
+    out[0, OUT_XF] = xf
+    out[0, OUT_LT] = lt
+    out[0, OUT_ITER] = 0
+    out[0, OUT_STATUS] = STATUS_OK
+    for i in range(1, n):
+        step_kernel(p, out[i - 1, OUT_ACT], out[i - 1, OUT_LCC], u[i], l_mtu[i],
+                    time[i] - time[i - 1], out[i])
+        if out[i, OUT_STATUS] != STATUS_OK:
+            return i
+    return n
+
+
+# --- Python API -----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class MuscleState:
+    """State of a musculotendon.
+
+    Attributes:
+        activation: Active state a, in [0, 1].
+        cc_length: Contractile component length, m.
+    """
+
+    activation: float
+    cc_length: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """What the muscle went through, one row per sample. All arrays have shape (n,).
+
+    Attributes:
+        time: s.
+        stimulation: Stimulation u as given (before the delay).
+        activation: Active state a.
+        force: Musculotendon force F (the same through CC, SECf and tendon), N.
+        cc_length: CC length, m.
+        cc_velocity: CC lengthening velocity (shortening negative), m/s.
+        secf_stretch: SECf stretch x_f, m.
+        tendon_length: Tendon length, m (below slack when the tendon is slack).
+        mtu_length: Musculotendon length, m.
+        iterations: Newton/bisection iterations of each step.
+        params: The muscle's parameters.
+    """
+
+    time: np.ndarray
+    stimulation: np.ndarray
+    activation: np.ndarray
+    force: np.ndarray
+    cc_length: np.ndarray
+    cc_velocity: np.ndarray
+    secf_stretch: np.ndarray
+    tendon_length: np.ndarray
+    mtu_length: np.ndarray
+    iterations: np.ndarray
+    params: MuscleParameters = dataclasses.field(repr=False)
+
+    @property
+    def fiber_length(self) -> np.ndarray:
+        """CC + SECf length, m."""
+        return self.cc_length + self.secf_stretch
+
+    @property
+    def tendon_strain(self) -> np.ndarray:
+        """(L_t - L_slack) / L_slack; negative while the tendon is slack."""
+        return self.tendon_length / self.params.tendon_slack_length - 1.0
+
+    @property
+    def tendon_stress(self) -> np.ndarray:
+        """F / tendon CSA, Pa."""
+        return self.force / self.params.tendon_csa
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every series with its SI unit in the name (for CSV output)."""
+        return {
+            "time_s": self.time,
+            "stimulation": self.stimulation,
+            "activation": self.activation,
+            "force_N": self.force,
+            "cc_length_m": self.cc_length,
+            "cc_velocity_m_per_s": self.cc_velocity,
+            "secf_stretch_m": self.secf_stretch,
+            "fiber_length_m": self.fiber_length,
+            "tendon_length_m": self.tendon_length,
+            "tendon_strain": self.tendon_strain,
+            "tendon_stress_Pa": self.tendon_stress,
+            "mtu_length_m": self.mtu_length,
+        }
+
+
+def _state_error(status, *, where, a, l_cc, u, l_mtu, dt):
+    text = _STATUS_TEXT.get(int(status), f"status {status}")
+    return MuscleStateError(
+        f"muscle step failed ({text}) at {where}: activation={a!r}, cc_length={l_cc!r} m, "
+        f"stimulation={u!r}, mtu_length={l_mtu!r} m, dt={dt!r} s"
+    )
+
+
+class Musculotendon:
+    """A Hill musculotendon: parameters, activation dynamics and the implicit step.
+
+    Args:
+        params: Muscle parameters (e.g. :func:`forearm_sim.parameters.fpl`).
+        activation: Activation dynamics or a preset name; default ``"methods"``.
+
+    Example:
+        >>> from forearm_sim.parameters import fpl
+        >>> m = Musculotendon(fpl())
+        >>> state = m.equilibrium(m.reference_mtu_length(), activation=1.0)
+        >>> round(m.force(state, m.reference_mtu_length()), 1)
+        161.3
+    """
+
+    def __init__(self, params: MuscleParameters, activation: ActivationParameters | str = "methods"):
+        if isinstance(activation, str):
+            activation = activation_preset(activation)
+        self.params = params
+        self.activation = activation
+        self.packed = pack(params, activation)
+        self._out = np.zeros(N_OUT)
+
+    def reference_mtu_length(self) -> float:
+        """Musculotendon length at which the CC is at Lo under MVC (force Po), m.
+
+        This anchors absolute lengths: L_cc = Lo, SECf stretched by Po/k_f(1), tendon at
+        its length under Po.
+        """
+        po = self.params.max_isometric_force
+        kf = self.params.secf_stiffness_max
+        strain = curves.tendon_strain(
+            po / self.params.tendon_csa, int(self.params.tendon_model),
+            self.params.tendon_line_modulus,
+        )
+        return (
+            self.params.optimal_fiber_length + po / kf
+            + self.params.tendon_slack_length * (1.0 + strain)
+        )
+
+    def equilibrium(self, mtu_length: float, activation: float) -> MuscleState:
+        """Static (isometric) equilibrium at a musculotendon length and activation.
+
+        Raises:
+            ValueError: If an argument is out of range or no equilibrium exists.
+        """
+        _check_finite_positive("mtu_length", mtu_length)
+        if not (math.isfinite(activation) and 0.0 <= activation <= 1.0):
+            raise ValueError(f"activation must be within [0, 1], got {activation!r}")
+        length, status = equilibrium_kernel(self.packed, float(mtu_length), float(activation))
+        if status != STATUS_OK:
+            raise ValueError(
+                f"no equilibrium at mtu_length={mtu_length!r} m, activation={activation!r}: "
+                f"{_STATUS_TEXT[int(status)]} (tendon slack length "
+                f"{self.params.tendon_slack_length!r} m)"
+            )
+        return MuscleState(float(activation), float(length))
+
+    def force(self, state: MuscleState, mtu_length: float) -> float:
+        """Series force at a state and musculotendon length, N."""
+        kf = curves.secf_stiffness(
+            state.activation, self.params.secf_stiffness_passive, self.params.secf_stiffness_gain,
+            self.params.secf_activation_exponent,
+        )
+        return float(series_force(mtu_length - state.cc_length, kf, self.packed)[0])
+
+    def step(self, state: MuscleState, stimulation: float, mtu_length: float, dt: float):
+        """One implicit step. ``stimulation`` is the (already delayed) u over the step.
+
+        Returns:
+            (new state, output vector of shape (8,): see ``OUT_*`` indices).
+
+        Raises:
+            ValueError: stimulation outside [0, 1].
+            MuscleStateError: the step cannot be taken (the message holds the state).
+        """
+        check_stimulation(stimulation)
+        out = np.zeros(N_OUT)
+        step_kernel(self.packed, state.activation, state.cc_length, float(stimulation),
+                    float(mtu_length), float(dt), out)
+        if out[OUT_STATUS] != STATUS_OK:
+            raise _state_error(out[OUT_STATUS], where="step", a=state.activation,
+                               l_cc=state.cc_length, u=stimulation, l_mtu=mtu_length, dt=dt)
+        return MuscleState(out[OUT_ACT], out[OUT_LCC]), out
+
+    def simulate(
+        self,
+        time,
+        stimulation,
+        mtu_length,
+        *,
+        initial_state: MuscleState | None = None,
+    ) -> Trajectory:
+        """Integrates the muscle over sampled inputs.
+
+        Args:
+            time: Sample times, s, shape (n,), strictly increasing.
+            stimulation: u(t) at the samples, shape (n,), in [0, 1]; the
+                electromechanical delay is applied here (first sample held before t0).
+            mtu_length: Musculotendon length at the samples, m, shape (n,) or a scalar.
+            initial_state: State at time[0]; default: static equilibrium at
+                (mtu_length[0], activation 0).
+
+        Returns:
+            The trajectory.
+
+        Raises:
+            ValueError: Inputs of the wrong shape, non-finite or out of range.
+            MuscleStateError: A step failed.
+        """
+        time = np.ascontiguousarray(time, dtype=float)
+        if time.ndim != 1 or time.size < 2:
+            raise ValueError(f"time must be 1-D with at least 2 samples, got shape {time.shape}")
+        if not np.all(np.isfinite(time)):
+            raise ValueError("time must be finite")
+        steps = np.diff(time)
+        if np.any(steps <= 0):
+            i = int(np.flatnonzero(steps <= 0)[0]) + 1
+            raise ValueError(f"time must be strictly increasing; time[{i}]={float(time[i])!r} s")
+        u = check_stimulation(stimulation)
+        if u.shape != time.shape:
+            raise ValueError(f"stimulation must have shape {time.shape}, got {u.shape}")
+        lmtu = np.broadcast_to(np.asarray(mtu_length, dtype=float), time.shape).copy()
+        bad = ~np.isfinite(lmtu) | (lmtu <= 0)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"mtu_length must be finite and > 0 m; got {float(lmtu[i])!r} at index {i}")
+        if initial_state is None:
+            initial_state = self.equilibrium(lmtu[0], 0.0)
+        u_del = delayed(time, u, self.activation.delay)
+        out = np.zeros((time.size, N_OUT))
+        done = simulate_kernel(self.packed, time, u_del, lmtu, initial_state.activation,
+                               initial_state.cc_length, out)
+        if done != time.size:
+            i = done
+            raise _state_error(
+                out[i, OUT_STATUS], where=f"t={time[i]!r} s (sample {i})",
+                a=out[i - 1, OUT_ACT], l_cc=out[i - 1, OUT_LCC], u=u_del[i], l_mtu=lmtu[i],
+                dt=time[i] - time[i - 1],
+            )
+        return Trajectory(
+            time=time, stimulation=u, activation=out[:, OUT_ACT], force=out[:, OUT_FORCE],
+            cc_length=out[:, OUT_LCC], cc_velocity=out[:, OUT_VCC],
+            secf_stretch=out[:, OUT_XF], tendon_length=out[:, OUT_LT], mtu_length=lmtu,
+            iterations=out[:, OUT_ITER].astype(int), params=self.params,
+        )
+
+
+def _check_finite_positive(name, value):
+    if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")

@@ -1,0 +1,185 @@
+"""Every value the thesis lost, in one place, with the stated facts it must satisfy.
+
+Each reconstruction below says what was lost, what was chosen, and which stated facts the
+choice satisfies; ``tests/test_reconstruction.py`` checks each fact. Nothing else in the
+package invents a number.
+
+Facts and choices:
+
+1. Rack & Ross tendon exponent ``p`` (printed as "Force^?.???"): **p = 0.30**. Satisfies:
+   tendon linear-region modulus ~1.2 GPa (usual tendon value) and ~2.1 % strain at Po
+   (digest §1).
+2. Start of the compliance integration, ``RACK_ROSS_REFERENCE_FORCE``: the Rack & Ross law
+   k = c (F^p - 1) is zero at F = 1 N and negative below, so 1/k cannot be integrated from
+   zero force. The thesis's strain axis starts where the law is usable; **2 N** on the
+   Rack & Ross tendon (0.22 MPa) reproduces the digest's line fit (slope 12.1 MPa/%,
+   intercept -6.7 MPa over 30 N..Po) and 2.1 % strain at Po. Below it the curve model
+   has a linear toe (stiffness of the law at 2 N) down to zero force; the toe's zero is
+   the curve model's slack length.
+3. Straight-line stress-strain fit (equation lost): fitted here by least squares over
+   30 N..Po of the FPL MRI tendon, see :func:`tendon_line_fit`. Its slope is the line
+   model's modulus; the line model's slack length is where the line crosses zero stress.
+4. CC force-length curve (4th-order polynomial, coefficients lost): an asymmetric
+   Gaussian FL(x) = exp(-((x - 1)/w)^2), w = w_short for x < 1, w_long for x > 1, with
+   FL(1) = 1 the maximum, never negative, never rising away from Lo. The widths are
+   computed from the model's own SEC laws (:func:`force_length_widths`) so that the
+   model's MVC torque-angle curve of the thumb peaks at 0.52 rad and is 0.64 Po at
+   0 deg and 0.65 Po at 60 deg.
+5. ECRB moment arms, extension : radial deviation stated as 1.28 : 1, values unreadable:
+   **15.0 mm and 11.7 mm** (ratio 1.282).
+6. ECRB musculotendon length at the neutral wrist: **0.296 m** (fig. 4.7 axes). The
+   tendon's slack length follows from it (:func:`forearm_sim.scaling.tendon_slack_length_for`).
+7. ECRB tendon CSA: **11.5 mm^2** (derived in the digest from chapter 4's stress and force
+   figures; no MRI value printed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+from scipy import integrate
+
+from forearm_sim import thesis
+
+# 1-2. Tendon material ------------------------------------------------------------------
+RACK_ROSS_EXPONENT = 0.30
+RACK_ROSS_REFERENCE_FORCE = 2.0  # N on the MRI FPL tendon (8.42 mm^2)
+
+# 5-7. ECRB geometry ----------------------------------------------------------------------
+ECRB_EXTENSION_MOMENT_ARM = 15.0e-3  # m
+ECRB_RADIAL_MOMENT_ARM = 11.7e-3  # m
+ECRB_NEUTRAL_MTU_LENGTH = 0.296  # m
+ECRB_TENDON_CSA = 11.5e-6  # m^2
+
+# FPL optimal fibre length is *derived*: ECRB's stated 78.6 mm / fibre ratio 2.91.
+FPL_OPTIMAL_FIBER_LENGTH = thesis.ECRB_OPTIMAL_FIBER_LENGTH / thesis.ECRB_FIBER_RATIO
+
+
+TENDON_STIFFNESS_SCALE = (thesis.RACK_ROSS_LENGTH / thesis.FPL_TENDON_LENGTH) * (
+    thesis.FPL_TENDON_CSA / thesis.RACK_ROSS_CSA
+)  # 0.7026: the thesis's scaling of Rack & Ross's stiffness to the MRI tendon (ch.2 §3.4)
+
+
+def tendon_modulus(stress):
+    """Tangent modulus of tendon material, from the Rack & Ross law scaled to the MRI FPL.
+
+    The thesis scaled the stiffness at each *force* by the length and CSA ratios,
+    k_MRI(F) = 0.7026 (39.06 F^p - 39.06) N/mm, then expressed the MRI tendon as stress
+    and strain; that stress-strain curve is the tendon material of every muscle (ch.3
+    §2.4). Here E(σ) = k_MRI(σ A_MRI) L_MRI / A_MRI.
+
+    Args:
+        stress: Tendon stress, Pa (scalar or array), above the law's zero at 1 N.
+
+    Returns:
+        Tangent modulus dσ/dε, Pa.
+    """
+    force = np.asarray(stress) * thesis.FPL_TENDON_CSA
+    k = TENDON_STIFFNESS_SCALE * thesis.RACK_ROSS_COEFFICIENT * (force**RACK_ROSS_EXPONENT - 1.0)
+    return k * thesis.FPL_TENDON_LENGTH / thesis.FPL_TENDON_CSA
+
+
+REFERENCE_STRESS = RACK_ROSS_REFERENCE_FORCE / thesis.FPL_TENDON_CSA  # Pa
+
+
+def thesis_strain(stress):
+    """Strain on the thesis's axis (from the integration start) at a stress, dimensionless.
+
+    ε(σ) = ∫_{σ_ref}^{σ} dσ'/E(σ') for σ >= σ_ref; linear toe (E(σ_ref)) below.
+    """
+    stress = np.atleast_1d(np.asarray(stress, dtype=float))
+    e_ref = float(tendon_modulus(REFERENCE_STRESS))
+    out = np.empty_like(stress)
+    for i, s in enumerate(stress):
+        if s <= REFERENCE_STRESS:
+            out[i] = (s - REFERENCE_STRESS) / e_ref
+        else:
+            out[i] = integrate.quad(lambda x: 1.0 / tendon_modulus(x), REFERENCE_STRESS, s)[0]
+    return out
+
+
+def toe_strain() -> float:
+    """Strain from the curve model's slack (zero force) to the thesis's strain origin."""
+    return REFERENCE_STRESS / float(tendon_modulus(REFERENCE_STRESS))
+
+
+@dataclasses.dataclass(frozen=True)
+class LineFit:
+    """Straight-line stress-strain fit, in the thesis's units (fig. 2.5).
+
+    Attributes:
+        slope_mpa_per_percent: Stress per strain, N/mm^2 per %.
+        intercept_mpa: Stress at zero strain on the thesis's axis, N/mm^2.
+        modulus: The slope in SI, Pa.
+        zero_strain: Strain (dimensionless, thesis axis) where the line crosses zero stress.
+    """
+
+    slope_mpa_per_percent: float
+    intercept_mpa: float
+
+    @property
+    def modulus(self) -> float:
+        return self.slope_mpa_per_percent * 1e6 * 100.0
+
+    @property
+    def zero_strain(self) -> float:
+        return -self.intercept_mpa / self.slope_mpa_per_percent / 100.0
+
+
+@functools.lru_cache(maxsize=None)
+def tendon_line_fit(fit_from_force: float = 30.0) -> LineFit:
+    """Least-squares line through the integrated FPL MRI tendon curve, 30 N..Po.
+
+    Returns:
+        The fitted line (reconstruction 3).
+    """
+    force = np.linspace(fit_from_force, thesis.FPL_MAX_ISOMETRIC_FORCE, 200)
+    stress = force / thesis.FPL_TENDON_CSA
+    strain = thesis_strain(stress)
+    slope, intercept = np.polyfit(strain * 100.0, stress / 1e6, 1)
+    return LineFit(float(slope), float(intercept))
+
+
+@functools.lru_cache(maxsize=None)
+def force_length_widths() -> tuple[float, float]:
+    """Widths of the asymmetric-Gaussian F-L curve from the model's own SEC laws.
+
+    Under MVC (act = 1, isometric) the CC is at Lo at 0.52 rad of IP flexion, where the
+    series elasticity carries Po. At another angle θ the musculotendon is shorter by
+    r (θ - 0.52) and the SEC carries f Po, so the CC sits at
+    x = 1 + [s(Po) - s(f Po) - r (θ - 0.52)] / Lo, where s(F) is the stretch of SECf
+    (act = 1) plus the tendon line model. Through (x, f) the Gaussian width is
+    |x - 1| / sqrt(-ln f).
+
+    Returns:
+        (w_short, w_long) in units of Lo.
+    """
+    po = thesis.FPL_MAX_ISOMETRIC_FORCE
+    k_f = (thesis.SECF_PASSIVE_PER_PO + thesis.SECF_GAIN_PER_PO) * po
+    k_t = tendon_line_fit().modulus * thesis.FPL_TENDON_CSA / thesis.FPL_TENDON_LENGTH
+    compliance = 1.0 / k_f + 1.0 / k_t  # m/N, both laws linear above slack
+
+    def cc_length(angle, f):
+        return 1.0 + (
+            compliance * po * (1.0 - f)
+            - thesis.FPL_IP_MOMENT_ARM * (angle - thesis.FPL_OPTIMAL_ANGLE)
+        ) / FPL_OPTIMAL_FIBER_LENGTH
+
+    x_short = cc_length(thesis.FL_SHORTEST_ANGLE, thesis.FL_FORCE_AT_SHORTEST)
+    x_long = cc_length(thesis.FL_LONGEST_ANGLE, thesis.FL_FORCE_AT_LONGEST)
+    w_short = (1.0 - x_short) / math.sqrt(-math.log(thesis.FL_FORCE_AT_SHORTEST))
+    w_long = (x_long - 1.0) / math.sqrt(-math.log(thesis.FL_FORCE_AT_LONGEST))
+    return w_short, w_long
+
+
+def force_length_points() -> tuple[tuple[float, float], tuple[float, float]]:
+    """The two MVC end points (x = L/Lo, FL) the F-L reconstruction passes through."""
+    w_short, w_long = force_length_widths()
+    f_s, f_l = thesis.FL_FORCE_AT_SHORTEST, thesis.FL_FORCE_AT_LONGEST
+    return (
+        (1.0 - w_short * math.sqrt(-math.log(f_s)), f_s),
+        (1.0 + w_long * math.sqrt(-math.log(f_l)), f_l),
+    )

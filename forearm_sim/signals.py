@@ -1,0 +1,108 @@
+"""EMG processing (the thesis's pipeline) and the built-in stimulation shapes.
+
+Pipeline (ch.3 §2.5.1): full-wave rectification, 3 Hz 2nd-order dual-pass (zero-phase)
+Butterworth low-pass, normalisation to the mean peak of the maximal contractions, giving
+the stimulation u in [0, 1]. Arrays in, arrays out, sampling rate passed explicitly, as
+``scipy.signal``.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+from scipy import signal
+
+from forearm_sim import thesis
+
+
+def linear_envelope(raw, *, fs: float, cutoff: float = thesis.EMG_LOWPASS_HZ, order: int = 2):
+    """Full-wave rectified, zero-phase low-passed EMG.
+
+    Args:
+        raw: Raw EMG, V, shape (n,). The mean is removed before rectification.
+        fs: Sampling rate, Hz.
+        cutoff: Low-pass cut-off, Hz (thesis: 3 Hz).
+        order: Butterworth order of one pass (thesis: 2, applied forward and backward).
+
+    Returns:
+        Envelope, V, shape (n,); never negative (filter undershoot is clipped at 0).
+    """
+    raw = np.asarray(raw, dtype=float)
+    if raw.ndim != 1 or raw.size < 16:
+        raise ValueError(f"raw EMG must be 1-D with at least 16 samples, got shape {raw.shape}")
+    if not np.all(np.isfinite(raw)):
+        i = int(np.flatnonzero(~np.isfinite(raw))[0])
+        raise ValueError(f"raw EMG sample {i} is not finite ({raw[i]!r})")
+    if not (fs > 0 and cutoff > 0 and cutoff < fs / 2):
+        raise ValueError(f"need 0 < cutoff < fs/2, got cutoff={cutoff!r} Hz, fs={fs!r} Hz")
+    sos = signal.butter(order, cutoff, btype="lowpass", fs=fs, output="sos")
+    rectified = np.abs(raw - raw.mean())
+    return np.maximum(signal.sosfiltfilt(sos, rectified), 0.0)
+
+
+def stimulation_from_emg(raw, *, fs: float, maximum: float | None = None, **filter_kwargs):
+    """Processed EMG as model stimulation in [0, 1].
+
+    Args:
+        raw: Raw EMG, V, shape (n,).
+        fs: Sampling rate, Hz.
+        maximum: Envelope value of a maximal contraction, V (the thesis used the mean peak
+            of the maximal contractions). Default: this trace's own peak.
+        **filter_kwargs: ``cutoff``, ``order`` for :func:`linear_envelope`.
+
+    Returns:
+        Stimulation, shape (n,).
+
+    Raises:
+        ValueError: If the envelope exceeds ``maximum`` (u would exceed 1).
+    """
+    env = linear_envelope(raw, fs=fs, **filter_kwargs)
+    peak = float(env.max()) if maximum is None else float(maximum)
+    if not (np.isfinite(peak) and peak > 0):
+        raise ValueError(f"EMG maximum must be finite and > 0 V, got {peak!r}")
+    u = env / peak
+    if u.max() > 1.0 + 1e-12:
+        raise ValueError(
+            f"EMG envelope peak {env.max():.6g} V exceeds the given maximum {peak:.6g} V; "
+            "stimulation would exceed 1"
+        )
+    return np.minimum(u, 1.0)
+
+
+class IsometricShape(str, enum.Enum):
+    """Built-in stimulation shapes for the isometric evaluation (ch.3 §2.5.1)."""
+
+    SLOW = "slow"
+    FAST = "fast"
+
+
+# Synthetic shapes (the thesis's EMG is not available): raised-cosine rise to a plateau,
+# hold, raised-cosine fall. SLOW rises over 1.0 s, FAST over 0.1 s (the thesis's series
+# differ only in rise time); both peak at 0.8 of maximum.
+_SHAPES = {
+    IsometricShape.SLOW: dict(onset=0.2, rise=1.0, hold=0.8, fall=0.6, peak=0.8, duration=3.0),
+    IsometricShape.FAST: dict(onset=0.2, rise=0.1, hold=1.0, fall=0.3, peak=0.8, duration=2.0),
+}
+
+
+def isometric_stimulation(shape: IsometricShape | str, *, fs: float = 2000.0):
+    """A built-in SLOW or FAST stimulation trace.
+
+    Returns:
+        (time s, stimulation), each shape (n,), sampled at ``fs``.
+    """
+    try:
+        spec = _SHAPES[IsometricShape(shape)]
+    except ValueError:
+        raise ValueError(f"unknown stimulation preset {shape!r}; choose slow or fast") from None
+    t = np.arange(0.0, spec["duration"], 1.0 / fs)
+    return t, raised_cosine_pulse(t, **{k: v for k, v in spec.items() if k != "duration"})
+
+
+def raised_cosine_pulse(t, *, onset, rise, hold, fall, peak):
+    """Smooth pulse: 0 -> ``peak`` over ``rise`` s from ``onset``, held, back to 0 over ``fall``."""
+    t = np.asarray(t, dtype=float)
+    up = np.clip((t - onset) / rise, 0.0, 1.0)
+    down = np.clip((t - onset - rise - hold) / fall, 0.0, 1.0)
+    return peak * 0.5 * (1 - np.cos(np.pi * up)) * 0.5 * (1 + np.cos(np.pi * down))

@@ -1,0 +1,1 @@
+"""dm-control tasks of forearm-sim (installed as ``forearm_sim.tasks``)."""

@@ -1,0 +1,235 @@
+"""The implicit musculotendon: equilibrium, bookkeeping, energy, stiffness, convergence,
+stability where explicit schemes fail, and property tests over random inputs."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import residuals
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from forearm_sim import curves
+from forearm_sim.errors import MuscleStateError
+from forearm_sim.musculotendon import (
+    N_OUT,
+    OUT_FORCE,
+    MuscleState,
+    Musculotendon,
+    step_kernel,
+)
+from forearm_sim.parameters import ActivationParameters, fpl
+
+NO_DELAY = ActivationParameters(0.045, 0.090, 0.0)
+
+
+def held(muscle, u, length, duration=1.5, dt=5e-4):
+    t = np.arange(0, duration, dt)
+    return muscle.simulate(t, np.full_like(t, u), length)
+
+
+@pytest.mark.parametrize("u", [0.18, 0.54, 0.9, 1.0])
+def test_isometric_steady_state_is_act_fl_po(any_muscle, u):
+    L = any_muscle.reference_mtu_length()
+    tr = held(any_muscle, u, L)
+    p = any_muscle.params
+    fl = curves.force_length(tr.cc_length[-1] / p.optimal_fiber_length, p.fl_width_short,
+                             p.fl_width_long)[0]
+    assert_allclose(tr.activation[-1], u, rtol=1e-6)
+    assert_allclose(tr.force[-1], u * fl * p.max_isometric_force, rtol=1e-5)
+    assert abs(tr.cc_velocity[-1]) < 1e-6
+
+
+def test_full_activation_at_reference_length_gives_po(any_muscle):
+    tr = held(any_muscle, 1.0, any_muscle.reference_mtu_length(), duration=2.0)
+    assert_allclose(tr.force[-1], any_muscle.params.max_isometric_force, rtol=1e-5)
+    assert_allclose(tr.cc_length[-1], any_muscle.params.optimal_fiber_length, rtol=1e-5)
+
+
+def stretch_trajectory(muscle, dt, *, amp=8.6e-3 * math.radians(10), ramp=0.03, u=0.8):
+    t = np.arange(0, 0.6 + dt / 2, dt)
+    L0 = muscle.reference_mtu_length()
+    L = L0 + amp * np.clip((t - 0.3) / ramp, 0, 1)
+    return muscle.simulate(t, np.full_like(t, u), L)
+
+
+def test_equilibrium_residual_and_bookkeeping_every_step(any_muscle):
+    tr = stretch_trajectory(any_muscle, 2e-4)
+    r_cc, r_f, r_t = residuals(tr)
+    assert r_cc.max() < 1e-6 and r_f.max() < 1e-6 and r_t.max() < 1e-6  # N
+    total = tr.cc_length + tr.secf_stretch + tr.tendon_length
+    assert np.max(np.abs(total - tr.mtu_length)) < 1e-9  # m
+
+
+def test_work_balance_over_stretch_shorten_cycle():
+    """Work on the musculotendon = CC work + change of elastic energy (constant activation).
+
+    With linear SEC laws the trapezoid rule integrates spring energy exactly, so the
+    balance holds to the solver tolerance; the CC absorbs net work over the cycle.
+    """
+    m = Musculotendon(fpl(), NO_DELAY)
+    dt = 2e-4
+    L0 = m.reference_mtu_length()
+    start = m.equilibrium(L0, 0.7)
+    t = np.arange(0, 0.5 + dt / 2, dt)
+    L = L0 + 3e-3 * np.sin(2 * np.pi * 2 * t)
+    tr = m.simulate(t, np.full_like(t, 0.7), L, initial_state=MuscleState(0.7, start.cc_length))
+    f_mid = 0.5 * (tr.force[1:] + tr.force[:-1])
+    w_mtu = np.sum(f_mid * np.diff(tr.mtu_length))
+    w_cc = np.sum(f_mid * np.diff(tr.cc_length))
+    p = m.params
+    kf = curves.secf_stiffness(0.7, p.secf_stiffness_passive, p.secf_stiffness_gain,
+                               p.secf_activation_exponent)
+    kt = p.tendon_stiffness_line
+    energy = 0.5 * kf * tr.secf_stretch**2 + 0.5 * kt * (tr.tendon_length - p.tendon_slack_length)**2
+    d_energy = energy[-1] - energy[0]
+    assert_allclose(w_mtu, w_cc + d_energy, rtol=0, atol=1e-6 * abs(w_cc))
+    assert w_cc > 0  # eccentric-concentric hysteresis: the CC dissipates
+
+
+@pytest.mark.parametrize("u", [0.2, 0.5, 0.9])
+def test_series_stiffness_identity_from_small_length_steps(u):
+    """kf = kt kT / (kt - kT) recovered from the model's response to a quick length step."""
+    m = Musculotendon(fpl(), NO_DELAY)
+    L0 = m.reference_mtu_length()
+    s = m.equilibrium(L0, u)
+    f0 = m.force(s, L0)
+    dl, dt = 1e-6, 1e-7  # so quick that the CC barely moves
+    _, out = m.step(s, u, L0 + dl, dt)
+    k_total = (out[OUT_FORCE] - f0) / dl
+    kt = m.params.tendon_stiffness_line
+    kf_recovered = kt * k_total / (kt - k_total)
+    p = m.params
+    kf = curves.secf_stiffness(u, p.secf_stiffness_passive, p.secf_stiffness_gain,
+                               p.secf_activation_exponent)
+    assert_allclose(kf_recovered, kf, rtol=5e-3)
+
+
+def test_convergence_order_as_dt_halves():
+    m = Musculotendon(fpl(), "methods")
+
+    def run(dt):
+        t = np.arange(0, 0.8 + dt / 2, dt)
+        u = 0.5 - 0.4 * np.cos(2 * np.pi * 1.5 * t)
+        L = m.reference_mtu_length() + 2e-3 * np.sin(2 * np.pi * 2 * t)
+        tr = m.simulate(t, u, L, initial_state=m.equilibrium(L[0], 0.0))
+        return np.interp(np.linspace(0.2, 0.8, 61), t, tr.force)
+
+    ref = run(1e-5)
+    dts = [2e-3, 1e-3, 5e-4, 2.5e-4]
+    err = [np.max(np.abs(run(dt) - ref)) for dt in dts]
+    order = np.log2(np.array(err[:-1]) / np.array(err[1:]))
+    print("max force error (N) per dt:", dict(zip(dts, err)), "observed order:", order)
+    assert np.all(np.diff(err) < 0)
+    assert np.all((order > 0.8) & (order < 1.3))  # backward Euler: first order
+    assert err[-1] < 0.5  # N at 0.25 ms
+
+
+@pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3])
+def test_zero_activation_with_stretched_tendon_relaxes_to_zero(dt):
+    m = Musculotendon(fpl(), NO_DELAY)
+    L0 = m.reference_mtu_length()
+    stretched = m.equilibrium(L0, 1.0)  # SEC carries Po
+    t = np.arange(0, 0.05, dt)
+    tr = m.simulate(t, np.zeros_like(t), L0, initial_state=MuscleState(0.0, stretched.cc_length))
+    # The same series length carries less force through the compliant passive SECf
+    # (2.79 N/mm at activation 0): about 21 N, still a stretched tendon.
+    assert tr.force[0] > 20.0
+    assert np.all(np.isfinite(tr.force)) and np.all(tr.force >= 0)
+    assert tr.force[1] < 1e-6  # N: no resistance at zero activation, no parallel element
+
+
+@pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3])
+def test_near_zero_activation_fast_stretch_stays_finite(dt):
+    m = Musculotendon(fpl(), NO_DELAY)
+    tr = stretch_trajectory(m, dt, u=1e-6)
+    assert np.all(np.isfinite(tr.force)) and np.all(tr.force >= 0)
+    assert tr.force.max() < 1.72 * 1e-6 * 161.3 * 1.0001 + 1e-9
+
+
+@pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3])
+def test_eccentric_force_approaches_but_never_exceeds_ps(dt):
+    m = Musculotendon(fpl(), NO_DELAY)
+    L0 = m.reference_mtu_length()
+    t = np.arange(0, 0.03 + dt / 2, dt)
+    L = L0 + 2.0 * np.clip(t - 0.02, 0, 0.008)  # 16 mm at 2 m/s, full activation
+    tr = m.simulate(t, np.ones_like(t), L, initial_state=m.equilibrium(L0, 1.0))
+    assert np.all(np.isfinite(tr.force))
+    assert tr.force.max() < 1.72 * 161.3
+    if dt <= 1e-3:  # resolved ramps (>= 8 steps) reach the eccentric plateau
+        assert tr.force.max() > 1.5 * 161.3
+
+
+def test_fast_stretch_agrees_across_time_steps():
+    m = Musculotendon(fpl(), NO_DELAY)
+    peaks = [stretch_trajectory(m, dt).force.max() for dt in (1e-4, 5e-4, 1e-3, 2e-3)]
+    assert_allclose(peaks, peaks[0], rtol=0.03)
+
+
+def test_non_finite_state_raises_muscle_state_error():
+    m = Musculotendon(fpl())
+    with pytest.raises(MuscleStateError, match=r"non-finite input or state.*mtu_length=nan"):
+        m.step(MuscleState(0.5, 0.027), 0.5, math.nan, 1e-3)
+
+
+def test_bad_simulate_inputs_name_the_argument():
+    m = Musculotendon(fpl())
+    t = np.arange(0, 0.01, 1e-3)
+    with pytest.raises(ValueError, match=r"mtu_length must be finite and > 0 m; got nan at index 3"):
+        L = np.full_like(t, 0.166)
+        L[3] = np.nan
+        m.simulate(t, np.zeros_like(t), L)
+    with pytest.raises(ValueError, match=r"time must be strictly increasing; time\[2\]"):
+        m.simulate([0, 1e-3, 1e-3], [0, 0, 0], 0.166)
+    with pytest.raises(ValueError, match=r"stimulation must be finite and within \[0, 1\]"):
+        m.simulate(t, np.full_like(t, 2.0), 0.166)
+
+
+def test_equilibrium_rejects_impossible_lengths():
+    m = Musculotendon(fpl())
+    with pytest.raises(ValueError, match=r"no equilibrium at mtu_length=0.1 m"):
+        m.equilibrium(0.1, 0.5)  # shorter than the 131.7 mm tendon
+    with pytest.raises(ValueError, match=r"activation must be within \[0, 1\], got 1.5"):
+        m.equilibrium(0.166, 1.5)
+
+
+def test_compiled_step_equals_reference_python_step():
+    m = Musculotendon(fpl())
+    s = m.equilibrium(m.reference_mtu_length(), 0.3)
+    a, b = np.zeros(N_OUT), np.zeros(N_OUT)
+    args = (m.packed, 0.3, s.cc_length, 0.8, m.reference_mtu_length() + 1e-3, 1e-3)
+    step_kernel(*args, a)
+    step_kernel.py_func(*args, b)
+    assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
+segments = st.lists(st.floats(0.0, 1.0), min_size=2, max_size=8)
+
+
+@given(
+    u_levels=segments,
+    amps=st.lists(st.floats(-4e-3, 4e-3), min_size=1, max_size=3),
+    freqs=st.lists(st.floats(0.5, 12.0), min_size=3, max_size=3),
+    dt=st.floats(1e-4, 2e-3),
+    which=st.sampled_from(["fpl", "ecrb", "fpl_curve"]),
+)
+@settings(max_examples=40, deadline=None)
+def test_random_trajectories_are_finite_nonnegative_and_balanced(u_levels, amps, freqs, dt, which):
+    from forearm_sim.parameters import TendonModel
+    from forearm_sim.scaling import ecrb
+
+    params = {"fpl": fpl(), "ecrb": ecrb(), "fpl_curve": fpl(tendon_model=TendonModel.CURVE)}
+    m = Musculotendon(params[which])
+    t = np.arange(0, 0.4, dt)
+    u = np.array(u_levels)[np.minimum((t / 0.4 * len(u_levels)).astype(int), len(u_levels) - 1)]
+    L = m.reference_mtu_length() + sum(
+        a * np.sin(2 * np.pi * f * t) for a, f in zip(amps, freqs)
+    )
+    tr = m.simulate(t, u, L)
+    assert np.all(np.isfinite(tr.force)) and np.all(tr.force >= 0)
+    assert tr.force.max() <= 1.72 * m.params.max_isometric_force
+    total = tr.cc_length + tr.secf_stretch + tr.tendon_length
+    assert np.max(np.abs(total - tr.mtu_length)) < 1e-9
+    r_cc, r_f, r_t = residuals(tr)
+    assert max(r_cc.max(), r_f.max(), r_t.max()) < 1e-6

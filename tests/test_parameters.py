@@ -1,0 +1,83 @@
+"""Stated and derived FPL/ECRB parameters, provenance, and parameter validation."""
+
+import dataclasses
+import math
+
+import pytest
+from numpy.testing import assert_allclose
+
+from forearm_sim.parameters import (
+    ActivationParameters,
+    Provenance,
+    activation_preset,
+    fpl,
+)
+
+
+def test_fpl_stated_values(fpl_params):
+    p = fpl_params
+    assert p.max_isometric_force == 161.3
+    assert p.hill_a == 140.0 and p.hill_b == 0.30
+    assert p.eccentric_saturation == 1.72
+    assert_allclose(p.pcsa, 3.14e-4, rtol=2e-3)  # 161.3 / 51.4 = 3.138 cm^2
+    assert_allclose(p.optimal_fiber_length, 27.0e-3, rtol=1e-3)
+    assert p.tendon_slack_length == 0.1317 and p.tendon_csa == 8.42e-6
+
+
+def test_fpl_vmax_is_b_po_over_a(fpl_params):
+    assert_allclose(fpl_params.max_shortening_velocity, 0.30 * 161.3 / 140.0, rtol=1e-12)
+    assert_allclose(fpl_params.max_shortening_velocity, 0.346, atol=5e-4)
+
+
+def test_secf_stiffness_stated_values(fpl_params):
+    # 17.32 Po/m = 2.79 N/mm passive; (17.32 + 157.82) Po/m = 28.2 N/mm at activation 1.
+    assert_allclose(fpl_params.secf_stiffness_passive, 2.79e3, rtol=2e-3)
+    assert_allclose(fpl_params.secf_stiffness_max, 28.2e3, rtol=2e-3)
+
+
+def test_every_numeric_field_has_a_note(fpl_params, ecrb_params):
+    for p in (fpl_params, ecrb_params):
+        info = p.info()
+        for name, q in info.items():
+            assert q["unit"] is not None
+            assert q["provenance"] in {v.value for v in Provenance}, name
+            assert q["source"], f"{p.name}.{name} has no source"
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("max_isometric_force", 0.0), ("max_isometric_force", -1.0), ("hill_a", math.nan),
+     ("optimal_fiber_length", -0.01), ("tendon_slack_length", math.inf)],
+)
+def test_impossible_parameters_name_the_parameter(fpl_params, field, value):
+    with pytest.raises(ValueError, match=rf"parameter {field} must be"):
+        dataclasses.replace(fpl_params, **{field: value})
+
+
+def test_saturation_must_exceed_one(fpl_params):
+    with pytest.raises(ValueError, match=r"eccentric_saturation \(Ps/Po\) must be > 1, got 0.9"):
+        fpl_params.replace(eccentric_saturation=0.9)
+
+
+def test_activation_presets():
+    m = activation_preset("methods")
+    assert (m.tau_rise, m.tau_fall, m.delay) == (0.045, 0.090, 0.050)
+    i = activation_preset("isometric")
+    assert (i.tau_rise, i.tau_fall) == (0.030, 0.180)
+    with pytest.raises(ValueError, match="unknown activation preset 'bogus'"):
+        activation_preset("bogus")
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(tau_rise=0.0, tau_fall=0.1, delay=0.0), "tau_rise"),
+    (dict(tau_rise=0.1, tau_fall=-1.0, delay=0.0), "tau_fall"),
+    (dict(tau_rise=0.1, tau_fall=0.1, delay=-0.01), "delay"),
+])
+def test_bad_activation_parameters(kwargs, name):
+    with pytest.raises(ValueError, match=f"parameter {name} must be"):
+        ActivationParameters(**kwargs)
+
+
+def test_fpl_is_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fpl().hill_a = 1.0
