@@ -17,3 +17,14 @@ def test_docstring_examples(name):
     module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0
+
+
+def test_every_subpackage_is_installed():
+    """A subpackage missing from pyproject's package list would vanish from the wheel."""
+    import pathlib
+
+    source = pathlib.Path(__file__).resolve().parents[1] / "forearm_sim"
+    listed = {m.name for m in pkgutil.walk_packages(forearm_sim.__path__, "forearm_sim.")
+              if m.ispkg}
+    for init in source.glob("*/__init__.py"):
+        assert f"forearm_sim.{init.parent.name}" in listed, init.parent.name
