@@ -183,3 +183,21 @@ def force_length_points() -> tuple[tuple[float, float], tuple[float, float]]:
         (1.0 - w_short * math.sqrt(-math.log(f_s)), f_s),
         (1.0 + w_long * math.sqrt(-math.log(f_l)), f_l),
     )
+
+
+# 8-9. Wrist apparatus (ch.3 §2.5.3): measured in the thesis (inertia by 20 Hz
+# oscillation), values not printed. Chosen from typical hand data: a 0.4 kg hand-and-
+# apparatus with its centre of mass 6 cm distal of the capitate and 3.0e-3 kg m^2 about
+# both wrist axes; passive wrist-extensor stiffness 0.5 N m/rad about flexion-extension.
+# Facts they must satisfy: positive, and small beside ECRB's isometric torque so the
+# thesis's quick-stretch correction (inertia x acceleration + stiffness x angle) is a
+# correction: 0.5 N m/rad x 10 deg = 0.087 N m against a 0.3 N m hold.
+WRIST_HAND_MASS = 0.4  # kg
+WRIST_HAND_COM = 0.06  # m distal of the capitate
+WRIST_HAND_INERTIA = 3.0e-3  # kg m^2 about each wrist axis
+WRIST_PASSIVE_STIFFNESS = 0.5  # N m / rad, flexion-extension
+
+# 10. Thumb distal phalanx: 7.5 g cm^2 about the IP axis is stated; its split into mass
+# and centre of mass is chosen (5 g at 1 cm) and does not change the inertia.
+DISTAL_PHALANX_MASS = 0.005  # kg
+DISTAL_PHALANX_COM = 0.010  # m

@@ -173,3 +173,52 @@ def muscle(name: str) -> MuscleParameters:
         return MUSCLES[name.lower()]()
     except KeyError:
         raise ValueError(f"unknown muscle {name!r}; choose one of {', '.join(MUSCLES)}") from None
+
+
+def muscle_from_centroids(
+    centroid_file,
+    *,
+    name: str | None = None,
+    fiber_to_muscle: float,
+    pennation: float = 0.0,
+    reference: MuscleParameters | None = None,
+    anchor_at_path_length: bool = False,
+) -> MuscleParameters:
+    """A muscle built from its MRI centroids and FPL's relationships.
+
+    Fibre length = ``fiber_to_muscle`` x muscle length along the centroids; PCSA = volume
+    cos(pennation) / fibre length; tendon CSA = mean tendon area. The tendon slack length
+    is the measured tendon length (as the thesis did for FPL), or, with
+    ``anchor_at_path_length``, follows from the musculotendon path length of the scan
+    posture with the CC at Lo under MVC there (as for ECRB at the neutral wrist; the
+    lumped model has no aponeurosis, so the belly's extra length goes to the tendon).
+
+    Args:
+        centroid_file: Path of a centroid CSV (:mod:`forearm_sim.centroids`).
+        name: Muscle name; default the file's ``muscle`` header.
+        fiber_to_muscle: Fibre : muscle length ratio (FPL 0.24, ECRB 0.38, Lieber).
+        pennation: rad.
+        reference: Muscle to scale from; default FPL.
+        anchor_at_path_length: See above.
+    """
+    from forearm_sim import centroids
+
+    if not 0 < fiber_to_muscle <= 1:
+        raise ValueError(f"fiber_to_muscle must be in (0, 1], got {fiber_to_muscle!r}")
+    c = centroids.read_centroids(centroid_file)
+    reference = reference or fpl()
+    lo = fiber_to_muscle * centroids.muscle_length(c)
+    pcsa = centroids.pcsa(c, fiber_length=lo, pennation=pennation)
+    csa = centroids.tendon_mean_csa(c)
+    if anchor_at_path_length:
+        stiffness_ratio = (pcsa / reference.pcsa) / (lo / reference.optimal_fiber_length)
+        slack = tendon_slack_length_for(
+            reference, mtu_length=centroids.path_length(c),
+            max_isometric_force=reference.specific_tension * pcsa, optimal_fiber_length=lo,
+            secf_stiffness_max=reference.secf_stiffness_max * stiffness_ratio, tendon_csa=csa,
+        )
+    else:
+        slack = centroids.tendon_length(c)
+    return scale_muscle(reference, name=name or c.muscle, pcsa=pcsa, optimal_fiber_length=lo,
+                        tendon_slack_length=slack, tendon_csa=csa, pennation_angle=pennation,
+                        source=f"MRI centroids {c.path.name}")

@@ -1,0 +1,298 @@
+"""MRI cross-section centroids of a muscle: file format, validating reader, geometry.
+
+File format (CSV, UTF-8)::
+
+    # muscle: fpl
+    # posture: forearm supinated, thumb fully extended
+    # frame: model
+    # pitch_mm: 5.5
+    # joint_origin_mm: 0 0 0
+    # note: free text (any number of lines)
+    slice,muscle_x_mm,muscle_y_mm,muscle_area_mm2,tendon_x_mm,tendon_y_mm,tendon_area_mm2
+    0,1.2,-9.0,35.1,,,
+    ...
+
+* Header lines start with ``#`` and hold ``key: value``; ``muscle`` and ``posture`` are
+  required, ``pitch_mm`` defaults to 5.5 (5 mm slices + 0.5 mm gap), ``joint_origin_mm``
+  (the joint centre in MRI coordinates, x y z) to ``0 0 0``.
+* The first other line names the columns. The slice coordinate is either ``slice`` (an
+  integer index, position = index x pitch) or ``position_mm`` (along the long axis).
+  Slices must increase strictly, proximal to distal.
+* The six centroid columns give the muscle's and the tendon's centroid (x, y in the slice
+  plane, mm) and area (mm^2). A structure absent from a slice leaves all three of its cells
+  empty; a partly filled triple is a missing value and an error. Areas must be > 0.
+
+MRI coordinates (x, y, z = slice position) map to the model frame as
+model = (z, x, y) - joint_origin, in metres: the model's x runs along the limb (distal
+positive), the slice plane holds model y and z.
+
+Geometry (chapter 2 methods): segment length r = sqrt(Δx² + Δy² + Δz²) between centroids
+of successive slices; muscle length is the sum along the muscle centroids, tendon length
+the sum along the tendon centroids; volume = Σ area x pitch; PCSA = volume cos(pennation)
+/ fibre length; the line of action runs through the muscle centroids, then the tendon
+centroids of the slices distal to the last muscle slice.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from forearm_sim.errors import InputFileError
+
+DEFAULT_PITCH_MM = 5.5
+CENTROID_COLUMNS = (
+    "muscle_x_mm", "muscle_y_mm", "muscle_area_mm2",
+    "tendon_x_mm", "tendon_y_mm", "tendon_area_mm2",
+)
+REQUIRED_HEADER = ("muscle", "posture")
+
+
+@dataclasses.dataclass(frozen=True)
+class CentroidSet:
+    """Cross-section centroids of one muscle, in the model frame (SI units).
+
+    Attributes:
+        muscle: Muscle name from the header.
+        posture: Posture of the scan.
+        header: All header entries.
+        position: Slice positions along the limb axis in the model frame, m, shape (n,).
+        muscle_xyz: Muscle centroids in the model frame, m, shape (n, 3); NaN where absent.
+        muscle_area: m^2, shape (n,); NaN where absent.
+        tendon_xyz: Tendon centroids, m, shape (n, 3); NaN where absent.
+        tendon_area: m^2, shape (n,); NaN where absent.
+        pitch: Slice pitch, m.
+        path: Source file.
+    """
+
+    muscle: str
+    posture: str
+    header: dict
+    position: np.ndarray
+    muscle_xyz: np.ndarray
+    muscle_area: np.ndarray
+    tendon_xyz: np.ndarray
+    tendon_area: np.ndarray
+    pitch: float
+    path: Path | None = None
+
+    @property
+    def has_muscle(self) -> np.ndarray:
+        return np.isfinite(self.muscle_area)
+
+    @property
+    def has_tendon(self) -> np.ndarray:
+        return np.isfinite(self.tendon_area)
+
+
+def _path_length(points: np.ndarray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+
+
+def muscle_length(c: CentroidSet) -> float:
+    """Length along the muscle centroids, m."""
+    return _path_length(c.muscle_xyz[c.has_muscle])
+
+
+def tendon_length(c: CentroidSet) -> float:
+    """Length along the tendon centroids, m."""
+    return _path_length(c.tendon_xyz[c.has_tendon])
+
+
+def muscle_volume(c: CentroidSet) -> float:
+    """Σ muscle area x pitch, m^3."""
+    return float(np.sum(c.muscle_area[c.has_muscle]) * c.pitch)
+
+
+def tendon_mean_csa(c: CentroidSet) -> float:
+    """Mean tendon cross-sectional area over the slices that show it, m^2."""
+    return float(np.mean(c.tendon_area[c.has_tendon]))
+
+
+def pcsa(c: CentroidSet, *, fiber_length: float, pennation: float = 0.0) -> float:
+    """Physiological cross-sectional area, volume cos(pennation) / fibre length, m^2."""
+    if not fiber_length > 0:
+        raise ValueError(f"fiber_length must be > 0 m, got {fiber_length!r}")
+    return muscle_volume(c) * math.cos(pennation) / fiber_length
+
+
+def line_of_action(c: CentroidSet) -> np.ndarray:
+    """Muscle centroids, then the tendon centroids distal to the last muscle slice.
+
+    Returns:
+        Points in the model frame, m, shape (k, 3), proximal to distal.
+    """
+    last_muscle = int(np.flatnonzero(c.has_muscle)[-1]) if c.has_muscle.any() else -1
+    distal_tendon = c.has_tendon & (np.arange(len(c.position)) > last_muscle)
+    return np.vstack([c.muscle_xyz[c.has_muscle], c.tendon_xyz[distal_tendon]])
+
+
+def path_length(c: CentroidSet) -> float:
+    """Musculotendon length along the line of action, m."""
+    return _path_length(line_of_action(c))
+
+
+def read_centroids(path) -> CentroidSet:
+    """Reads and validates a centroid file (format in the module docstring).
+
+    Raises:
+        InputFileError: naming the file, line and column of the first problem.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputFileError(path, "not UTF-8 text") from None
+    header: dict[str, str] = {}
+    rows: list[tuple[int, list[str]]] = []
+    names: list[str] | None = None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            if names is not None:
+                continue  # comments after the column names are ignored
+            body = stripped[1:].strip()
+            if ":" in body:
+                key, value = body.split(":", 1)
+                header[key.strip().lower()] = value.strip()
+            continue
+        cells = next(csv.reader([line]))
+        if names is None:
+            names = [n.strip() for n in cells]
+            header_line = lineno
+        else:
+            rows.append((lineno, [cell.strip() for cell in cells]))
+    for key in REQUIRED_HEADER:
+        if key not in header:
+            raise InputFileError(path, f"header entry '# {key}: ...' is missing", line=1)
+    if names is None:
+        raise InputFileError(path, "no column names and no data")
+    slice_cols = [n for n in ("slice", "position_mm") if n in names]
+    if len(slice_cols) != 1:
+        raise InputFileError(
+            path, "needs exactly one of the columns 'slice' or 'position_mm'", line=header_line
+        )
+    expected = {slice_cols[0], *CENTROID_COLUMNS}
+    unknown = [n for n in names if n not in expected]
+    if unknown:
+        raise InputFileError(path, f"unknown column; expected {', '.join(sorted(expected))}",
+                             line=header_line, column=unknown[0])
+    missing = [n for n in CENTROID_COLUMNS if n not in names]
+    if missing:
+        raise InputFileError(path, "required column is missing", line=header_line,
+                             column=missing[0])
+    if not rows:
+        raise InputFileError(path, "no data rows", line=header_line)
+    pitch_mm = _header_float(path, header, "pitch_mm", DEFAULT_PITCH_MM)
+    origin = header.get("joint_origin_mm", "0 0 0").split()
+    try:
+        origin_mm = np.array([float(v) for v in origin])
+        if origin_mm.shape != (3,) or not np.all(np.isfinite(origin_mm)):
+            raise ValueError
+    except ValueError:
+        raise InputFileError(path, "header joint_origin_mm must be three numbers (x y z)",
+                             line=1) from None
+
+    index = {n: i for i, n in enumerate(names)}
+    n = len(rows)
+    pos = np.empty(n)
+    vals = np.full((n, 6), np.nan)
+    for r, (lineno, cells) in enumerate(rows):
+        if len(cells) != len(names):
+            raise InputFileError(path, f"has {len(cells)} cells, expected {len(names)}",
+                                 line=lineno)
+        pos[r] = _cell_float(path, lineno, slice_cols[0], cells[index[slice_cols[0]]])
+        if slice_cols[0] == "slice":
+            if pos[r] != int(pos[r]):
+                raise InputFileError(path, "slice index must be an integer", line=lineno,
+                                     column="slice")
+            pos[r] *= pitch_mm
+        for group in (0, 3):
+            triple = [cells[index[c]] for c in CENTROID_COLUMNS[group:group + 3]]
+            filled = [t != "" for t in triple]
+            if not any(filled):
+                continue
+            if not all(filled):
+                col = CENTROID_COLUMNS[group + filled.index(False)]
+                raise InputFileError(path, "missing value (a structure present in a slice "
+                                     "needs x, y and area)", line=lineno, column=col)
+            for k, cell in enumerate(triple):
+                vals[r, group + k] = _cell_float(path, lineno, CENTROID_COLUMNS[group + k], cell)
+            area_col = CENTROID_COLUMNS[group + 2]
+            if vals[r, group + 2] <= 0:
+                raise InputFileError(path, f"area must be > 0 mm^2, got {vals[r, group + 2]!r}",
+                                     line=lineno, column=area_col)
+        if np.all(np.isnan(vals[r])):
+            raise InputFileError(path, "slice shows neither muscle nor tendon", line=lineno)
+        if r > 0 and pos[r] <= pos[r - 1]:
+            raise InputFileError(path, "slices must increase strictly (proximal to distal)",
+                                 line=lineno, column=slice_cols[0])
+
+    def to_model(x, y):
+        mri = np.column_stack([x, y, pos]) - origin_mm
+        return mri[:, [2, 0, 1]] * 1e-3
+
+    return CentroidSet(
+        muscle=header["muscle"], posture=header["posture"], header=header,
+        position=(pos - origin_mm[2]) * 1e-3,
+        muscle_xyz=to_model(vals[:, 0], vals[:, 1]), muscle_area=vals[:, 2] * 1e-6,
+        tendon_xyz=to_model(vals[:, 3], vals[:, 4]), tendon_area=vals[:, 5] * 1e-6,
+        pitch=pitch_mm * 1e-3, path=path,
+    )
+
+
+def _header_float(path, header, key, default):
+    if key not in header:
+        return default
+    try:
+        value = float(header[key])
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise InputFileError(path, f"header {key} must be a number > 0, got {header[key]!r}",
+                             line=1)
+    return value
+
+
+def _cell_float(path, lineno, column, cell):
+    try:
+        value = float(cell)
+    except ValueError:
+        raise InputFileError(path, f"not a number: {cell!r}", line=lineno, column=column) from None
+    if not math.isfinite(value):
+        raise InputFileError(path, f"not a finite number: {cell!r}", line=lineno, column=column)
+    return value
+
+
+def write_centroids(path, *, header: dict, position_mm, muscle, tendon) -> None:
+    """Writes a centroid file.
+
+    Args:
+        header: Header entries (``muscle`` and ``posture`` required).
+        position_mm: Slice positions, mm, shape (n,); written as slice indices when they
+            are whole multiples of ``header['pitch_mm']``, else as ``position_mm``.
+        muscle: (x mm, y mm, area mm^2) arrays of shape (n,), NaN where absent.
+        tendon: The same for the tendon.
+    """
+    pitch = float(header.get("pitch_mm", DEFAULT_PITCH_MM))
+    idx = np.asarray(position_mm) / pitch
+    as_index = np.allclose(idx, np.round(idx), atol=1e-9)
+    lines = [f"# {k}: {v}" for k, v in header.items()]
+    lines.append(",".join(["slice" if as_index else "position_mm", *CENTROID_COLUMNS]))
+
+    def fmt(v):
+        return "" if not np.isfinite(v) else f"{v:.4f}"
+
+    for i in range(len(position_mm)):
+        first = str(int(round(idx[i]))) if as_index else f"{position_mm[i]:.4f}"
+        cells = [fmt(a[i]) for a in (*muscle, *tendon)]
+        lines.append(",".join([first, *cells]))
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
