@@ -57,7 +57,9 @@ def check_stimulation(u, name: str = "stimulation") -> np.ndarray:
     if np.any(bad):
         index = int(np.flatnonzero(bad.ravel())[0])
         raise ValueError(
-            STIMULATION_RANGE_MESSAGE.format(name=name, value=float(arr.ravel()[index]), index=index)
+            STIMULATION_RANGE_MESSAGE.format(
+                name=name, value=float(arr.ravel()[index]), index=index
+            )
         )
     return arr
 
@@ -86,6 +88,7 @@ def response(
     a = np.empty_like(u)
     a[0] = a0
     for i in range(1, len(u)):
-        a[i] = activation_step(a[i - 1], u[i], time[i] - time[i - 1], params.tau_rise,
-                               params.tau_fall)
+        a[i] = activation_step(
+            a[i - 1], u[i], time[i] - time[i - 1], params.tau_rise, params.tau_fall
+        )
     return a

@@ -48,8 +48,12 @@ def muscle_step_us(steps: int = 200_000, batch: int = 1000) -> dict:
 
 
 def machine() -> dict:
-    return {"machine": platform.machine(), "processor": platform.processor() or "",
-            "python": platform.python_version(), "system": platform.system()}
+    return {
+        "machine": platform.machine(),
+        "processor": platform.processor() or "",
+        "python": platform.python_version(),
+        "system": platform.system(),
+    }
 
 
 def run() -> dict:

@@ -46,8 +46,12 @@ from forearm_sim.errors import InputFileError
 
 DEFAULT_PITCH_MM = 5.5
 CENTROID_COLUMNS = (
-    "muscle_x_mm", "muscle_y_mm", "muscle_area_mm2",
-    "tendon_x_mm", "tendon_y_mm", "tendon_area_mm2",
+    "muscle_x_mm",
+    "muscle_y_mm",
+    "muscle_area_mm2",
+    "tendon_x_mm",
+    "tendon_y_mm",
+    "tendon_area_mm2",
 )
 REQUIRED_HEADER = ("muscle", "posture")
 
@@ -183,12 +187,17 @@ def read_centroids(path) -> CentroidSet:
     expected = {slice_cols[0], *CENTROID_COLUMNS}
     unknown = [n for n in names if n not in expected]
     if unknown:
-        raise InputFileError(path, f"unknown column; expected {', '.join(sorted(expected))}",
-                             line=header_line, column=unknown[0])
+        raise InputFileError(
+            path,
+            f"unknown column; expected {', '.join(sorted(expected))}",
+            line=header_line,
+            column=unknown[0],
+        )
     missing = [n for n in CENTROID_COLUMNS if n not in names]
     if missing:
-        raise InputFileError(path, "required column is missing", line=header_line,
-                             column=missing[0])
+        raise InputFileError(
+            path, "required column is missing", line=header_line, column=missing[0]
+        )
     if not rows:
         raise InputFileError(path, "no data rows", line=header_line)
     pitch_mm = _header_float(path, header, "pitch_mm", DEFAULT_PITCH_MM)
@@ -198,8 +207,9 @@ def read_centroids(path) -> CentroidSet:
         if origin_mm.shape != (3,) or not np.all(np.isfinite(origin_mm)):
             raise ValueError
     except ValueError:
-        raise InputFileError(path, "header joint_origin_mm must be three numbers (x y z)",
-                             line=1) from None
+        raise InputFileError(
+            path, "header joint_origin_mm must be three numbers (x y z)", line=1
+        ) from None
 
     index = {n: i for i, n in enumerate(names)}
     n = len(rows)
@@ -207,45 +217,64 @@ def read_centroids(path) -> CentroidSet:
     vals = np.full((n, 6), np.nan)
     for r, (lineno, cells) in enumerate(rows):
         if len(cells) != len(names):
-            raise InputFileError(path, f"has {len(cells)} cells, expected {len(names)}",
-                                 line=lineno)
+            raise InputFileError(
+                path, f"has {len(cells)} cells, expected {len(names)}", line=lineno
+            )
         pos[r] = _cell_float(path, lineno, slice_cols[0], cells[index[slice_cols[0]]])
         if slice_cols[0] == "slice":
             if pos[r] != int(pos[r]):
-                raise InputFileError(path, "slice index must be an integer", line=lineno,
-                                     column="slice")
+                raise InputFileError(
+                    path, "slice index must be an integer", line=lineno, column="slice"
+                )
             pos[r] *= pitch_mm
         for group in (0, 3):
-            triple = [cells[index[c]] for c in CENTROID_COLUMNS[group:group + 3]]
+            triple = [cells[index[c]] for c in CENTROID_COLUMNS[group : group + 3]]
             filled = [t != "" for t in triple]
             if not any(filled):
                 continue
             if not all(filled):
                 col = CENTROID_COLUMNS[group + filled.index(False)]
-                raise InputFileError(path, "missing value (a structure present in a slice "
-                                     "needs x, y and area)", line=lineno, column=col)
+                raise InputFileError(
+                    path,
+                    "missing value (a structure present in a slice needs x, y and area)",
+                    line=lineno,
+                    column=col,
+                )
             for k, cell in enumerate(triple):
                 vals[r, group + k] = _cell_float(path, lineno, CENTROID_COLUMNS[group + k], cell)
             area_col = CENTROID_COLUMNS[group + 2]
             if vals[r, group + 2] <= 0:
-                raise InputFileError(path, f"area must be > 0 mm^2, got {vals[r, group + 2]!r}",
-                                     line=lineno, column=area_col)
+                raise InputFileError(
+                    path,
+                    f"area must be > 0 mm^2, got {vals[r, group + 2]!r}",
+                    line=lineno,
+                    column=area_col,
+                )
         if np.all(np.isnan(vals[r])):
             raise InputFileError(path, "slice shows neither muscle nor tendon", line=lineno)
         if r > 0 and pos[r] <= pos[r - 1]:
-            raise InputFileError(path, "slices must increase strictly (proximal to distal)",
-                                 line=lineno, column=slice_cols[0])
+            raise InputFileError(
+                path,
+                "slices must increase strictly (proximal to distal)",
+                line=lineno,
+                column=slice_cols[0],
+            )
 
     def to_model(x, y):
         mri = np.column_stack([x, y, pos]) - origin_mm
         return mri[:, [2, 0, 1]] * 1e-3
 
     return CentroidSet(
-        muscle=header["muscle"], posture=header["posture"], header=header,
+        muscle=header["muscle"],
+        posture=header["posture"],
+        header=header,
         position=(pos - origin_mm[2]) * 1e-3,
-        muscle_xyz=to_model(vals[:, 0], vals[:, 1]), muscle_area=vals[:, 2] * 1e-6,
-        tendon_xyz=to_model(vals[:, 3], vals[:, 4]), tendon_area=vals[:, 5] * 1e-6,
-        pitch=pitch_mm * 1e-3, path=path,
+        muscle_xyz=to_model(vals[:, 0], vals[:, 1]),
+        muscle_area=vals[:, 2] * 1e-6,
+        tendon_xyz=to_model(vals[:, 3], vals[:, 4]),
+        tendon_area=vals[:, 5] * 1e-6,
+        pitch=pitch_mm * 1e-3,
+        path=path,
     )
 
 
@@ -257,8 +286,9 @@ def _header_float(path, header, key, default):
     except ValueError:
         value = math.nan
     if not (math.isfinite(value) and value > 0):
-        raise InputFileError(path, f"header {key} must be a number > 0, got {header[key]!r}",
-                             line=1)
+        raise InputFileError(
+            path, f"header {key} must be a number > 0, got {header[key]!r}", line=1
+        )
     return value
 
 

@@ -38,8 +38,122 @@ def _progress(name: str, start: float) -> None:
 def _cmd_reproduce(args) -> int:
     from forearm_sim import report
 
-    report.reproduce(Path(args.out), progress=_progress)
+    report.reproduce(Path(args.out), progress=_progress, quick=args.quick, bar=_bar)
     print(f"wrote {args.out}/report.md")
+    return 0
+
+
+def _bar(done: int, total: int) -> None:
+    width = 30
+    filled = int(width * done / total)
+    end = "\n" if done == total else ""
+    print(
+        f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{total}",
+        end=end,
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _save_result(out, result, figures=()):
+    from forearm_sim.output import run_output, write_csv, write_json
+
+    with run_output(Path(out)) as d:
+        write_csv(d / "timeseries.csv", result.columns)
+        for fig in figures:
+            fig(d)
+        write_json(d / "summary.json", result.summary)
+    _print_summary(result.summary, out)
+
+
+def _print_summary(summary, out):
+    for key, value in summary.items():
+        text = f"{value:.6g}" if isinstance(value, float) else str(value)
+        print(f"  {key}: {text}")
+    print(f"wrote {out}/summary.json, timeseries.csv, run.rrd")
+
+
+def _run_with_rrd(out, run, figures=()):
+    """Runs ``run(rrd_path)`` inside the output scratch so nothing half-done is left."""
+    from forearm_sim.output import run_output, write_csv, write_json
+
+    with run_output(Path(out)) as d:
+        result = run(d / "run.rrd")
+        write_csv(d / "timeseries.csv", result.columns)
+        for fig in figures:
+            fig(d, result)
+        write_json(d / "summary.json", result.summary)
+    _print_summary(result.summary, out)
+    return result
+
+
+def _cmd_isometric(args) -> int:
+    from forearm_sim import figures, io, signals
+    from forearm_sim.experiments import mujoco_runs as X
+
+    if args.stim:
+        t, u = io.read_stimulation(args.stim, emg_max=args.emg_max)
+        name = "isometric"
+    else:
+        t, u = signals.isometric_stimulation(args.preset)
+        name = f"isometric_{args.preset}"
+    _run_with_rrd(
+        args.out,
+        lambda rrd: X.isometric(t, u, muscle=args.muscle, name=name, rrd=rrd),
+        [lambda d, r: figures.contraction(r.columns, args.muscle, name, d / "contraction.png")],
+    )
+    return 0
+
+
+def _cmd_inertia(args) -> int:
+    from forearm_sim import figures
+    from forearm_sim.experiments import mujoco_runs as X
+
+    _run_with_rrd(
+        args.out,
+        lambda rrd: X.inertia(args.load, rrd=rrd),
+        [lambda d, r: figures.inertia_kinematics([r], d / "kinematics.png")],
+    )
+    return 0
+
+
+def _cmd_stretch(args) -> int:
+    from forearm_sim import figures
+    from forearm_sim.experiments import mujoco_runs as X
+
+    _run_with_rrd(
+        args.out,
+        lambda rrd: X.stretch(
+            muscle=args.muscle,
+            amplitude_deg=args.amplitude_deg,
+            duration_ms=args.duration_ms,
+            torque_nm=args.torque_Nm,
+            activation=args.activation,
+            direction=args.direction,
+            rrd=rrd,
+        ),
+        [lambda d, r: figures.quick_stretch([r], d / "stretch.png")],
+    )
+    return 0
+
+
+def _cmd_stimulate(args) -> int:
+    from forearm_sim import figures
+    from forearm_sim.experiments import mujoco_runs as X
+
+    _run_with_rrd(
+        args.out,
+        lambda rrd: X.stimulate(rrd=rrd),
+        [lambda d, r: figures.stimulation_torques(r, d / "torques.png")],
+    )
+    return 0
+
+
+def _cmd_stiffness(args) -> int:
+    from forearm_sim import report
+
+    report.stiffness_protocol(Path(args.out), progress=_bar)
+    print(f"wrote {args.out}/stiffness.csv, summary.json and figures")
     return 0
 
 
@@ -67,7 +181,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("reproduce", help="run the thesis experiments on built-in data")
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--quick", action="store_true", help="fewer stiffness trials, no recordings")
     p.set_defaults(func=_cmd_reproduce)
+    p = sub.add_parser("isometric", help="isometric contraction, joint locked (figs. 3.6-3.7)")
+    p.add_argument("--muscle", choices=["fpl", "ecrb"], default="fpl")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--preset", choices=["slow", "fast"], help="built-in stimulation shape")
+    g.add_argument("--stim", help="CSV: time_s and stimulation (0-1) or emg_raw_V")
+    p.add_argument(
+        "--emg-max",
+        type=float,
+        help="EMG envelope of a maximal contraction, V "
+        "(for emg_raw_V; default: the trace's own peak)",
+    )
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_cmd_isometric)
+    p = sub.add_parser("inertia", help="maximal FPL flexion against a load (figs. 3.12-3.14)")
+    p.add_argument("--load", choices=["small", "medium", "large"], required=True)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_inertia)
+    p = sub.add_parser("stretch", help="torque-motor stretch or release from a hold")
+    p.add_argument("--muscle", choices=["fpl", "ecrb"], required=True)
+    p.add_argument("--amplitude-deg", type=float, required=True)
+    p.add_argument("--duration-ms", type=float, required=True)
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--torque-Nm", type=float, help="isometric hold torque, N m")
+    g.add_argument("--activation", type=float, help="hold activation, 0-1")
+    p.add_argument("--direction", choices=["stretch", "release"], default="stretch")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_stretch)
+    p = sub.add_parser(
+        "stiffness-protocol", help="the 3x3x2 series-stiffness protocol (figs. 2.6, 2.10)"
+    )
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_stiffness)
+    p = sub.add_parser("stimulate", help="ECRB 800 ms stimulation train, wrist locked (fig. 3.15)")
+    p.add_argument("--muscle", choices=["ecrb"], default="ecrb")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_stimulate)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_bench)
@@ -91,4 +242,3 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
-

@@ -166,9 +166,18 @@ def _curve_stress(eps):
     t2 = t * t
     t3 = t2 * t
     y0, y1, m0, m1 = ys[lo], ys[hi], ms[lo] * h, ms[hi] * h
-    y = (2 * t3 - 3 * t2 + 1) * y0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * y1 + (t3 - t2) * m1
-    dy = ((6 * t2 - 6 * t) * y0 + (3 * t2 - 4 * t + 1) * m0 + (-6 * t2 + 6 * t) * y1
-          + (3 * t2 - 2 * t) * m1) / h
+    y = (
+        (2 * t3 - 3 * t2 + 1) * y0
+        + (t3 - 2 * t2 + t) * m0
+        + (-2 * t3 + 3 * t2) * y1
+        + (t3 - t2) * m1
+    )
+    dy = (
+        (6 * t2 - 6 * t) * y0
+        + (3 * t2 - 4 * t + 1) * m0
+        + (-6 * t2 + 6 * t) * y1
+        + (3 * t2 - 2 * t) * m1
+    ) / h
     return y, dy
 
 

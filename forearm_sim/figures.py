@@ -34,8 +34,9 @@ def force_velocity(curves, path: Path) -> None:
     for act, (v, f) in curves.fv_force.items():
         ax.plot(v, f, label=f"activation {act:.2f}")
     ax.axvline(0, color="k", lw=0.5)
-    ax.set(xlabel="Shortening velocity (m/s)", ylabel="Force (N)",
-           title="Fig. 2.3 FPL force-velocity")
+    ax.set(
+        xlabel="Shortening velocity (m/s)", ylabel="Force (N)", title="Fig. 2.3 FPL force-velocity"
+    )
     ax.legend(fontsize=7)
     _save(fig, path)
 
@@ -54,8 +55,11 @@ def secf_stiffness(curves, path: Path) -> None:
     """Fig. 2.9: SECf stiffness against activation."""
     fig, ax = plt.subplots(figsize=(5, 3.6))
     ax.plot(curves.secf_activation, curves.secf_stiffness / 1e3)
-    ax.set(xlabel="Activation", ylabel="SECf stiffness (N/mm)",
-           title="Fig. 2.9 SECf stiffness-activation (FPL)")
+    ax.set(
+        xlabel="Activation",
+        ylabel="SECf stiffness (N/mm)",
+        title="Fig. 2.9 SECf stiffness-activation (FPL)",
+    )
     _save(fig, path)
 
 
@@ -65,8 +69,11 @@ def fv_ecrb_fpl(curves, path: Path) -> None:
     ax.plot(*curves.fv_fpl, label="FPL")
     ax.plot(*curves.fv_ecrb, label="ECRB (scaled)")
     ax.axvline(0, color="k", lw=0.5)
-    ax.set(xlabel="Shortening velocity (m/s)", ylabel="Force (N)",
-           title="Fig. 3.5 ECRB vs FPL force-velocity")
+    ax.set(
+        xlabel="Shortening velocity (m/s)",
+        ylabel="Force (N)",
+        title="Fig. 3.5 ECRB vs FPL force-velocity",
+    )
     ax.legend(fontsize=7)
     _save(fig, path)
 
@@ -92,4 +99,122 @@ def isometric(result, path: Path) -> None:
     ax2.set_ylim(0, 1.05)
     ax.set(xlabel="Time (s)", ylabel="Force (N)", title=result.name.replace("_", " "))
     ax2.legend(fontsize=7, loc="upper right")
+    _save(fig, path)
+
+
+def contraction(columns, muscle: str, title: str, path: Path) -> None:
+    """Figs. 3.6/3.7 from a MuJoCo run: force with stimulation and activation."""
+    t = columns["time_s"]
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    ax.plot(t, columns[f"{muscle}_force_N"], label="force (N)")
+    ax2 = ax.twinx()
+    ax2.plot(t, columns[f"{muscle}_stimulation"], "k:", label="stimulation (delayed)")
+    ax2.plot(t, columns[f"{muscle}_activation"], "g--", label="activation")
+    ax2.set_ylim(0, 1.05)
+    ax.set(xlabel="Time (s)", ylabel="Force (N)", title=title)
+    ax2.legend(fontsize=7, loc="upper right")
+    _save(fig, path)
+
+
+def inertia_kinematics(results, path: Path) -> None:
+    """Figs. 3.12-3.14: IP angle, velocity and acceleration for Ismall, Imed, Ilarge."""
+    fig, axes = plt.subplots(3, 1, figsize=(5, 6.5), sharex=True)
+    for r in results:
+        c = r.columns
+        label = f"{r.summary['load']} ({r.summary['inertia_kgm2']:.2e} kg m²)"
+        axes[0].plot(c["time_s"], np.degrees(c["ip_angle_rad"]), label=label)
+        shown = c["time_s"] <= r.summary["impulse_momentum_compared_until_s"]
+        axes[0].plot(
+            c["time_s"][shown], np.degrees(c["impulse_momentum_angle_rad"][shown]), "k:", lw=0.8
+        )
+        axes[1].plot(c["time_s"], c["ip_velocity_rad_s"])
+        axes[2].plot(c["time_s"], c["ip_acceleration_rad_s2"])
+    axes[0].set(
+        ylabel="Angle (deg)", title="Figs. 3.12-3.14 inertial loads (dotted: impulse-momentum)"
+    )
+    axes[1].set(ylabel="Velocity (rad/s)")
+    axes[2].set(ylabel="Accel. (rad/s²)", xlabel="Time (s)")
+    axes[0].legend(fontsize=7)
+    _save(fig, path)
+
+
+def quick_stretch(results, path: Path) -> None:
+    """Fig. 3.16: torque and angle during torque-motor stretches."""
+    fig, axes = plt.subplots(2, 1, figsize=(5, 5), sharex=True)
+    for r in results:
+        c, s = r.columns, r.summary
+        joint = "ip" if s["muscle"] == "fpl" else "flexion"
+        label = f"{s['muscle'].upper()} {s['amplitude_deg']:g}° in {s['duration_ms']:g} ms"
+        axes[0].plot(c["time_s"], c[f"{joint}_motor_torque_Nm"], label=label)
+        axes[1].plot(c["time_s"], np.degrees(c[f"{joint}_angle_rad"]))
+    axes[0].set(ylabel="Motor torque (N m)", title="Fig. 3.16 quick stretches")
+    axes[1].set(ylabel="Angle (deg)", xlabel="Time (s)")
+    axes[0].legend(fontsize=7)
+    _save(fig, path)
+
+
+def stiffness_force(rows, path: Path) -> None:
+    """Fig. 2.6: static series stiffness against initial force, per rotation."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for amp in sorted({r["amplitude_deg"] for r in rows}):
+        sel = [r for r in rows if r["amplitude_deg"] == amp and r["direction"] == "stretch"]
+        ax.plot(
+            [r["initial_force_N"] for r in sel],
+            [r["static_stiffness_N_per_mm"] for r in sel],
+            "o-",
+            label=f"{amp:g}° stretch",
+        )
+    sel = [
+        r
+        for r in rows
+        if r["amplitude_deg"] == rows[0]["amplitude_deg"] and r["direction"] == "stretch"
+    ]
+    ax.plot(
+        [r["initial_force_N"] for r in sel],
+        [r["model_series_stiffness_N_per_mm"] for r in sel],
+        "k--",
+        label="model kt·kf series",
+    )
+    ax.set(
+        xlabel="Initial force (N)",
+        ylabel="Stiffness (N/mm)",
+        title="Fig. 2.6 series stiffness vs force",
+    )
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def recovered_secf(rows, secf_law, path: Path) -> None:
+    """Fig. 2.10: fibre stiffness recovered by kf = kt kT/(kt - kT) beside the SECf law."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    acts = np.linspace(0, 1, 101)
+    ax.plot(acts, [secf_law(a) / 1e3 for a in acts], "k-", label="model SECf law")
+    for amp in sorted({r["amplitude_deg"] for r in rows}):
+        sel = [r for r in rows if r["amplitude_deg"] == amp and r["direction"] == "stretch"]
+        ax.plot(
+            [r["activation"] for r in sel],
+            [r["recovered_secf_stiffness_N_per_mm"] for r in sel],
+            "o",
+            label=f"{amp:g}°",
+        )
+    ax.set(
+        xlabel="Activation",
+        ylabel="SECf stiffness (N/mm)",
+        title="Fig. 2.10 recovered fibre stiffness",
+    )
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def stimulation_torques(result, path: Path) -> None:
+    """Fig. 3.15: ECRB extension and radial-deviation torques during the train."""
+    c = result.columns
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    ax.plot(c["time_s"], c["flexion_constraint_torque_Nm"], label="extension torque")
+    ax.plot(c["time_s"], c["deviation_constraint_torque_Nm"], label="radial-deviation torque")
+    ax2 = ax.twinx()
+    ax2.plot(c["time_s"], c["ecrb_stimulation"], "k:", label="processed train")
+    ax2.set_ylim(0, 1.05)
+    ax.set(xlabel="Time (s)", ylabel="Torque (N m)", title="Fig. 3.15 ECRB stimulation")
+    ax.legend(fontsize=7, loc="upper left")
     _save(fig, path)

@@ -83,9 +83,11 @@ class Capstan:
         return self.arc0 + angle if lengthens else self.arc0 - angle
 
     def geom_xml(self) -> str:
-        return (f'<geom name="{self.name}_wrap" class="wrap" type="cylinder" '
-                f'size="{self.radius:.6g} 0.003" pos="{_v(self.axial * self.n)}" '
-                f'zaxis="{_v(self.n)}"/>')
+        return (
+            f'<geom name="{self.name}_wrap" class="wrap" type="cylinder" '
+            f'size="{self.radius:.6g} 0.003" pos="{_v(self.axial * self.n)}" '
+            f'zaxis="{_v(self.n)}"/>'
+        )
 
     def side_xml(self) -> str:
         return f'<site name="{self.name}_side" class="wrapside" pos="{_v(self.side_site())}"/>'
@@ -131,8 +133,13 @@ _DEFAULTS = """  <default>
 # --- Thumb ---------------------------------------------------------------------------------
 
 THUMB_CAPSTAN = Capstan(
-    name="fpl_ip", radius=thesis.FPL_IP_MOMENT_ARM, e1=(1, 0, 0), e2=(0, 0, -1), axial=0.0,
-    arc0=math.radians(130.0), approach=0.015,
+    name="fpl_ip",
+    radius=thesis.FPL_IP_MOMENT_ARM,
+    e1=(1, 0, 0),
+    e2=(0, 0, -1),
+    axial=0.0,
+    arc0=math.radians(130.0),
+    approach=0.015,
 )
 THUMB_RANGE_DEG = (-10.0, 100.0)
 
@@ -145,8 +152,11 @@ def thumb_xml(fpl: CentroidSet, source: str) -> str:
     tendon_path = "\n".join(f'      <site site="{n}"/>' for n in names)
     site_lines = "\n".join(f"      {s}" for s in sites)
     lo, hi = THUMB_RANGE_DEG
-    return _header("Thumb interphalangeal joint with flexor pollicis longus (Riek 1996, ch. 2).",
-                   [source]) + f"""<mujoco model="thumb_ip">
+    return (
+        _header(
+            "Thumb interphalangeal joint with flexor pollicis longus (Riek 1996, ch. 2).", [source]
+        )
+        + f"""<mujoco model="thumb_ip">
   <compiler angle="radian" autolimits="true"/>
   <!-- Gravity off: the thesis's loads turn in the horizontal plane. Actuator group 3
        (the torque motor) is disabled until an experiment enables it. -->
@@ -209,8 +219,13 @@ def thumb_xml(fpl: CentroidSet, source: str) -> str:
   </equality>
 
   <actuator>
-    <!-- FPL: the Hill muscle's force enters as ctrl = -F (a pull shortens the tendon). -->
+    <!-- FPL: the Hill muscle's force enters as ctrl = -F (a pull shortens the tendon),
+         written every step by forearm_sim.coupling from the state held in the act of
+         fpl_muscle (activation, CC length; ctrl = neural stimulation in [0, 1]). Without
+         forearm-sim both are inert: the motor is a plain tendon motor. -->
     <motor name="fpl" tendon="fpl" gear="1" ctrlrange="-1000 0"/>
+    <general name="fpl_muscle" tendon="fpl" dyntype="user" actdim="2" gainprm="0"
+             ctrlrange="0 1"/>
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
               ctrlrange="{math.radians(lo):.6g} {math.radians(hi):.6g}"/>
@@ -226,6 +241,7 @@ def thumb_xml(fpl: CentroidSet, source: str) -> str:
   </sensor>
 </mujoco>
 """
+    )
 
 
 # --- Wrist ---------------------------------------------------------------------------------
@@ -234,12 +250,22 @@ def thumb_xml(fpl: CentroidSet, source: str) -> str:
 # capstan on the carpal body, in the plane 10 mm radial of it. ECRB runs radially (+y)
 # and dorsally (+z); ulnar deviation (axis -z) and flexion (axis +y) both lengthen it.
 WRIST_DEVIATION_CAPSTAN = Capstan(
-    name="ecrb_rud", radius=rc.ECRB_RADIAL_MOMENT_ARM, e1=(1, 0, 0), e2=(0, 1, 0),
-    axial=0.010, arc0=math.radians(80.0), approach=0.025,
+    name="ecrb_rud",
+    radius=rc.ECRB_RADIAL_MOMENT_ARM,
+    e1=(1, 0, 0),
+    e2=(0, 1, 0),
+    axial=0.010,
+    arc0=math.radians(80.0),
+    approach=0.025,
 )
 WRIST_FLEXION_CAPSTAN = Capstan(
-    name="ecrb_fe", radius=rc.ECRB_EXTENSION_MOMENT_ARM, e1=(1, 0, 0), e2=(0, 0, 1),
-    axial=-0.010, arc0=math.radians(90.0), approach=0.005,
+    name="ecrb_fe",
+    radius=rc.ECRB_EXTENSION_MOMENT_ARM,
+    e1=(1, 0, 0),
+    e2=(0, 0, 1),
+    axial=-0.010,
+    arc0=math.radians(90.0),
+    approach=0.005,
 )
 WRIST_FLEXION_RANGE_DEG = (-70.0, 70.0)
 WRIST_DEVIATION_RANGE_DEG = (-30.0, 45.0)
@@ -258,8 +284,9 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
     i_com = inertia - m * d**2
     fl, fh = (math.radians(v) for v in WRIST_FLEXION_RANGE_DEG)
     dl, dh = (math.radians(v) for v in WRIST_DEVIATION_RANGE_DEG)
-    return _header("Two-DOF wrist with extensor carpi radialis brevis (Riek 1996, ch. 3).",
-                   [source]) + f"""<mujoco model="wrist">
+    return (
+        _header("Two-DOF wrist with extensor carpi radialis brevis (Riek 1996, ch. 3).", [source])
+        + f"""<mujoco model="wrist">
   <compiler angle="radian" autolimits="true"/>
   <!-- Frame: x distal along the forearm, y radial, z dorsal; origin at the head of the
        capitate, through which both wrist axes pass. Gravity off (isometric and
@@ -293,7 +320,8 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
           <joint name="flexion" type="hinge" axis="0 1 0" range="{fl:.6g} {fh:.6g}"
                  stiffness="{rc.WRIST_PASSIVE_STIFFNESS:g}"/>
           <!-- Hand and apparatus: {inertia:g} kg m^2 about each wrist axis (reconstructed). -->
-          <inertial pos="{d:g} 0 0" mass="{m:g}" diaginertia="{0.3 * i_com:.6g} {i_com:.6g} {i_com:.6g}"/>
+          <inertial pos="{d:g} 0 0" mass="{m:g}"
+                    diaginertia="{0.3 * i_com:.6g} {i_com:.6g} {i_com:.6g}"/>
           <geom name="hand" type="box" pos="0.05 0 0" size="0.045 0.04 0.012"
                 rgba="0.85 0.8 0.7 0.5"/>
           <site name="ecrb_fe_anchor" pos="{_v(fe.anchor_site())}"/>
@@ -334,7 +362,11 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
   </equality>
 
   <actuator>
+    <!-- ECRB: force as ctrl = -F of the motor; Hill state in the act of ecrb_muscle
+         (see thumb_ip.xml). -->
     <motor name="ecrb" tendon="ecrb" gear="1" ctrlrange="-1000 0"/>
+    <general name="ecrb_muscle" tendon="ecrb" dyntype="user" actdim="2" gainprm="0"
+             ctrlrange="0 1"/>
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
               ctrlrange="{fl:.6g} {fh:.6g}"/>
   </actuator>
@@ -351,3 +383,4 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
   </sensor>
 </mujoco>
 """
+    )

@@ -179,8 +179,12 @@ def step_kernel(p, a_prev, l_prev, u, l_mtu, dt, out):
             force, SECf stretch, tendon length, iterations and status.
     """
     if not (
-        math.isfinite(a_prev) and math.isfinite(l_prev) and math.isfinite(u)
-        and math.isfinite(l_mtu) and math.isfinite(dt) and dt > 0.0
+        math.isfinite(a_prev)
+        and math.isfinite(l_prev)
+        and math.isfinite(u)
+        and math.isfinite(l_mtu)
+        and math.isfinite(dt)
+        and dt > 0.0
     ):
         out[OUT_STATUS] = STATUS_NONFINITE
         return
@@ -266,8 +270,15 @@ def simulate_kernel(p, time, u, l_mtu, a0, l0, out):
     out[0, OUT_ITER] = 0
     out[0, OUT_STATUS] = STATUS_OK
     for i in range(1, n):
-        step_kernel(p, out[i - 1, OUT_ACT], out[i - 1, OUT_LCC], u[i], l_mtu[i],
-                    time[i] - time[i - 1], out[i])
+        step_kernel(
+            p,
+            out[i - 1, OUT_ACT],
+            out[i - 1, OUT_LCC],
+            u[i],
+            l_mtu[i],
+            time[i] - time[i - 1],
+            out[i],
+        )
         if out[i, OUT_STATUS] != STATUS_OK:
             return i
     return n
@@ -375,7 +386,9 @@ class Musculotendon:
         161.3
     """
 
-    def __init__(self, params: MuscleParameters, activation: ActivationParameters | str = "methods"):
+    def __init__(
+        self, params: MuscleParameters, activation: ActivationParameters | str = "methods"
+    ):
         if isinstance(activation, str):
             activation = activation_preset(activation)
         self.params = params
@@ -392,11 +405,13 @@ class Musculotendon:
         po = self.params.max_isometric_force
         kf = self.params.secf_stiffness_max
         strain = curves.tendon_strain(
-            po / self.params.tendon_csa, int(self.params.tendon_model),
+            po / self.params.tendon_csa,
+            int(self.params.tendon_model),
             self.params.tendon_line_modulus,
         )
         return (
-            self.params.optimal_fiber_length + po / kf
+            self.params.optimal_fiber_length
+            + po / kf
             + self.params.tendon_slack_length * (1.0 + strain)
         )
 
@@ -421,7 +436,9 @@ class Musculotendon:
     def force(self, state: MuscleState, mtu_length: float) -> float:
         """Series force at a state and musculotendon length, N."""
         kf = curves.secf_stiffness(
-            state.activation, self.params.secf_stiffness_passive, self.params.secf_stiffness_gain,
+            state.activation,
+            self.params.secf_stiffness_passive,
+            self.params.secf_stiffness_gain,
             self.params.secf_activation_exponent,
         )
         return float(series_force(mtu_length - state.cc_length, kf, self.packed)[0])
@@ -438,11 +455,25 @@ class Musculotendon:
         """
         check_stimulation(stimulation)
         out = np.zeros(N_OUT)
-        step_kernel(self.packed, state.activation, state.cc_length, float(stimulation),
-                    float(mtu_length), float(dt), out)
+        step_kernel(
+            self.packed,
+            state.activation,
+            state.cc_length,
+            float(stimulation),
+            float(mtu_length),
+            float(dt),
+            out,
+        )
         if out[OUT_STATUS] != STATUS_OK:
-            raise _state_error(out[OUT_STATUS], where="step", a=state.activation,
-                               l_cc=state.cc_length, u=stimulation, l_mtu=mtu_length, dt=dt)
+            raise _state_error(
+                out[OUT_STATUS],
+                where="step",
+                a=state.activation,
+                l_cc=state.cc_length,
+                u=stimulation,
+                l_mtu=mtu_length,
+                dt=dt,
+            )
         return MuscleState(out[OUT_ACT], out[OUT_LCC]), out
 
     def simulate(
@@ -486,25 +517,39 @@ class Musculotendon:
         bad = ~np.isfinite(lmtu) | (lmtu <= 0)
         if np.any(bad):
             i = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"mtu_length must be finite and > 0 m; got {float(lmtu[i])!r} at index {i}")
+            raise ValueError(
+                f"mtu_length must be finite and > 0 m; got {float(lmtu[i])!r} at index {i}"
+            )
         if initial_state is None:
             initial_state = self.equilibrium(lmtu[0], 0.0)
         u_del = delayed(time, u, self.activation.delay)
         out = np.zeros((time.size, N_OUT))
-        done = simulate_kernel(self.packed, time, u_del, lmtu, initial_state.activation,
-                               initial_state.cc_length, out)
+        done = simulate_kernel(
+            self.packed, time, u_del, lmtu, initial_state.activation, initial_state.cc_length, out
+        )
         if done != time.size:
             i = done
             raise _state_error(
-                out[i, OUT_STATUS], where=f"t={time[i]!r} s (sample {i})",
-                a=out[i - 1, OUT_ACT], l_cc=out[i - 1, OUT_LCC], u=u_del[i], l_mtu=lmtu[i],
+                out[i, OUT_STATUS],
+                where=f"t={time[i]!r} s (sample {i})",
+                a=out[i - 1, OUT_ACT],
+                l_cc=out[i - 1, OUT_LCC],
+                u=u_del[i],
+                l_mtu=lmtu[i],
                 dt=time[i] - time[i - 1],
             )
         return Trajectory(
-            time=time, stimulation=u, activation=out[:, OUT_ACT], force=out[:, OUT_FORCE],
-            cc_length=out[:, OUT_LCC], cc_velocity=out[:, OUT_VCC],
-            secf_stretch=out[:, OUT_XF], tendon_length=out[:, OUT_LT], mtu_length=lmtu,
-            iterations=out[:, OUT_ITER].astype(int), params=self.params,
+            time=time,
+            stimulation=u,
+            activation=out[:, OUT_ACT],
+            force=out[:, OUT_FORCE],
+            cc_length=out[:, OUT_LCC],
+            cc_velocity=out[:, OUT_VCC],
+            secf_stretch=out[:, OUT_XF],
+            tendon_length=out[:, OUT_LT],
+            mtu_length=lmtu,
+            iterations=out[:, OUT_ITER].astype(int),
+            params=self.params,
         )
 
 

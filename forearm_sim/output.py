@@ -44,37 +44,51 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
     np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
 
 
+RESULT_FILES = ("summary.json", "timeseries.csv", "run.rrd")
+SCRATCH = ".partial"
+
+
 @contextlib.contextmanager
-def experiment_dir(root: Path, name: str):
-    """Yields a scratch directory that becomes ``root/name`` only on success."""
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    final = root / name
-    partial = root / f"{name}.partial"
-    if partial.exists():
-        shutil.rmtree(partial)
-    partial.mkdir()
+def run_output(out: Path):
+    """Yields a scratch directory inside ``out`` whose files move into ``out`` on success.
+
+    Old result files in ``out`` are removed first; ``summary.json`` is moved last, so a
+    run that fails or is interrupted leaves no summary, time series or recording behind.
+    Other files in ``out`` are left alone.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in RESULT_FILES:
+        (out / name).unlink(missing_ok=True)
+    scratch = out / SCRATCH
+    if scratch.exists():
+        shutil.rmtree(scratch)
+    scratch.mkdir()
     try:
-        yield partial
+        yield scratch
     except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
+        shutil.rmtree(scratch, ignore_errors=True)
         raise
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(partial, final)
+    for f in sorted(scratch.iterdir(), key=lambda f: f.name == "summary.json"):
+        os.replace(f, out / f.name)
+    scratch.rmdir()
 
 
-def write_experiment(root: Path, name: str, summary: dict, columns: dict | None = None,
-                     figures=()) -> Path:
-    """Writes ``root/name/{summary.json,timeseries.csv}`` and figures atomically.
+def write_experiment(
+    out: Path, summary: dict, columns: dict | None = None, *, figures=(), rrd=None
+) -> Path:
+    """Writes ``out/{summary.json,timeseries.csv,run.rrd}`` and figures atomically.
 
     Args:
         figures: Callables ``f(directory) -> None`` that save figures into the directory.
+        rrd: Callable ``f(path) -> None`` that writes the recording to ``path``.
     """
-    with experiment_dir(root, name) as d:
+    with run_output(out) as d:
         if columns is not None:
             write_csv(d / "timeseries.csv", columns)
+        if rrd is not None:
+            rrd(d / "run.rrd")
         for fig in figures:
             fig(d)
         write_json(d / "summary.json", summary)
-    return Path(root) / name
+    return Path(out)

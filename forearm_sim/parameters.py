@@ -109,7 +109,9 @@ def activation_preset(preset: ActivationPreset | str) -> ActivationParameters:
             thesis.METHODS_TAU_RISE, thesis.METHODS_TAU_FALL, thesis.METHODS_DELAY, name="methods"
         )
     return ActivationParameters(
-        thesis.ISOMETRIC_TAU_RISE, thesis.ISOMETRIC_TAU_FALL, thesis.METHODS_DELAY,
+        thesis.ISOMETRIC_TAU_RISE,
+        thesis.ISOMETRIC_TAU_FALL,
+        thesis.METHODS_DELAY,
         name="isometric",
     )
 
@@ -231,7 +233,6 @@ class MuscleParameters:
 
 
 # FPL: measured in chapter 2 of the thesis. -------------------------------------------------
-
 
 
 def fpl(*, tendon_model: TendonModel = TendonModel.LINE) -> MuscleParameters:

@@ -129,7 +129,7 @@ class LineFit:
         return -self.intercept_mpa / self.slope_mpa_per_percent / 100.0
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def tendon_line_fit(fit_from_force: float = 30.0) -> LineFit:
     """Least-squares line through the integrated FPL MRI tendon curve, 30 N..Po.
 
@@ -143,7 +143,7 @@ def tendon_line_fit(fit_from_force: float = 30.0) -> LineFit:
     return LineFit(float(slope), float(intercept))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def force_length_widths() -> tuple[float, float]:
     """Widths of the asymmetric-Gaussian F-L curve from the model's own SEC laws.
 
@@ -163,10 +163,14 @@ def force_length_widths() -> tuple[float, float]:
     compliance = 1.0 / k_f + 1.0 / k_t  # m/N, both laws linear above slack
 
     def cc_length(angle, f):
-        return 1.0 + (
-            compliance * po * (1.0 - f)
-            - thesis.FPL_IP_MOMENT_ARM * (angle - thesis.FPL_OPTIMAL_ANGLE)
-        ) / FPL_OPTIMAL_FIBER_LENGTH
+        return (
+            1.0
+            + (
+                compliance * po * (1.0 - f)
+                - thesis.FPL_IP_MOMENT_ARM * (angle - thesis.FPL_OPTIMAL_ANGLE)
+            )
+            / FPL_OPTIMAL_FIBER_LENGTH
+        )
 
     x_short = cc_length(thesis.FL_SHORTEST_ANGLE, thesis.FL_FORCE_AT_SHORTEST)
     x_long = cc_length(thesis.FL_LONGEST_ANGLE, thesis.FL_FORCE_AT_LONGEST)

@@ -35,7 +35,8 @@ def tendon_slack_length_for(
     law of ``reference`` (the digest's anchoring of absolute lengths).
     """
     strain = curves.tendon_strain(
-        max_isometric_force / tendon_csa, int(reference.tendon_model),
+        max_isometric_force / tendon_csa,
+        int(reference.tendon_model),
         reference.tendon_line_modulus,
     )
     slack = (mtu_length - optimal_fiber_length - max_isometric_force / secf_stiffness_max) / (
@@ -76,8 +77,10 @@ def scale_muscle(
         The scaled parameters, with notes giving each formula.
     """
     for arg, value in (
-        ("pcsa", pcsa), ("optimal_fiber_length", optimal_fiber_length),
-        ("tendon_slack_length", tendon_slack_length), ("tendon_csa", tendon_csa),
+        ("pcsa", pcsa),
+        ("optimal_fiber_length", optimal_fiber_length),
+        ("tendon_slack_length", tendon_slack_length),
+        ("tendon_csa", tendon_csa),
     ):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ValueError(f"parameter {arg} must be a finite number > 0, got {value!r}")
@@ -145,8 +148,13 @@ def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
         tendon_csa=reconstruction.ECRB_TENDON_CSA,
     )
     params = scale_muscle(
-        reference, name="ecrb", pcsa=pcsa, optimal_fiber_length=lo, tendon_slack_length=slack,
-        tendon_csa=reconstruction.ECRB_TENDON_CSA, pennation_angle=0.0,
+        reference,
+        name="ecrb",
+        pcsa=pcsa,
+        optimal_fiber_length=lo,
+        tendon_slack_length=slack,
+        tendon_csa=reconstruction.ECRB_TENDON_CSA,
+        pennation_angle=0.0,
         source="ch.3 table 3.1 (MRI)",
     )
     notes = dict(params.notes)
@@ -155,7 +163,8 @@ def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
         optimal_fiber_length=Note("m", Provenance.STATED, "ch.3 table 3.1: 7.86 cm"),
         tendon_csa=Note("m^2", Provenance.RECONSTRUCTED, "reconstruction 7: 11.5 mm^2"),
         tendon_slack_length=Note(
-            "m", Provenance.DERIVED,
+            "m",
+            Provenance.DERIVED,
             "from the reconstructed 0.296 m MTU length at neutral (reconstruction 6), "
             "CC at Lo under MVC there",
         ),
@@ -213,12 +222,22 @@ def muscle_from_centroids(
     if anchor_at_path_length:
         stiffness_ratio = (pcsa / reference.pcsa) / (lo / reference.optimal_fiber_length)
         slack = tendon_slack_length_for(
-            reference, mtu_length=centroids.path_length(c),
-            max_isometric_force=reference.specific_tension * pcsa, optimal_fiber_length=lo,
-            secf_stiffness_max=reference.secf_stiffness_max * stiffness_ratio, tendon_csa=csa,
+            reference,
+            mtu_length=centroids.path_length(c),
+            max_isometric_force=reference.specific_tension * pcsa,
+            optimal_fiber_length=lo,
+            secf_stiffness_max=reference.secf_stiffness_max * stiffness_ratio,
+            tendon_csa=csa,
         )
     else:
         slack = centroids.tendon_length(c)
-    return scale_muscle(reference, name=name or c.muscle, pcsa=pcsa, optimal_fiber_length=lo,
-                        tendon_slack_length=slack, tendon_csa=csa, pennation_angle=pennation,
-                        source=f"MRI centroids {c.path.name}")
+    return scale_muscle(
+        reference,
+        name=name or c.muscle,
+        pcsa=pcsa,
+        optimal_fiber_length=lo,
+        tendon_slack_length=slack,
+        tendon_csa=csa,
+        pennation_angle=pennation,
+        source=f"MRI centroids {c.path.name}",
+    )

@@ -77,8 +77,14 @@ def enable_motor(model: mujoco.MjModel, enabled: bool = True) -> None:
         model.opt.disableactuator |= 1 << MOTOR_GROUP
 
 
-def set_lock(model: mujoco.MjModel, data: mujoco.MjData, name: str, *, active: bool,
-             angle: float | None = None) -> None:
+def set_lock(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    name: str,
+    *,
+    active: bool,
+    angle: float | None = None,
+) -> None:
     """Activates an isometric lock (joint equality) and optionally sets its angle, rad."""
     eq = model.equality(name)
     if angle is not None:
@@ -92,8 +98,9 @@ def tendon_jacobian(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     if data.ten_J.size == model.ntendon * model.nv and not hasattr(model, "ten_J_rownnz"):
         return data.ten_J.reshape(model.ntendon, model.nv).copy()
     holder = model if hasattr(model, "ten_J_rownnz") else data
-    mujoco.mju_sparse2dense(dense, data.ten_J, holder.ten_J_rownnz, holder.ten_J_rowadr,
-                            holder.ten_J_colind)
+    mujoco.mju_sparse2dense(
+        dense, data.ten_J, holder.ten_J_rownnz, holder.ten_J_rowadr, holder.ten_J_colind
+    )
     return dense
 
 
@@ -111,3 +118,16 @@ def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     except TypeError:
         mujoco.mj_fullM(model, dense, data.qM)
     return dense
+
+
+def set_servo(
+    model: mujoco.MjModel, actuator: str, *, kp: float, inertia: float, dampratio: float = 1.0
+) -> None:
+    """Sets a position servo's stiffness kp (N m/rad) and its damping for ``dampratio``
+    with the joint inertia ``inertia`` (kg m^2)."""
+    if not (kp > 0 and inertia > 0):
+        raise ValueError(f"kp and inertia must be > 0, got kp={kp!r}, inertia={inertia!r}")
+    i = model.actuator(actuator).id
+    model.actuator_gainprm[i, 0] = kp
+    model.actuator_biasprm[i, 1] = -kp
+    model.actuator_biasprm[i, 2] = -2.0 * dampratio * np.sqrt(kp * inertia)

@@ -166,8 +166,13 @@
   </equality>
 
   <actuator>
-    <!-- FPL: the Hill muscle's force enters as ctrl = -F (a pull shortens the tendon). -->
+    <!-- FPL: the Hill muscle's force enters as ctrl = -F (a pull shortens the tendon),
+         written every step by forearm_sim.coupling from the state held in the act of
+         fpl_muscle (activation, CC length; ctrl = neural stimulation in [0, 1]). Without
+         forearm-sim both are inert: the motor is a plain tendon motor. -->
     <motor name="fpl" tendon="fpl" gear="1" ctrlrange="-1000 0"/>
+    <general name="fpl_muscle" tendon="fpl" dyntype="user" actdim="2" gainprm="0"
+             ctrlrange="0 1"/>
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
               ctrlrange="-0.174533 1.74533"/>

@@ -104,7 +104,8 @@
           <joint name="flexion" type="hinge" axis="0 1 0" range="-1.22173 1.22173"
                  stiffness="0.5"/>
           <!-- Hand and apparatus: 0.003 kg m^2 about each wrist axis (reconstructed). -->
-          <inertial pos="0.06 0 0" mass="0.4" diaginertia="0.000468 0.00156 0.00156"/>
+          <inertial pos="0.06 0 0" mass="0.4"
+                    diaginertia="0.000468 0.00156 0.00156"/>
           <geom name="hand" type="box" pos="0.05 0 0" size="0.045 0.04 0.012"
                 rgba="0.85 0.8 0.7 0.5"/>
           <site name="ecrb_fe_anchor" pos="0.015 0.01 -0.00212662"/>
@@ -198,7 +199,11 @@
   </equality>
 
   <actuator>
+    <!-- ECRB: force as ctrl = -F of the motor; Hill state in the act of ecrb_muscle
+         (see thumb_ip.xml). -->
     <motor name="ecrb" tendon="ecrb" gear="1" ctrlrange="-1000 0"/>
+    <general name="ecrb_muscle" tendon="ecrb" dyntype="user" actdim="2" gainprm="0"
+             ctrlrange="0 1"/>
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
               ctrlrange="-1.22173 1.22173"/>
   </actuator>

@@ -41,8 +41,23 @@ def straight(start, direction, n_segments, length):
     return start[None, :] + np.outer(k / n_segments * lateral, d), k * PITCH
 
 
-def make(name, *, posture, n_muscle, n_tendon, muscle_mm, tendon_mm, csa_mm2, po, fibre_mm,
-         pennation, end_xy, muscle_dir, tendon_dir, end_position):
+def make(
+    name,
+    *,
+    posture,
+    n_muscle,
+    n_tendon,
+    muscle_mm,
+    tendon_mm,
+    csa_mm2,
+    po,
+    fibre_mm,
+    pennation,
+    end_xy,
+    muscle_dir,
+    tendon_dir,
+    end_position,
+):
     # Tendon from the junction to end_xy; muscle from its origin to the junction.
     tendon_lat = math.sqrt(tendon_mm**2 - (n_tendon * PITCH) ** 2)
     t_dir = np.asarray(tendon_dir, float) / np.linalg.norm(tendon_dir)
@@ -68,41 +83,62 @@ def make(name, *, posture, n_muscle, n_tendon, muscle_mm, tendon_mm, csa_mm2, po
         "muscle": name,
         "posture": posture,
         "frame": "MRI x, y in the slice plane, slice position along the limb (distal +); "
-                 "model = (position, x, y) - joint_origin",
+        "model = (position, x, y) - joint_origin",
         "pitch_mm": PITCH,
         "joint_origin_mm": "0 0 0",
         "synthetic": "yes - made by scripts/make_example_centroids.py to reproduce the "
-                     "thesis's morphometry; not a subject's scan",
+        "thesis's morphometry; not a subject's scan",
         "targets": f"muscle length {muscle_mm:.2f} mm, tendon length {tendon_mm:.2f} mm, "
-                   f"tendon CSA {csa_mm2} mm^2, PCSA for Po {po} N at 51.4 N/cm^2 with "
-                   f"fibre length {fibre_mm:.2f} mm and pennation "
-                   f"{math.degrees(pennation):.1f} deg",
+        f"tendon CSA {csa_mm2} mm^2, PCSA for Po {po} N at 51.4 N/cm^2 with "
+        f"fibre length {fibre_mm:.2f} mm and pennation "
+        f"{math.degrees(pennation):.1f} deg",
     }
     out = resources.files("forearm_sim.data") / f"{name}_centroids.csv"
-    write_centroids(out, header=header, position_mm=position, muscle=(mx, my, ma),
-                    tendon=(tx, ty, ta))
+    write_centroids(
+        out, header=header, position_mm=position, muscle=(mx, my, ma), tendon=(tx, ty, ta)
+    )
     print(f"wrote {out}")
 
 
 def main():
     lo_fpl = rc.FPL_OPTIMAL_FIBER_LENGTH * 1e3
-    make("fpl", posture="forearm supinated, thumb fully extended", n_muscle=20, n_tendon=23,
-         muscle_mm=lo_fpl / thesis.FPL_FIBER_TO_MUSCLE, tendon_mm=thesis.FPL_TENDON_LENGTH * 1e3,
-         csa_mm2=thesis.FPL_TENDON_CSA * 1e6, po=thesis.FPL_MAX_ISOMETRIC_FORCE,
-         fibre_mm=lo_fpl, pennation=thesis.FPL_PENNATION,
-         # slice plane x -> model y (radial +), y -> model z (dorsal +): the tendon ends on
-         # the palmar side of the IP joint, 8.6 mm from its axis, 25 mm proximal of it.
-         end_xy=(0.0, -thesis.FPL_IP_MOMENT_ARM * 1e3), muscle_dir=(1.0, -0.5),
-         tendon_dir=(-1.0, -0.35), end_position=-25.0)
+    make(
+        "fpl",
+        posture="forearm supinated, thumb fully extended",
+        n_muscle=20,
+        n_tendon=23,
+        muscle_mm=lo_fpl / thesis.FPL_FIBER_TO_MUSCLE,
+        tendon_mm=thesis.FPL_TENDON_LENGTH * 1e3,
+        csa_mm2=thesis.FPL_TENDON_CSA * 1e6,
+        po=thesis.FPL_MAX_ISOMETRIC_FORCE,
+        fibre_mm=lo_fpl,
+        pennation=thesis.FPL_PENNATION,
+        # slice plane x -> model y (radial +), y -> model z (dorsal +): the tendon ends on
+        # the palmar side of the IP joint, 8.6 mm from its axis, 25 mm proximal of it.
+        end_xy=(0.0, -thesis.FPL_IP_MOMENT_ARM * 1e3),
+        muscle_dir=(1.0, -0.5),
+        tendon_dir=(-1.0, -0.35),
+        end_position=-25.0,
+    )
     lo_ecrb = thesis.ECRB_OPTIMAL_FIBER_LENGTH * 1e3
     belly = lo_ecrb / thesis.ECRB_FIBER_TO_MUSCLE
-    make("ecrb", posture="forearm supinated, wrist neutral (0 deg, 0 deg)", n_muscle=37,
-         n_tendon=16, muscle_mm=belly, tendon_mm=rc.ECRB_NEUTRAL_MTU_LENGTH * 1e3 - belly,
-         csa_mm2=rc.ECRB_TENDON_CSA * 1e6, po=thesis.ECRB_MAX_ISOMETRIC_FORCE,
-         fibre_mm=lo_ecrb, pennation=0.0,
-         # ends on the radial-dorsal side of the wrist, 30 mm proximal of the capitate.
-         end_xy=(rc.ECRB_RADIAL_MOMENT_ARM * 1e3, 10.0), muscle_dir=(-1.0, -0.4),
-         tendon_dir=(-1.0, -0.3), end_position=-30.0)
+    make(
+        "ecrb",
+        posture="forearm supinated, wrist neutral (0 deg, 0 deg)",
+        n_muscle=37,
+        n_tendon=16,
+        muscle_mm=belly,
+        tendon_mm=rc.ECRB_NEUTRAL_MTU_LENGTH * 1e3 - belly,
+        csa_mm2=rc.ECRB_TENDON_CSA * 1e6,
+        po=thesis.ECRB_MAX_ISOMETRIC_FORCE,
+        fibre_mm=lo_ecrb,
+        pennation=0.0,
+        # ends on the radial-dorsal side of the wrist, 30 mm proximal of the capitate.
+        end_xy=(rc.ECRB_RADIAL_MOMENT_ARM * 1e3, 10.0),
+        muscle_dir=(-1.0, -0.4),
+        tendon_dir=(-1.0, -0.3),
+        end_position=-30.0,
+    )
 
 
 if __name__ == "__main__":

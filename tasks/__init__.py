@@ -1,1 +1,41 @@
-"""dm-control tasks of forearm-sim (installed as ``forearm_sim.tasks``)."""
+"""dm-control tasks of forearm-sim (installed as ``forearm_sim.tasks``).
+
+Suite-style registry, as ``dm_control.suite``::
+
+    from forearm_sim import tasks
+    env = tasks.load("thumb_inertia_medium")
+
+Every task's action is the neural stimulation in [0, 1] of each muscle (never the force
+controls); the electromechanical delay is applied by the task. Observations are joint
+angles and velocities and, per muscle, force, activation, CC length and tendon strain.
+The environments step with ``legacy_step=False`` (the muscle step is taken inside
+``mj_fwdActuation`` in any case, so a new stimulation reaches the first substep either
+way; see :mod:`forearm_sim.coupling`).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "disable")  # no rendering needed; avoid GLFW warnings
+
+from forearm_sim.tasks import thumb, wrist  # noqa: E402
+from forearm_sim.tasks.common import SUITE  # noqa: E402
+
+ALL_TASKS = tuple(sorted(SUITE))
+
+
+def load(task_name: str, task_kwargs=None, environment_kwargs=None):
+    """Returns a dm_control Environment for a registered task.
+
+    Raises:
+        ValueError: unknown task name.
+    """
+    if task_name not in SUITE:
+        raise ValueError(f"unknown task {task_name!r}; choose one of {', '.join(ALL_TASKS)}")
+    return SUITE[task_name](
+        task_kwargs=task_kwargs or {}, environment_kwargs=environment_kwargs or {}
+    )
+
+
+__all__ = ["ALL_TASKS", "SUITE", "load", "thumb", "wrist"]

@@ -34,15 +34,26 @@ def residuals(tr):
     f_cc, f_f, f_t = [], [], []
     for i in range(1, len(tr.time)):
         a = tr.activation[i]
-        fl = curves.force_length(tr.cc_length[i] / p.optimal_fiber_length, p.fl_width_short,
-                                 p.fl_width_long)[0]
-        f_cc.append(curves.force_velocity(tr.cc_velocity[i], a * fl * p.max_isometric_force,
-                                          p.hill_a, p.hill_b, p.eccentric_saturation)[0])
-        k = curves.secf_stiffness(a, p.secf_stiffness_passive, p.secf_stiffness_gain,
-                                  p.secf_activation_exponent)
+        fl = curves.force_length(
+            tr.cc_length[i] / p.optimal_fiber_length, p.fl_width_short, p.fl_width_long
+        )[0]
+        f_cc.append(
+            curves.force_velocity(
+                tr.cc_velocity[i],
+                a * fl * p.max_isometric_force,
+                p.hill_a,
+                p.hill_b,
+                p.eccentric_saturation,
+            )[0]
+        )
+        k = curves.secf_stiffness(
+            a, p.secf_stiffness_passive, p.secf_stiffness_gain, p.secf_activation_exponent
+        )
         f_f.append(k * tr.secf_stretch[i])
         strain = tr.tendon_length[i] / p.tendon_slack_length - 1
-        f_t.append(p.tendon_csa * curves.tendon_stress(strain, int(p.tendon_model),
-                                                       p.tendon_line_modulus)[0])
+        f_t.append(
+            p.tendon_csa
+            * curves.tendon_stress(strain, int(p.tendon_model), p.tendon_line_modulus)[0]
+        )
     f = tr.force[1:]
     return np.abs(np.array(f_cc) - f), np.abs(np.array(f_f) - f), np.abs(np.array(f_t) - f)

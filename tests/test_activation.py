@@ -12,8 +12,11 @@ from forearm_sim.parameters import activation_preset
 
 def crossing(t, y, level):
     i = int(np.flatnonzero(y >= level)[0]) if y[-1] > y[0] else int(np.flatnonzero(y <= level)[0])
-    return np.interp(level, [y[i - 1], y[i]], [t[i - 1], t[i]]) if y[-1] > y[0] else np.interp(
-        level, [y[i], y[i - 1]], [t[i], t[i - 1]])
+    return (
+        np.interp(level, [y[i - 1], y[i]], [t[i - 1], t[i]])
+        if y[-1] > y[0]
+        else np.interp(level, [y[i], y[i - 1]], [t[i], t[i - 1]])
+    )
 
 
 @pytest.mark.parametrize("preset", ["methods", "isometric"])
@@ -46,6 +49,9 @@ def test_step_is_exact_for_constant_stimulation():
 
 @pytest.mark.parametrize("bad, shown", [(1.2, "1.2"), (-0.1, "-0.1"), (math.nan, "nan")])
 def test_stimulation_rule(bad, shown):
-    with pytest.raises(ValueError, match=rf"stimulation must be finite and within \[0, 1\].*got "
-                                         rf"{shown} at index 2"):
+    with pytest.raises(
+        ValueError,
+        match=rf"stimulation must be finite and within \[0, 1\].*got "
+        rf"{shown} at index 2",
+    ):
         check_stimulation([0.0, 0.5, bad])

@@ -33,8 +33,7 @@ def test_force_length_slope_matches_finite_difference():
     for x in (0.8, 0.97, 1.03, 1.3):
         h = 1e-7
         fd = (fl(x + h) - fl(x - h)) / (2 * h)
-        assert_allclose(curves.force_length(x, P.fl_width_short, P.fl_width_long)[1], fd,
-                        rtol=1e-6)
+        assert_allclose(curves.force_length(x, P.fl_width_short, P.fl_width_long)[1], fd, rtol=1e-6)
 
 
 def test_hill_vmax_at_full_activation():
@@ -83,18 +82,26 @@ def test_force_velocity_derivatives(v, act):
     _, dv, dpo = curves.force_velocity(v, po, A, B, R)
     h = 1e-7
     if abs(v) > 1e-6:
-        fd_v = (curves.force_velocity(v + h, po, A, B, R)[0]
-                - curves.force_velocity(v - h, po, A, B, R)[0]) / (2 * h)
+        fd_v = (
+            curves.force_velocity(v + h, po, A, B, R)[0]
+            - curves.force_velocity(v - h, po, A, B, R)[0]
+        ) / (2 * h)
         assert_allclose(dv, fd_v, rtol=1e-4, atol=1e-3)
     if po > 1.0:
-        fd_p = (curves.force_velocity(v, po + h, A, B, R)[0]
-                - curves.force_velocity(v, po - h, A, B, R)[0]) / (2 * h)
+        fd_p = (
+            curves.force_velocity(v, po + h, A, B, R)[0]
+            - curves.force_velocity(v, po - h, A, B, R)[0]
+        ) / (2 * h)
         assert_allclose(dpo, fd_p, rtol=1e-4, atol=1e-6)
 
 
 def test_secf_has_no_compression_and_grows_with_activation():
-    k = [curves.secf_stiffness(a, P.secf_stiffness_passive, P.secf_stiffness_gain,
-                               P.secf_activation_exponent) for a in np.linspace(0, 1, 11)]
+    k = [
+        curves.secf_stiffness(
+            a, P.secf_stiffness_passive, P.secf_stiffness_gain, P.secf_activation_exponent
+        )
+        for a in np.linspace(0, 1, 11)
+    ]
     assert np.all(np.diff(k) > 0)
     assert_allclose(k[0], 17.32 * 161.3, rtol=1e-12)
     assert_allclose(k[-1], (17.32 + 157.82) * 161.3, rtol=1e-12)
@@ -114,7 +121,8 @@ def test_tendon_curve_modulus_matches_finite_difference():
     for e in (0.001, 0.01, 0.02, 0.05):
         h = 1e-8
         fd = (curves.tendon_stress(e + h, 1, 0.0)[0] - curves.tendon_stress(e - h, 1, 0.0)[0]) / (
-            2 * h)
+            2 * h
+        )
         assert_allclose(curves.tendon_stress(e, 1, 0.0)[1], fd, rtol=1e-4)
 
 
@@ -122,4 +130,5 @@ def test_compiled_and_reference_curves_agree():
     args = (0.01, PO, A, B, R)
     assert curves.force_velocity(*args) == pytest.approx(curves.force_velocity.py_func(*args))
     assert curves.tendon_stress(0.013, 1, 1e9) == pytest.approx(
-        curves.tendon_stress.py_func(0.013, 1, 1e9))
+        curves.tendon_stress.py_func(0.013, 1, 1e9)
+    )

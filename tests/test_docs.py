@@ -8,8 +8,11 @@ import pytest
 
 import forearm_sim
 
-MODULES = [m.name for m in pkgutil.walk_packages(forearm_sim.__path__, "forearm_sim.")
-           if not m.name.endswith("cli")]
+MODULES = [
+    m.name
+    for m in pkgutil.walk_packages(forearm_sim.__path__, "forearm_sim.")
+    if not m.name.endswith("cli")
+]
 
 
 @pytest.mark.parametrize("name", MODULES)
@@ -24,7 +27,8 @@ def test_every_subpackage_is_installed():
     import pathlib
 
     source = pathlib.Path(__file__).resolve().parents[1] / "forearm_sim"
-    listed = {m.name for m in pkgutil.walk_packages(forearm_sim.__path__, "forearm_sim.")
-              if m.ispkg}
+    listed = {
+        m.name for m in pkgutil.walk_packages(forearm_sim.__path__, "forearm_sim.") if m.ispkg
+    }
     for init in source.glob("*/__init__.py"):
         assert f"forearm_sim.{init.parent.name}" in listed, init.parent.name

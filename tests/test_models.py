@@ -38,7 +38,8 @@ def test_fpl_moment_arm_by_finite_differences():
     for deg in (0, 45, 90):
         q = math.radians(deg)
         fd = (forward(model, ip=q + h).ten_length[0] - forward(model, ip=q - h).ten_length[0]) / (
-            2 * h)
+            2 * h
+        )
         assert_allclose(-fd, 8.6e-3, rtol=0.01)
 
 
@@ -63,8 +64,10 @@ def test_ecrb_moment_arms_at_neutral_and_over_backhand_range(capsys):
             a = M.moment_arms(model, forward(model, flexion=fe, deviation=dev), "ecrb")
             worst["flexion"] = max(worst["flexion"], abs(a["flexion"] / 15.0e-3 - 1))
             worst["deviation"] = max(worst["deviation"], abs(a["deviation"] / 11.7e-3 - 1))
-    print("largest relative moment-arm variation over flexion -40..20 deg, deviation "
-          f"-15..30 deg: {worst}")
+    print(
+        "largest relative moment-arm variation over flexion -40..20 deg, deviation "
+        f"-15..30 deg: {worst}"
+    )
     assert max(worst.values()) < 0.01
 
 
@@ -74,8 +77,9 @@ def test_ecrb_excursion_matches_thesis_formula():
     l0 = forward(model).ten_length[0]
     for fe, dev in [(-0.6, 0.4), (0.3, -0.2), (0.1, 0.5)]:
         e = forward(model, flexion=fe, deviation=dev).ten_length[0] - l0
-        assert_allclose(e, rc.ECRB_EXTENSION_MOMENT_ARM * fe + rc.ECRB_RADIAL_MOMENT_ARM * dev,
-                        rtol=0.01)
+        assert_allclose(
+            e, rc.ECRB_EXTENSION_MOMENT_ARM * fe + rc.ECRB_RADIAL_MOMENT_ARM * dev, rtol=0.01
+        )
 
 
 @pytest.mark.parametrize("load", ["none", "small", "medium", "large"])
@@ -85,8 +89,11 @@ def test_load_inertia_about_ip_axis(load):
     expected = M.LOADS[load] * thesis.LOAD_BAR_RADIUS**2 + thesis.DISTAL_PHALANX_INERTIA
     assert_allclose(inertia, expected, rtol=0.005)
     if load != "none":
-        assert_allclose(inertia - thesis.DISTAL_PHALANX_INERTIA,
-                        {"small": 2.45e-4, "medium": 4.9e-4, "large": 9.8e-4}[load], rtol=0.005)
+        assert_allclose(
+            inertia - thesis.DISTAL_PHALANX_INERTIA,
+            {"small": 2.45e-4, "medium": 4.9e-4, "large": 9.8e-4}[load],
+            rtol=0.005,
+        )
 
 
 def test_unknown_load():
@@ -155,10 +162,16 @@ def test_torque_motor_imposes_a_10_deg_rotation_in_30_ms():
 @pytest.mark.parametrize("name", [M.THUMB, M.WRIST])
 def test_every_element_is_named_and_plain_mujoco_simulates(name):
     model = mujoco.MjModel.from_xml_path(str(M.path(name)))
-    for obj, count in (("body", model.nbody), ("joint", model.njnt), ("geom", model.ngeom),
-                       ("site", model.nsite), ("tendon", model.ntendon),
-                       ("actuator", model.nu), ("sensor", model.nsensor),
-                       ("equality", model.neq)):
+    for obj, count in (
+        ("body", model.nbody),
+        ("joint", model.njnt),
+        ("geom", model.ngeom),
+        ("site", model.nsite),
+        ("tendon", model.ntendon),
+        ("actuator", model.nu),
+        ("sensor", model.nsensor),
+        ("equality", model.neq),
+    ):
         for i in range(count):
             if obj == "body" and i == 0:
                 continue  # the world body
@@ -188,17 +201,22 @@ def test_generate_script_rejects_bad_centroids(tmp_path):
     script = Path(__file__).resolve().parents[1] / "scripts" / "generate_models.py"
     bad = tmp_path / "bad.csv"
     bad.write_text("# muscle: fpl\n")
-    proc = subprocess.run([sys.executable, str(script), "--fpl", str(bad), "--out",
-                           str(tmp_path)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, str(script), "--fpl", str(bad), "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert "bad.csv" in proc.stderr and "posture" in proc.stderr
     assert not (tmp_path / "thumb_ip.xml").exists()
 
 
 def test_capstan_arcs_stay_between_0_and_180_deg_over_the_ranges():
-    cases = [(modelgen.THUMB_CAPSTAN, modelgen.THUMB_RANGE_DEG, False),
-             (modelgen.WRIST_FLEXION_CAPSTAN, modelgen.WRIST_FLEXION_RANGE_DEG, True),
-             (modelgen.WRIST_DEVIATION_CAPSTAN, modelgen.WRIST_DEVIATION_RANGE_DEG, True)]
+    cases = [
+        (modelgen.THUMB_CAPSTAN, modelgen.THUMB_RANGE_DEG, False),
+        (modelgen.WRIST_FLEXION_CAPSTAN, modelgen.WRIST_FLEXION_RANGE_DEG, True),
+        (modelgen.WRIST_DEVIATION_CAPSTAN, modelgen.WRIST_DEVIATION_RANGE_DEG, True),
+    ]
     for cap, (lo, hi), lengthens in cases:
         for deg in (lo, hi):
             arc = math.degrees(cap.arc(math.radians(deg), lengthens=lengthens))

@@ -34,8 +34,9 @@ def test_isometric_steady_state_is_act_fl_po(any_muscle, u):
     L = any_muscle.reference_mtu_length()
     tr = held(any_muscle, u, L)
     p = any_muscle.params
-    fl = curves.force_length(tr.cc_length[-1] / p.optimal_fiber_length, p.fl_width_short,
-                             p.fl_width_long)[0]
+    fl = curves.force_length(
+        tr.cc_length[-1] / p.optimal_fiber_length, p.fl_width_short, p.fl_width_long
+    )[0]
     assert_allclose(tr.activation[-1], u, rtol=1e-6)
     assert_allclose(tr.force[-1], u * fl * p.max_isometric_force, rtol=1e-5)
     assert abs(tr.cc_velocity[-1]) < 1e-6
@@ -79,10 +80,13 @@ def test_work_balance_over_stretch_shorten_cycle():
     w_mtu = np.sum(f_mid * np.diff(tr.mtu_length))
     w_cc = np.sum(f_mid * np.diff(tr.cc_length))
     p = m.params
-    kf = curves.secf_stiffness(0.7, p.secf_stiffness_passive, p.secf_stiffness_gain,
-                               p.secf_activation_exponent)
+    kf = curves.secf_stiffness(
+        0.7, p.secf_stiffness_passive, p.secf_stiffness_gain, p.secf_activation_exponent
+    )
     kt = p.tendon_stiffness_line
-    energy = 0.5 * kf * tr.secf_stretch**2 + 0.5 * kt * (tr.tendon_length - p.tendon_slack_length)**2
+    energy = (
+        0.5 * kf * tr.secf_stretch**2 + 0.5 * kt * (tr.tendon_length - p.tendon_slack_length) ** 2
+    )
     d_energy = energy[-1] - energy[0]
     assert_allclose(w_mtu, w_cc + d_energy, rtol=0, atol=1e-6 * abs(w_cc))
     assert w_cc > 0  # eccentric-concentric hysteresis: the CC dissipates
@@ -101,8 +105,9 @@ def test_series_stiffness_identity_from_small_length_steps(u):
     kt = m.params.tendon_stiffness_line
     kf_recovered = kt * k_total / (kt - k_total)
     p = m.params
-    kf = curves.secf_stiffness(u, p.secf_stiffness_passive, p.secf_stiffness_gain,
-                               p.secf_activation_exponent)
+    kf = curves.secf_stiffness(
+        u, p.secf_stiffness_passive, p.secf_stiffness_gain, p.secf_activation_exponent
+    )
     assert_allclose(kf_recovered, kf, rtol=5e-3)
 
 
@@ -176,7 +181,9 @@ def test_non_finite_state_raises_muscle_state_error():
 def test_bad_simulate_inputs_name_the_argument():
     m = Musculotendon(fpl())
     t = np.arange(0, 0.01, 1e-3)
-    with pytest.raises(ValueError, match=r"mtu_length must be finite and > 0 m; got nan at index 3"):
+    with pytest.raises(
+        ValueError, match=r"mtu_length must be finite and > 0 m; got nan at index 3"
+    ):
         L = np.full_like(t, 0.166)
         L[3] = np.nan
         m.simulate(t, np.zeros_like(t), L)
@@ -223,9 +230,7 @@ def test_random_trajectories_are_finite_nonnegative_and_balanced(u_levels, amps,
     m = Musculotendon(params[which])
     t = np.arange(0, 0.4, dt)
     u = np.array(u_levels)[np.minimum((t / 0.4 * len(u_levels)).astype(int), len(u_levels) - 1)]
-    L = m.reference_mtu_length() + sum(
-        a * np.sin(2 * np.pi * f * t) for a, f in zip(amps, freqs)
-    )
+    L = m.reference_mtu_length() + sum(a * np.sin(2 * np.pi * f * t) for a, f in zip(amps, freqs))
     tr = m.simulate(t, u, L)
     assert np.all(np.isfinite(tr.force)) and np.all(tr.force >= 0)
     assert tr.force.max() <= 1.72 * m.params.max_isometric_force

@@ -46,8 +46,13 @@ def test_every_numeric_field_has_a_note(fpl_params, ecrb_params):
 
 @pytest.mark.parametrize(
     "field, value",
-    [("max_isometric_force", 0.0), ("max_isometric_force", -1.0), ("hill_a", math.nan),
-     ("optimal_fiber_length", -0.01), ("tendon_slack_length", math.inf)],
+    [
+        ("max_isometric_force", 0.0),
+        ("max_isometric_force", -1.0),
+        ("hill_a", math.nan),
+        ("optimal_fiber_length", -0.01),
+        ("tendon_slack_length", math.inf),
+    ],
 )
 def test_impossible_parameters_name_the_parameter(fpl_params, field, value):
     with pytest.raises(ValueError, match=rf"parameter {field} must be"):
@@ -68,11 +73,14 @@ def test_activation_presets():
         activation_preset("bogus")
 
 
-@pytest.mark.parametrize("kwargs, name", [
-    (dict(tau_rise=0.0, tau_fall=0.1, delay=0.0), "tau_rise"),
-    (dict(tau_rise=0.1, tau_fall=-1.0, delay=0.0), "tau_fall"),
-    (dict(tau_rise=0.1, tau_fall=0.1, delay=-0.01), "delay"),
-])
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(tau_rise=0.0, tau_fall=0.1, delay=0.0), "tau_rise"),
+        (dict(tau_rise=0.1, tau_fall=-1.0, delay=0.0), "tau_fall"),
+        (dict(tau_rise=0.1, tau_fall=0.1, delay=-0.01), "delay"),
+    ],
+)
 def test_bad_activation_parameters(kwargs, name):
     with pytest.raises(ValueError, match=f"parameter {name} must be"):
         ActivationParameters(**kwargs)

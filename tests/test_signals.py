@@ -23,7 +23,7 @@ def test_envelope_recovers_slow_amplitude_modulation():
 def test_zero_phase_filter_does_not_shift_a_burst():
     fs = 2000.0
     t = np.arange(0, 3.0, 1 / fs)
-    raw = np.random.default_rng(1).standard_normal(t.size) * np.exp(-((t - 1.5) / 0.2) ** 2)
+    raw = np.random.default_rng(1).standard_normal(t.size) * np.exp(-(((t - 1.5) / 0.2) ** 2))
     env = signals.linear_envelope(raw, fs=fs)
     assert abs(t[np.argmax(env)] - 1.5) < 0.03
 

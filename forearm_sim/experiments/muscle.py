@@ -52,8 +52,9 @@ def mvc_torque_angle(muscle: Musculotendon | None = None, angles=None) -> Torque
     lengths = fpl_mtu_length(muscle, angles)
     states = [muscle.equilibrium(float(L), 1.0) for L in lengths]
     force = np.array([muscle.force(s, float(L)) for s, L in zip(states, lengths)])
-    return TorqueAngle(angles, force, force * thesis.FPL_IP_MOMENT_ARM,
-                       np.array([s.cc_length for s in states]))
+    return TorqueAngle(
+        angles, force, force * thesis.FPL_IP_MOMENT_ARM, np.array([s.cc_length for s in states])
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,9 +80,13 @@ class IsometricResult:
             "final_force_N": float(tr.force[-1]),
             "cc_length_at_peak_m": float(tr.cc_length[i]),
             "isometric_capacity_at_peak_N": float(
-                tr.activation[i] * tr.params.max_isometric_force * curves.force_length(
+                tr.activation[i]
+                * tr.params.max_isometric_force
+                * curves.force_length(
                     tr.cc_length[i] / tr.params.optimal_fiber_length,
-                    tr.params.fl_width_short, tr.params.fl_width_long)[0]
+                    tr.params.fl_width_short,
+                    tr.params.fl_width_long,
+                )[0]
             ),
             "mtu_length_m": float(tr.mtu_length[0]),
             "dt_s": float(tr.time[1] - tr.time[0]),
@@ -94,7 +99,11 @@ class IsometricResult:
 
 
 def isometric_contraction(
-    time, stimulation, *, muscle: Musculotendon | None = None, dt: float = 5e-4,
+    time,
+    stimulation,
+    *,
+    muscle: Musculotendon | None = None,
+    dt: float = 5e-4,
     name: str = "isometric",
 ) -> IsometricResult:
     """FPL held at the optimal joint angle, driven by a stimulation trace.
@@ -146,10 +155,14 @@ def element_curves(fpl_params: MuscleParameters, ecrb_params: MuscleParameters) 
     def fv(params, act):
         po = act * params.max_isometric_force
         force = np.linspace(0.0, 0.999 * params.eccentric_saturation * po, 400)
-        vel = np.array([
-            -curves.velocity_from_force(f, po, params.hill_a, params.hill_b,
-                                        params.eccentric_saturation) for f in force
-        ])
+        vel = np.array(
+            [
+                -curves.velocity_from_force(
+                    f, po, params.hill_a, params.hill_b, params.eccentric_saturation
+                )
+                for f in force
+            ]
+        )
         return vel, force
 
     fv_force = {a: fv(p, a) for a in (0.18, 0.54, 0.90)}
@@ -159,12 +172,24 @@ def element_curves(fpl_params: MuscleParameters, ecrb_params: MuscleParameters) 
     fit = reconstruction.tendon_line_fit()
     line_strain = np.linspace(fit.zero_strain * 100, strain.max(), 50)
     acts = np.linspace(0.0, 1.0, 101)
-    k = np.array([curves.secf_stiffness(a, p.secf_stiffness_passive, p.secf_stiffness_gain,
-                                        p.secf_activation_exponent) for a in acts])
+    k = np.array(
+        [
+            curves.secf_stiffness(
+                a, p.secf_stiffness_passive, p.secf_stiffness_gain, p.secf_activation_exponent
+            )
+            for a in acts
+        ]
+    )
     return ElementCurves(
-        fl_x=x, fl=fl, fl_points=reconstruction.force_length_points(), fv_force=fv_force,
-        tendon_strain_percent=strain, tendon_stress_mpa=stress / 1e6,
+        fl_x=x,
+        fl=fl,
+        fl_points=reconstruction.force_length_points(),
+        fv_force=fv_force,
+        tendon_strain_percent=strain,
+        tendon_stress_mpa=stress / 1e6,
         tendon_line=(line_strain, fit.slope_mpa_per_percent * line_strain + fit.intercept_mpa),
-        secf_activation=acts, secf_stiffness=k, fv_ecrb=fv(ecrb_params, 1.0),
+        secf_activation=acts,
+        secf_stiffness=k,
+        fv_ecrb=fv(ecrb_params, 1.0),
         fv_fpl=fv(p, 1.0),
     )

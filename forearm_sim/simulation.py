@@ -1,0 +1,185 @@
+"""A MuJoCo model with Hill muscles attached, and the run loop every experiment shares."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+
+from forearm_sim import coupling, thesis
+from forearm_sim import models as mjcf
+from forearm_sim.activation import check_stimulation, delayed
+from forearm_sim.musculotendon import Musculotendon
+from forearm_sim.parameters import fpl
+from forearm_sim.scaling import ecrb
+
+THUMB_REFERENCE = {"ip": thesis.FPL_OPTIMAL_ANGLE}
+WRIST_REFERENCE = {"flexion": 0.0, "deviation": 0.0}
+
+
+@dataclasses.dataclass
+class Rig:
+    """A compiled model, its data and the attached muscles.
+
+    Use :meth:`thumb` or :meth:`wrist`. Stepping needs :func:`coupling.hill_callbacks`.
+    """
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    muscles: dict[str, coupling.HillActuator]
+
+    @classmethod
+    def thumb(
+        cls, *, load: str = "none", activation: str = "isometric", timestep: float | None = None
+    ) -> Rig:
+        model = mjcf.load_thumb(load=load)
+        if timestep:
+            model.opt.timestep = timestep
+        hs = coupling.attach(
+            model, {"fpl": Musculotendon(fpl(), activation)}, reference_qpos=THUMB_REFERENCE
+        )
+        return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
+
+    @classmethod
+    def wrist(cls, *, activation: str = "isometric", timestep: float | None = None) -> Rig:
+        model = mjcf.load_wrist()
+        if timestep:
+            model.opt.timestep = timestep
+        hs = coupling.attach(
+            model, {"ecrb": Musculotendon(ecrb(), activation)}, reference_qpos=WRIST_REFERENCE
+        )
+        return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
+
+    def close(self) -> None:
+        coupling.detach(self.model)
+
+    def reset(self, qpos: dict[str, float] | None = None, *, activation: float = 0.0) -> None:
+        """Resets data, sets joint angles (rad) and puts the muscles at equilibrium."""
+        mujoco.mj_resetData(self.model, self.data)
+        for joint, value in (qpos or {}).items():
+            self.data.qpos[self.model.joint(joint).qposadr[0]] = value
+        coupling.initialize(self.model, self.data, activation=activation)
+        for h in self.muscles.values():
+            self.data.ctrl[h.state_id] = activation
+        mujoco.mj_forward(self.model, self.data)
+
+    def joint(self, name: str) -> tuple[int, int]:
+        j = self.model.joint(name)
+        return int(j.qposadr[0]), int(j.dofadr[0])
+
+    def lock(self, name: str, *, angle: float) -> None:
+        mjcf.set_lock(self.model, self.data, name, active=True, angle=angle)
+
+    def lock_torque(self, joint: str) -> float:
+        """Torque the constraints exert on a joint, N m (the lock's reading)."""
+        return float(self.data.qfrc_constraint[self.joint(joint)[1]])
+
+    def sample(self) -> dict[str, float]:
+        """The standard series at the current state, SI units in the names."""
+        m, d = self.model, self.data
+        out = {"time_s": float(d.time)}
+        for j in range(m.njnt):
+            name = m.joint(j).name
+            out[f"{name}_angle_rad"] = float(d.qpos[m.jnt_qposadr[j]])
+            out[f"{name}_velocity_rad_s"] = float(d.qvel[m.jnt_dofadr[j]])
+            out[f"{name}_acceleration_rad_s2"] = float(d.qacc[m.jnt_dofadr[j]])
+            out[f"{name}_constraint_torque_Nm"] = float(d.qfrc_constraint[m.jnt_dofadr[j]])
+        for name, h in self.muscles.items():
+            r = coupling.read(h, d)
+            out[f"{name}_stimulation"] = float(d.ctrl[h.state_id])
+            out[f"{name}_activation"] = r.activation
+            out[f"{name}_force_N"] = r.force
+            out[f"{name}_cc_length_m"] = r.cc_length
+            out[f"{name}_secf_stretch_m"] = r.secf_stretch
+            out[f"{name}_fiber_length_m"] = r.fiber_length
+            out[f"{name}_tendon_length_m"] = r.tendon_length
+            out[f"{name}_tendon_strain"] = r.tendon_strain
+            out[f"{name}_tendon_stress_Pa"] = r.force / h.muscle.params.tendon_csa
+            out[f"{name}_mtu_length_m"] = r.mtu_length
+        for i in range(m.nu):
+            if m.actuator(i).name.endswith("_motor"):
+                out[f"{m.actuator(i).name}_torque_Nm"] = float(d.actuator_force[i])
+        return out
+
+
+def stimulation_schedule(time, stimulation, delay: float) -> Callable[[float], float]:
+    """u(t - delay) from samples, for the step ending at t (validated, held at ends)."""
+    time = np.asarray(time, dtype=float)
+    u = delayed(time, check_stimulation(stimulation), delay)
+    return lambda t: float(np.interp(t, time, u))
+
+
+def run(
+    rig: Rig,
+    duration: float,
+    *,
+    stimulation: dict[str, Callable[[float], float]],
+    control: Callable[[Rig, float], None] | None = None,
+    recorder=None,
+    stop: Callable[[dict], bool] | None = None,
+) -> dict[str, np.ndarray]:
+    """Steps the rig for ``duration`` s, recording :meth:`Rig.sample` after every step.
+
+    Args:
+        stimulation: Muscle name -> u(t) for the step ending at t (delay included).
+        control: Called before each step with (rig, t_end) to drive motors or loads.
+        recorder: Optional :class:`forearm_sim.recording.RunRecorder`.
+        stop: Optional predicate on the latest sample that ends the run early.
+
+    Returns:
+        Each series as an array of shape (n + 1,), the first row the initial state.
+    """
+    m, d = rig.model, rig.data
+    dt = m.opt.timestep
+    n = int(round(duration / dt))
+    rows = [rig.sample()]
+    with coupling.hill_callbacks():
+        mujoco.mj_forward(m, d)
+        rows[0] = rig.sample()
+        _record(recorder, rig, rows[0])
+        for _ in range(n):
+            t_end = d.time + dt
+            for name, u in stimulation.items():
+                d.ctrl[rig.muscles[name].state_id] = u(t_end)
+            if control is not None:
+                control(rig, t_end)
+            mujoco.mj_step(m, d)
+            mujoco.mj_forward(m, d)  # outputs consistent with the new state
+            row = rig.sample()
+            rows.append(row)
+            _record(recorder, rig, row)
+            if stop is not None and stop(row):
+                break
+    return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+
+def _record(recorder, rig, row):
+    if recorder is None:
+        return
+    scalars = {}
+    for key, value in row.items():
+        if key == "time_s":
+            continue
+        joint = next(
+            (
+                j
+                for j in (rig.model.joint(i).name for i in range(rig.model.njnt))
+                if key.startswith(j + "_")
+            ),
+            None,
+        )
+        if joint is not None:
+            scalars[f"joints/{joint}/{key[len(joint) + 1 :]}"] = value
+            continue
+        muscle = next((mu for mu in rig.muscles if key.startswith(mu + "_")), None)
+        if muscle is not None:
+            scalars[f"muscles/{muscle}/{key[len(muscle) + 1 :]}"] = value
+        else:
+            scalars[f"series/{key}"] = value
+    forces = {
+        name: (row[f"{name}_force_N"], h.muscle.params.max_isometric_force)
+        for name, h in rig.muscles.items()
+    }
+    recorder.add(rig.data, scalars, forces)
