@@ -47,6 +47,81 @@ def muscle_step_us(steps: int = 200_000, batch: int = 1000) -> dict:
     }
 
 
+def _ms_per_sim_s(model, data, setup, *, seconds: float = 1.0, repeats: int = 5) -> float:
+    import mujoco
+
+    n = int(round(seconds / model.opt.timestep))
+    times = []
+    for _ in range(repeats):
+        setup()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            mujoco.mj_step(model, data)
+        times.append((time.perf_counter() - t0) * 1e3 / seconds)
+    return float(np.median(times))
+
+
+def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
+    """Wall ms per simulated second of the Imed thumb (maximal FPL flexion from 0.52 rad is
+    not used: the joint stays at its range; the thumb flexes freely under u = 0.6) at
+    0.5 ms steps with: our Hill actuator, MuJoCo's native <muscle> on the same tendon, and
+    a do-nothing Python control callback (the cost floor of any Python actuator)."""
+    import mujoco
+
+    from forearm_sim import coupling
+    from forearm_sim import models as mjcf
+    from forearm_sim.simulation import Rig
+
+    out = {}
+    rig = Rig.thumb(load="medium", activation="methods")
+    rig.model.opt.timestep = 5e-4
+    stim = rig.muscles["fpl"].state_id
+
+    def hill_setup():
+        rig.reset({"ip": 0.3})
+        rig.data.ctrl[stim] = 0.6
+
+    with coupling.hill_callbacks():
+        out["hill_ms_per_sim_s"] = _ms_per_sim_s(
+            rig.model, rig.data, hill_setup, seconds=seconds, repeats=repeats
+        )
+    rig.close()
+
+    spec = mjcf.thumb_spec(load="medium")
+    muscle = spec.add_actuator()
+    muscle.name = "fpl_native"
+    muscle.target = "fpl"
+    muscle.trntype = mujoco.mjtTrn.mjTRN_TENDON
+    muscle.set_to_muscle(tausmooth=0.0, force=fpl().max_isometric_force, range=[0.75, 1.05])
+    muscle.lengthrange = [0.27, 0.30]  # m: the FPL path over the IP range (no compile-time search)
+    native = spec.compile()
+    native.opt.timestep = 5e-4
+    nd = mujoco.MjData(native)
+    nid = native.actuator("fpl_native").id
+
+    def native_setup():
+        mujoco.mj_resetData(native, nd)
+        nd.qpos[0] = 0.3
+        nd.ctrl[nid] = 0.6
+
+    out["native_ms_per_sim_s"] = _ms_per_sim_s(
+        native, nd, native_setup, seconds=seconds, repeats=repeats
+    )
+    plain = mjcf.load_thumb(load="medium")
+    plain.opt.timestep = 5e-4
+    pd = mujoco.MjData(plain)
+    previous = mujoco.get_mjcb_control()
+    mujoco.set_mjcb_control(lambda m, d: None)
+    try:
+        out["noop_ms_per_sim_s"] = _ms_per_sim_s(
+            plain, pd, lambda: mujoco.mj_resetData(plain, pd), seconds=seconds, repeats=repeats
+        )
+    finally:
+        mujoco.set_mjcb_control(previous)
+    out["hill_over_native"] = out["hill_ms_per_sim_s"] / out["native_ms_per_sim_s"]
+    return out
+
+
 def machine() -> dict:
     return {
         "machine": platform.machine(),
@@ -58,5 +133,6 @@ def machine() -> dict:
 
 def run() -> dict:
     result = muscle_step_us()
+    result.update(mujoco_coupling())
     result["machine"] = machine()
     return result

@@ -219,13 +219,15 @@ def thumb_xml(fpl: CentroidSet, source: str) -> str:
   </equality>
 
   <actuator>
-    <!-- FPL: the Hill muscle's force enters as ctrl = -F (a pull shortens the tendon),
-         written every step by forearm_sim.coupling from the state held in the act of
-         fpl_muscle (activation, CC length; ctrl = neural stimulation in [0, 1]). Without
-         forearm-sim both are inert: the motor is a plain tendon motor. -->
+    <!-- FPL as a Hill muscle (forearm_sim.coupling): the force enters as ctrl = -F of the
+         motor "fpl" (a pull shortens the tendon); the neural stimulation u in [0, 1] is
+         the ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
+         two integrators, whose rates the control callback writes each step. All but the
+         motor produce no force (gain 0); without forearm-sim the motor is a plain one. -->
     <motor name="fpl" tendon="fpl" gear="1" ctrlrange="-1000 0"/>
-    <general name="fpl_muscle" tendon="fpl" dyntype="user" actdim="2" gainprm="0"
-             ctrlrange="0 1"/>
+    <general name="fpl_stimulation" tendon="fpl" gainprm="0" ctrlrange="0 1"/>
+    <general name="fpl_activation" tendon="fpl" dyntype="integrator" gainprm="0"/>
+    <general name="fpl_cc_length" tendon="fpl" dyntype="integrator" gainprm="0"/>
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
               ctrlrange="{math.radians(lo):.6g} {math.radians(hi):.6g}"/>
@@ -362,11 +364,11 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
   </equality>
 
   <actuator>
-    <!-- ECRB: force as ctrl = -F of the motor; Hill state in the act of ecrb_muscle
-         (see thumb_ip.xml). -->
+    <!-- ECRB as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml. -->
     <motor name="ecrb" tendon="ecrb" gear="1" ctrlrange="-1000 0"/>
-    <general name="ecrb_muscle" tendon="ecrb" dyntype="user" actdim="2" gainprm="0"
-             ctrlrange="0 1"/>
+    <general name="ecrb_stimulation" tendon="ecrb" gainprm="0" ctrlrange="0 1"/>
+    <general name="ecrb_activation" tendon="ecrb" dyntype="integrator" gainprm="0"/>
+    <general name="ecrb_cc_length" tendon="ecrb" dyntype="integrator" gainprm="0"/>
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
               ctrlrange="{fl:.6g} {fh:.6g}"/>
   </actuator>

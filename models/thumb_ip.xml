@@ -166,13 +166,15 @@
   </equality>
 
   <actuator>
-    <!-- FPL: the Hill muscle's force enters as ctrl = -F (a pull shortens the tendon),
-         written every step by forearm_sim.coupling from the state held in the act of
-         fpl_muscle (activation, CC length; ctrl = neural stimulation in [0, 1]). Without
-         forearm-sim both are inert: the motor is a plain tendon motor. -->
+    <!-- FPL as a Hill muscle (forearm_sim.coupling): the force enters as ctrl = -F of the
+         motor "fpl" (a pull shortens the tendon); the neural stimulation u in [0, 1] is
+         the ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
+         two integrators, whose rates the control callback writes each step. All but the
+         motor produce no force (gain 0); without forearm-sim the motor is a plain one. -->
     <motor name="fpl" tendon="fpl" gear="1" ctrlrange="-1000 0"/>
-    <general name="fpl_muscle" tendon="fpl" dyntype="user" actdim="2" gainprm="0"
-             ctrlrange="0 1"/>
+    <general name="fpl_stimulation" tendon="fpl" gainprm="0" ctrlrange="0 1"/>
+    <general name="fpl_activation" tendon="fpl" dyntype="integrator" gainprm="0"/>
+    <general name="fpl_cc_length" tendon="fpl" dyntype="integrator" gainprm="0"/>
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
               ctrlrange="-0.174533 1.74533"/>

@@ -199,11 +199,11 @@
   </equality>
 
   <actuator>
-    <!-- ECRB: force as ctrl = -F of the motor; Hill state in the act of ecrb_muscle
-         (see thumb_ip.xml). -->
+    <!-- ECRB as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml. -->
     <motor name="ecrb" tendon="ecrb" gear="1" ctrlrange="-1000 0"/>
-    <general name="ecrb_muscle" tendon="ecrb" dyntype="user" actdim="2" gainprm="0"
-             ctrlrange="0 1"/>
+    <general name="ecrb_stimulation" tendon="ecrb" gainprm="0" ctrlrange="0 1"/>
+    <general name="ecrb_activation" tendon="ecrb" dyntype="integrator" gainprm="0"/>
+    <general name="ecrb_cc_length" tendon="ecrb" dyntype="integrator" gainprm="0"/>
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
               ctrlrange="-1.22173 1.22173"/>
   </actuator>

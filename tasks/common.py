@@ -46,6 +46,9 @@ class MusclePhysics(mujoco.Physics):
 
     def step(self, nstep=1):
         with coupling.hill_callbacks():
+            # With legacy_step the callback ran at the end of the previous mj_step1, before
+            # this action's stimulation was set: recompute so the first substep uses it.
+            coupling.refresh(self.model.ptr, self.data.ptr)
             super().step(nstep)
 
     def forward(self):

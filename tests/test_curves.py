@@ -80,13 +80,14 @@ def test_force_velocity_round_trip(act, frac):
 def test_force_velocity_derivatives(v, act):
     po = act * PO
     _, dv, dpo = curves.force_velocity(v, po, A, B, R)
-    h = 1e-7
+    h = 1e-4 * abs(v)  # relative step: the eccentric branch bends on the scale of v near 0
     if abs(v) > 1e-6:
         fd_v = (
             curves.force_velocity(v + h, po, A, B, R)[0]
             - curves.force_velocity(v - h, po, A, B, R)[0]
         ) / (2 * h)
         assert_allclose(dv, fd_v, rtol=1e-4, atol=1e-3)
+    h = 1e-7
     if po > 1.0:
         fd_p = (
             curves.force_velocity(v, po + h, A, B, R)[0]
