@@ -91,15 +91,18 @@ def _cmd_isometric(args) -> int:
     from forearm_sim import figures, io, signals
     from forearm_sim.experiments import mujoco_runs as X
 
-    if args.stim:
-        t, u = io.read_stimulation(args.stim, emg_max=args.emg_max)
-        name = "isometric"
-    else:
-        t, u = signals.isometric_stimulation(args.preset)
-        name = f"isometric_{args.preset}"
+    name = "isometric" if args.stim else f"isometric_{args.preset}"
+
+    def run(rrd):
+        if args.stim:  # read inside the output scratch: a bad file clears old results too
+            t, u = io.read_stimulation(args.stim, emg_max=args.emg_max)
+        else:
+            t, u = signals.isometric_stimulation(args.preset)
+        return X.isometric(t, u, muscle=args.muscle, name=name, rrd=rrd)
+
     _run_with_rrd(
         args.out,
-        lambda rrd: X.isometric(t, u, muscle=args.muscle, name=name, rrd=rrd),
+        run,
         [lambda d, r: figures.contraction(r.columns, args.muscle, name, d / "contraction.png")],
     )
     return 0

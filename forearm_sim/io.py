@@ -102,7 +102,7 @@ def read_stimulation(path, *, emg_max: float | None = None):
             i = int(bad[0])
             raise InputFileError(
                 path,
-                f"stimulation must be within [0, 1], got {u[i]!r}",
+                f"stimulation must be within [0, 1], got {float(u[i])!r}",
                 line=lines["stimulation"][i],
                 column="stimulation",
             )

@@ -124,7 +124,8 @@ def run(
 
     Args:
         stimulation: Muscle name -> u(t) for the step ending at t (delay included).
-        control: Called before each step with (rig, t_end) to drive motors or loads.
+        control: Called before each step with (rig, t_end) to drive motors or loads;
+            stimulation and control are evaluated at the step's end time.
         recorder: Optional :class:`forearm_sim.recording.RunRecorder`.
         stop: Optional predicate on the latest sample that ends the run early.
 
@@ -134,24 +135,27 @@ def run(
     m, d = rig.model, rig.data
     dt = m.opt.timestep
     n = int(round(duration / dt))
-    rows = [rig.sample()]
+    rows = []
+
+    def apply_inputs():
+        t_end = d.time + dt
+        for name, u in stimulation.items():
+            d.ctrl[rig.muscles[name].state_id] = u(t_end)
+        if control is not None:
+            control(rig, t_end)
+
     with coupling.hill_callbacks():
-        mujoco.mj_forward(m, d)
-        rows[0] = rig.sample()
-        _record(recorder, rig, rows[0])
-        for _ in range(n):
-            t_end = d.time + dt
-            for name, u in stimulation.items():
-                d.ctrl[rig.muscles[name].state_id] = u(t_end)
-            if control is not None:
-                control(rig, t_end)
-            mujoco.mj_step(m, d)
-            mujoco.mj_forward(m, d)  # outputs consistent with the new state
+        for k in range(n + 1):
+            # Each sample is the state at t with the inputs applied over [t, t + dt], so
+            # forces, torques and accelerations in a row belong together.
+            apply_inputs()
+            mujoco.mj_forward(m, d)
             row = rig.sample()
             rows.append(row)
             _record(recorder, rig, row)
-            if stop is not None and stop(row):
+            if k == n or (stop is not None and stop(row)):
                 break
+            mujoco.mj_step(m, d)
     return {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
 

@@ -1,6 +1,7 @@
 """The command line: info JSON schema, reproduce outputs, exit codes."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -106,3 +107,167 @@ def test_failed_experiment_leaves_no_complete_looking_output(tmp_path):
     with pytest.raises(ValueError, match="non-finite"):
         write_experiment(out, {"x": float("nan")})
     assert not (out / "summary.json").exists()
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "forearm_sim.cli", *args], capture_output=True, text=True
+    )
+
+
+@pytest.mark.parametrize(
+    "args, keys",
+    [
+        (
+            ["isometric", "--muscle", "fpl", "--preset", "fast"],
+            ["peak_force_N", "peak_force_rel", "time_to_peak_s", "peak_torque_Nm"],
+        ),
+        (
+            ["inertia", "--load", "small"],
+            [
+                "inertia_kgm2",
+                "peak_velocity_rad_s",
+                "time_of_peak_velocity_s",
+                "peak_acceleration_rad_s2",
+                "final_angle_rad",
+                "impulse_momentum_max_angle_diff_rad",
+            ],
+        ),
+        (
+            [
+                "stretch",
+                "--muscle",
+                "fpl",
+                "--amplitude-deg",
+                "3",
+                "--duration-ms",
+                "9",
+                "--torque-Nm",
+                "0.75",
+                "--direction",
+                "release",
+            ],
+            [
+                "initial_force_N",
+                "static_stiffness_Nm_per_rad",
+                "static_stiffness_N_per_mm",
+                "model_series_stiffness_N_per_mm",
+            ],
+        ),
+        (
+            ["stimulate", "--muscle", "ecrb"],
+            ["peak_extension_torque_Nm", "peak_deviation_torque_Nm", "torque_ratio"],
+        ),
+    ],
+)
+def test_experiment_commands_write_summary_series_and_recording(tmp_path, args, keys):
+    out = tmp_path / "run"
+    proc = run_cli(*args, "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    for key in keys:
+        assert isinstance(summary[key], float), key
+    header = (out / "timeseries.csv").read_text().splitlines()[0]
+    assert header.startswith("time_s,")
+    assert (out / "run.rrd").stat().st_size > 1000
+    assert not (out / ".partial").exists()
+
+
+def test_stiffness_protocol_command(tmp_path):
+    proc = run_cli("stiffness-protocol", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    rows = (tmp_path / "stiffness.csv").read_text().splitlines()
+    assert len(rows) == 1 + 18  # header + 3 rotations x 3 torques x stretch/release
+    assert "recovered_secf_stiffness_N_per_mm" in rows[0]
+    assert (tmp_path / "fig2_10_recovered_secf.png").exists()
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, r"stim.csv: cannot read"),
+        (
+            "time_s,stimulation\n0,0\n0.001,nan\n",
+            r"stim.csv, line 3, column 'stimulation': not a "
+            r"finite number: 'nan'",
+        ),
+        (
+            "time_s,stimulation\n0,0\n0.001,1.5\n",
+            r"stim.csv, line 3, column 'stimulation': "
+            r"stimulation must be within \[0, 1\], got 1.5",
+        ),
+        (
+            "time_s,stimulation\n0,0\n0,0.5\n",
+            r"stim.csv, line 3, column 'time_s': time must "
+            r"increase strictly",
+        ),
+        ("t,u\n0,0\n", r"stim.csv, line 1: required column 'time_s' is missing"),
+        ("time_s,stimulation\n0,abc\n", r"line 2, column 'stimulation': not a number: 'abc'"),
+    ],
+)
+def test_bad_stimulation_file_exits_2_and_leaves_nothing(tmp_path, content, message):
+    stim = tmp_path / "stim.csv"
+    if content is not None:
+        stim.write_text(content)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")  # from an earlier run: must not survive
+    proc = run_cli("isometric", "--muscle", "fpl", "--stim", str(stim), "--out", str(out))
+    assert proc.returncode == 2
+    assert re.search(message, proc.stderr), proc.stderr
+    assert not (out / "summary.json").exists() and not (out / "run.rrd").exists()
+
+
+def test_raw_emg_file_is_processed(tmp_path):
+    import numpy as np
+
+    t = np.arange(0, 2.0, 1 / 2000)
+    raw = np.random.default_rng(0).standard_normal(t.size) * np.exp(-(((t - 1) / 0.3) ** 2))
+    stim = tmp_path / "emg.csv"
+    stim.write_text("time_s,emg_raw_V\n" + "\n".join(f"{a},{b}" for a, b in zip(t, raw)))
+    proc = run_cli("isometric", "--stim", str(stim), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["peak_force_N"] > 10
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["inertia", "--load", "huge"], "invalid choice: 'huge'"),
+        (
+            [
+                "stretch",
+                "--muscle",
+                "fpl",
+                "--amplitude-deg",
+                "3",
+                "--duration-ms",
+                "9",
+                "--torque-Nm",
+                "9",
+            ],
+            "exceeds what the muscle holds",
+        ),
+        (
+            [
+                "stretch",
+                "--muscle",
+                "fpl",
+                "--amplitude-deg",
+                "nan",
+                "--duration-ms",
+                "9",
+                "--activation",
+                "0.5",
+            ],
+            "--amplitude-deg must be in (0, 30]",
+        ),
+        (["isometric", "--muscle", "xyz", "--preset", "slow"], "invalid choice: 'xyz'"),
+    ],
+)
+def test_bad_options_exit_2(tmp_path, args, message):
+    proc = run_cli(*args, "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert not (tmp_path / "o" / "summary.json").exists()

@@ -219,7 +219,7 @@ SERVO_KP = {"fpl": 100.0, "ecrb": 2000.0}  # N m/rad: far stiffer than the muscl
 HOLD_ANGLE = {"fpl": thesis.FPL_OPTIMAL_ANGLE, "ecrb": 0.0}
 SETTLE = 0.05  # s before the ramp
 AFTER = 0.10  # s after the ramp
-STATIC_WINDOW = (0.005, 0.015)  # s after the ramp's end: "after transients"
+STATIC_WINDOW = (0.010, 0.020)  # s after the ramp's end: after the motor's transient
 
 
 def activation_for_torque(muscle: Musculotendon, l_mtu: float, torque: float, arm: float) -> float:
@@ -266,7 +266,7 @@ def stretch(
     The hold is at 0.52 rad (FPL) or neutral (ECRB), at the steady stimulation that holds
     ``torque_nm`` (found here) or at ``activation``. ``stretch`` lengthens the muscle
     (IP extension, wrist flexion), ``release`` shortens it. Static stiffness is
-    Δtorque/Δangle between the hold and 5-15 ms after the ramp (after the motor's
+    Δtorque/Δangle between the hold and 10-20 ms after the ramp (after the motor's
     transient); the muscle's part, in N/mm, is its force change over its length change.
     For ECRB the motor's torque includes the hand's inertia and the passive wrist
     stiffness, as in the thesis's measured total torque.

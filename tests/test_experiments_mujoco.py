@@ -1,0 +1,103 @@
+"""The chapter 2-3 experiments in MuJoCo against the physics they must show."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from forearm_sim import signals
+from forearm_sim.experiments import mujoco_runs as X
+from forearm_sim.experiments import muscle as mx
+from forearm_sim.experiments import stiffness
+
+
+@pytest.fixture(scope="module")
+def loads():
+    return [X.inertia(load) for load in X.LOAD_NAMES]
+
+
+def test_inertia_peak_velocity_falls_and_comes_later_with_load(loads):
+    inertia = [r.summary["inertia_kgm2"] for r in loads]
+    velocity = [r.summary["peak_velocity_rad_s"] for r in loads]
+    when = [r.summary["time_of_peak_velocity_s"] for r in loads]
+    assert np.all(np.diff(inertia) > 0)
+    assert np.all(np.diff(velocity) < 0)
+    assert np.all(np.diff(when) > 0)
+
+
+def test_impulse_momentum_agrees_with_mujoco(loads):
+    # Same muscle, same stimulation; the joint integrated two ways (semi-implicit MuJoCo vs
+    # the thesis's impulse-momentum update): within 5e-3 rad (0.3 deg) up to 90 deg.
+    for r in loads:
+        assert r.summary["impulse_momentum_max_angle_diff_rad"] < 5e-3
+        assert r.summary["impulse_momentum_compared_until_s"] > 0.2
+
+
+def test_mujoco_isometric_matches_muscle_alone():
+    t, u = signals.isometric_stimulation("fast")
+    mj = X.isometric(t, u).summary
+    alone = mx.preset_isometric("fast").summary()
+    assert_allclose(mj["peak_force_N"], alone["peak_force_N"], rtol=2e-3)
+    assert_allclose(mj["peak_torque_Nm"], mj["peak_force_N"] * 8.6e-3, rtol=2e-3)
+
+
+def test_small_quick_stretch_stiffness_matches_series_stiffness():
+    """3 deg in 9 ms from 1.25 N m: at the ramp's end the measured stiffness is within 15 %
+    of kt and kf in series; it is lower because the CC lengthens during the ramp (F-V), and
+    lower still 10-20 ms later (the force relaxes), so static < ramp-end < series."""
+    s = X.stretch(muscle="fpl", amplitude_deg=3, duration_ms=9, torque_nm=1.25).summary
+    series = s["model_series_stiffness_N_per_mm"]
+    assert_allclose(s["ramp_end_stiffness_N_per_mm"], series, rtol=0.15)
+    assert s["static_stiffness_N_per_mm"] < s["ramp_end_stiffness_N_per_mm"] < series
+    assert_allclose(s["initial_force_N"], 1.25 / 8.6e-3, rtol=1e-6)
+
+
+def test_release_and_stretch_are_both_measured():
+    for direction, sign in (("stretch", -1), ("release", 1)):
+        s = X.stretch(
+            muscle="fpl", amplitude_deg=5, duration_ms=15, activation=0.5, direction=direction
+        ).summary
+        assert np.sign(s["angle_change_rad"]) == sign  # FPL stretches on extension
+        assert s["static_stiffness_N_per_mm"] > 0
+
+
+def test_ecrb_stretch_total_torque_includes_passive_and_inertia():
+    s = X.stretch(muscle="ecrb", amplitude_deg=10, duration_ms=100, torque_nm=0.3).summary
+    assert s["angle_change_rad"] > 0  # flexion stretches ECRB
+    # The motor's torque change exceeds the muscle's by about the passive stiffness.
+    muscle_part = s["static_stiffness_N_per_mm"] * 1e3 * 0.015**2
+    assert_allclose(s["static_stiffness_Nm_per_rad"] - muscle_part, 0.5, rtol=0.1)
+
+
+def test_extension_to_radial_deviation_torque_ratio_is_moment_arm_ratio():
+    s = X.stimulate().summary
+    assert_allclose(s["torque_ratio"], 15.0 / 11.7, rtol=0.02)
+    assert_allclose(s["peak_extension_transducer_force_N"], s["peak_extension_torque_Nm"] / 0.055)
+
+
+def test_recovered_fibre_stiffness_identity():
+    # kf = kt kT / (kt - kT) inverts springs in series exactly.
+    kt, kf = 77.0, 23.0
+    k_total = 1 / (1 / kt + 1 / kf)
+    assert_allclose(stiffness.recovered_fibre_stiffness(k_total, kt), kf, rtol=1e-12)
+
+
+def test_stretch_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="give exactly one of --torque-Nm or --activation"):
+        X.stretch(muscle="fpl", amplitude_deg=3, duration_ms=9)
+    with pytest.raises(ValueError, match=r"torque 5.0 N m exceeds what the muscle holds"):
+        X.stretch(muscle="fpl", amplitude_deg=3, duration_ms=9, torque_nm=5.0)
+    with pytest.raises(ValueError, match="unknown muscle 'fcr'"):
+        X.stretch(muscle="fcr", amplitude_deg=3, duration_ms=9, activation=0.5)
+    with pytest.raises(ValueError, match=r"--amplitude-deg must be in \(0, 30\]"):
+        X.stretch(muscle="fpl", amplitude_deg=-3, duration_ms=9, activation=0.5)
+
+
+def test_pulse_train_is_the_thesis_protocol():
+    t, v = X.pulse_train()
+    edges = t[1:][np.diff(v) > 0]
+    assert len(edges) == 48  # 60 pps for 800 ms
+    assert_allclose(np.diff(edges), 1 / 60, atol=1e-4)
+    assert_allclose(v.sum() / X.TRAIN["fs"], 48 * 0.2e-3, rtol=0.05)
+    assert math.isclose(edges[0], 0.2, abs_tol=1e-4)
