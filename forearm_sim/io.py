@@ -114,3 +114,138 @@ def read_stimulation(path, *, emg_max: float | None = None):
         except ValueError as exc:
             raise InputFileError(path, str(exc), column="emg_raw_V") from None
     raise InputFileError(path, "needs a 'stimulation' or an 'emg_raw_V' column", line=1)
+
+
+def _check_range(path, values, lines, column, lo, hi):
+    bad = np.flatnonzero((values < lo) | (values > hi))
+    if bad.size:
+        i = int(bad[0])
+        raise InputFileError(path, f"{float(values[i])!r} deg is outside the model's range "
+                             f"{lo:g}..{hi:g} deg", line=lines[i], column=column)
+
+
+def read_emg(path, *, emg_max: float | None = None):
+    """EMG of a stroke: CSV with ``time_s`` and ``emg`` (processed, 0-1) or ``emg_raw_V``.
+
+    Returns:
+        (time s, processed EMG in [0, 1]).
+    """
+    path = Path(path)
+    cols, _, lines = read_table(path, required=("time_s",), optional=("emg", "emg_raw_V"))
+    t = cols["time_s"]
+    check_time(path, t, lines["time_s"])
+    if "emg" in cols:
+        e = cols["emg"]
+        bad = np.flatnonzero((e < 0) | (e > 1))
+        if bad.size:
+            i = int(bad[0])
+            raise InputFileError(path, f"emg must be within [0, 1], got {float(e[i])!r}",
+                                 line=lines["emg"][i], column="emg")
+        return t, e
+    if "emg_raw_V" in cols:
+        fs = 1.0 / float(np.median(np.diff(t)))
+        try:
+            return t, signals.stimulation_from_emg(cols["emg_raw_V"], fs=fs, maximum=emg_max)
+        except ValueError as exc:
+            raise InputFileError(path, str(exc), column="emg_raw_V") from None
+    raise InputFileError(path, "needs an 'emg' or an 'emg_raw_V' column", line=1)
+
+
+def read_stroke_csv(path, *, emg_max=None, angle_range=None):
+    """A stroke CSV: ``time_s``, ``emg`` or ``emg_raw_V``, ``flexion_deg`` (flexion +),
+    ``deviation_deg`` (ulnar +); impact from a ``# impact_s: T`` comment or an ``impact``
+    column (1 at the impact sample).
+
+    Args:
+        angle_range: Optional {"flexion_deg": (lo, hi), "deviation_deg": (lo, hi)} in deg.
+
+    Returns:
+        dict(kin_time, flexion, deviation (rad), emg_time, emg, impact).
+    """
+    path = Path(path)
+    cols, meta, lines = read_table(path, required=("time_s", "flexion_deg", "deviation_deg"),
+                                   optional=("impact",))
+    t = cols["time_s"]
+    check_time(path, t, lines["time_s"])
+    for c in ("flexion_deg", "deviation_deg"):
+        if angle_range:
+            _check_range(path, cols[c], lines[c], c, *angle_range[c])
+    et, emg = read_emg(path, emg_max=emg_max)
+    impact = None
+    if "impact_s" in meta:
+        try:
+            impact = float(meta["impact_s"])
+        except ValueError:
+            raise InputFileError(path, f"impact_s must be a number, got {meta['impact_s']!r}",
+                                 line=1) from None
+    elif "impact" in cols and np.any(cols["impact"] > 0):
+        impact = float(t[int(np.flatnonzero(cols["impact"] > 0)[0])])
+    return dict(kin_time=t, flexion=np.radians(cols["flexion_deg"]),
+                deviation=np.radians(cols["deviation_deg"]), emg_time=et, emg=emg,
+                impact=impact)
+
+
+def read_motion(path, *, flexion_column: str, deviation_column: str, angle_range=None):
+    """OpenSim motion/storage file (.mot/.sto): header ending in ``endheader`` (with
+    ``inDegrees=yes|no``), then tab- or space-separated column labels with ``time``.
+
+    Returns:
+        dict(kin_time, flexion, deviation (rad), impact=None).
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read: {exc.strerror}") from None
+    in_degrees = None
+    end = None
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if s.lower() == "endheader":
+            end = i
+            break
+        if s.lower().startswith("indegrees"):
+            in_degrees = s.split("=", 1)[1].strip().lower() == "yes"
+    if end is None:
+        raise InputFileError(path, "no 'endheader' line (not an OpenSim motion file)")
+    if in_degrees is None:
+        raise InputFileError(path, "header lacks inDegrees=yes|no", line=end + 1)
+    labels = lines[end + 1].split()
+    for c in ("time", flexion_column, deviation_column):
+        if c not in labels:
+            raise InputFileError(path, f"column {c!r} not found (columns: {', '.join(labels)})",
+                                 line=end + 2)
+    idx = [labels.index(c) for c in ("time", flexion_column, deviation_column)]
+    rows, numbers = [], []
+    for k, line in enumerate(lines[end + 2:], start=end + 3):
+        if not line.strip():
+            continue
+        cells = line.split()
+        if len(cells) != len(labels):
+            raise InputFileError(path, f"has {len(cells)} cells, expected {len(labels)}",
+                                 line=k)
+        vals = []
+        for j, name in zip(idx, ("time", flexion_column, deviation_column)):
+            try:
+                v = float(cells[j])
+            except ValueError:
+                raise InputFileError(path, f"not a number: {cells[j]!r}", line=k,
+                                     column=name) from None
+            if not math.isfinite(v):
+                raise InputFileError(path, f"not a finite number: {cells[j]!r}", line=k,
+                                     column=name)
+            vals.append(v)
+        numbers.append(vals)
+        rows.append(k)
+    if not numbers:
+        raise InputFileError(path, "no data rows", line=end + 2)
+    data = np.array(numbers)
+    t = data[:, 0]
+    check_time(path, t, rows, column="time")
+    fe, dev = data[:, 1], data[:, 2]
+    if not in_degrees:
+        fe, dev = np.degrees(fe), np.degrees(dev)
+    if angle_range:
+        _check_range(path, fe, rows, flexion_column, *angle_range["flexion_deg"])
+        _check_range(path, dev, rows, deviation_column, *angle_range["deviation_deg"])
+    return dict(kin_time=t, flexion=np.radians(fe), deviation=np.radians(dev), impact=None)

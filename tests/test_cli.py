@@ -4,6 +4,7 @@ import json
 import re
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -58,11 +59,7 @@ def test_info_one_muscle_text(capsys):
 
 
 def test_bad_option_exits_2():
-    proc = subprocess.run(
-        [sys.executable, "-m", "forearm_sim.cli", "info", "--muscle", "xyz"],
-        capture_output=True,
-        text=True,
-    )
+    proc = run_cli("info", "--muscle", "xyz")
     assert proc.returncode == 2
     assert "invalid choice: 'xyz'" in proc.stderr
 
@@ -110,8 +107,13 @@ def test_failed_experiment_leaves_no_complete_looking_output(tmp_path):
 
 
 def run_cli(*args):
+    # Run outside the repository so that the installed package, not the source tree
+    # (which lacks forearm_sim.models), is imported.
     return subprocess.run(
-        [sys.executable, "-m", "forearm_sim.cli", *args], capture_output=True, text=True
+        [sys.executable, "-m", "forearm_sim.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=tempfile.gettempdir(),
     )
 
 

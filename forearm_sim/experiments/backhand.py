@@ -1,0 +1,252 @@
+"""Backhand replay (chapter 4): wrist kinematics + EMG -> ECRB force and element lengths.
+
+The wrist model's joints are driven kinematically (``qpos`` set, ``mj_kinematics`` and
+``mj_tendon``; no forward dynamics) to get ECRB's musculotendon length, its rate and both
+moment arms; the muscle is then integrated by its implicit step with the EMG as
+stimulation (after the electromechanical delay).
+
+Inputs are resampled to the simulation step: angles by shape-preserving cubic (PCHIP)
+interpolation, so the length rate is continuous and nothing overshoots between samples;
+EMG linearly. Kinematics and EMG may have different rates and start times: the replay
+covers the interval where both are defined.
+
+Rest: the musculotendon length at the neutral wrist (0 deg, 0 deg) — a geometric length,
+the same whatever the muscle's state (0.296 m for ECRB); "length change from rest" is the
+musculotendon length minus it.
+
+Variants: ``dynamic`` (both joints move), ``isometric`` (musculotendon length held at its
+initial value: both joints held at their initial angles), ``flexion-extension`` (deviation
+held at its initial value), ``deviation`` (flexion held at its initial value).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+
+import mujoco
+import numpy as np
+from scipy import interpolate
+
+from forearm_sim import reconstruction as rc
+from forearm_sim.models import load_wrist, tendon_jacobian
+from forearm_sim.musculotendon import Musculotendon
+from forearm_sim.scaling import ecrb
+from forearm_sim.simulation import WRIST_REFERENCE
+
+DEFAULT_DT = 5e-4
+
+
+class Variant(str, enum.Enum):
+    DYNAMIC = "dynamic"
+    ISOMETRIC = "isometric"
+    FLEXION_EXTENSION = "flexion-extension"
+    DEVIATION = "deviation"
+
+
+@dataclasses.dataclass(frozen=True)
+class Stroke:
+    """A recorded stroke, SI units.
+
+    Attributes:
+        kin_time: Kinematics sample times, s, shape (n,).
+        flexion: Wrist flexion (+) / extension (-), rad, shape (n,).
+        deviation: Ulnar (+) / radial (-) deviation, rad, shape (n,).
+        emg_time: EMG sample times, s, shape (m,).
+        emg: Processed EMG (stimulation) in [0, 1], shape (m,).
+        impact: Ball impact time, s, or None.
+        source: Where the data came from.
+    """
+
+    kin_time: np.ndarray
+    flexion: np.ndarray
+    deviation: np.ndarray
+    emg_time: np.ndarray
+    emg: np.ndarray
+    impact: float | None = None
+    source: str = ""
+
+    def scaled(self, amplitude: float) -> Stroke:
+        return dataclasses.replace(self, emg=self.emg * amplitude)
+
+
+@dataclasses.dataclass(frozen=True)
+class Replay:
+    """One variant's replay. Arrays have shape (n,) on the simulation time grid."""
+
+    variant: Variant
+    time: np.ndarray
+    stimulation: np.ndarray
+    flexion: np.ndarray
+    deviation: np.ndarray
+    force: np.ndarray
+    activation: np.ndarray
+    mtu_length: np.ndarray
+    tendon_length: np.ndarray
+    fiber_length: np.ndarray
+    cc_length: np.ndarray
+    secf_stretch: np.ndarray
+    extension_arm: np.ndarray
+    deviation_arm: np.ndarray
+    rest_length: float
+    excursion_check_m: float
+    tendon_csa: float
+    impact: float | None
+
+    @property
+    def length_change_from_rest(self) -> np.ndarray:
+        return self.mtu_length - self.rest_length
+
+    def summary(self) -> dict:
+        i = int(np.argmax(self.force))
+        out = {
+            "peak_force_N": float(self.force[i]),
+            "peak_force_time_s": float(self.time[i]),
+            "max_tendon_stress_MPa": float(self.force.max() / self.tendon_csa / 1e6),
+            "min_length_change_from_rest_mm": float(self.length_change_from_rest.min() * 1e3),
+            "max_length_change_from_rest_mm": float(self.length_change_from_rest.max() * 1e3),
+            "max_excursion_difference_vs_r_theta_mm": float(self.excursion_check_m * 1e3),
+        }
+        if self.impact is not None:
+            out["peak_force_time_rel_impact_s"] = float(self.time[i] - self.impact)
+            out["mtu_length_change_at_impact_mm"] = float(
+                np.interp(self.impact, self.time, self.length_change_from_rest) * 1e3)
+        return out
+
+    def columns(self, prefix: str) -> dict[str, np.ndarray]:
+        return {
+            f"{prefix}_force_N": self.force,
+            f"{prefix}_activation": self.activation,
+            f"{prefix}_tendon_stress_Pa": self.force / self.tendon_csa,
+            f"{prefix}_extension_torque_Nm": self.force * self.extension_arm,
+            f"{prefix}_deviation_torque_Nm": self.force * self.deviation_arm,
+            f"{prefix}_mtu_length_m": self.mtu_length,
+            f"{prefix}_length_change_from_rest_m": self.length_change_from_rest,
+            f"{prefix}_tendon_length_m": self.tendon_length,
+            f"{prefix}_fiber_length_m": self.fiber_length,
+            f"{prefix}_cc_length_m": self.cc_length,
+            f"{prefix}_secf_stretch_m": self.secf_stretch,
+            f"{prefix}_flexion_rad": self.flexion,
+            f"{prefix}_deviation_rad": self.deviation,
+        }
+
+
+class WristKinematics:
+    """ECRB length and moment arms from the wrist model, by kinematics only."""
+
+    def __init__(self, muscle: Musculotendon):
+        self.model = load_wrist()
+        self.data = mujoco.MjData(self.model)
+        self.q_fe = self.model.joint("flexion").qposadr[0]
+        self.q_dev = self.model.joint("deviation").qposadr[0]
+        self.v_fe = self.model.joint("flexion").dofadr[0]
+        self.v_dev = self.model.joint("deviation").dofadr[0]
+        self.tendon = self.model.tendon("ecrb").id
+        self.offset = muscle.reference_mtu_length() - self.tendon_length(
+            WRIST_REFERENCE["flexion"], WRIST_REFERENCE["deviation"])
+        self.range = {
+            "flexion": tuple(self.model.jnt_range[self.model.joint("flexion").id]),
+            "deviation": tuple(self.model.jnt_range[self.model.joint("deviation").id]),
+        }
+
+    def pose(self, flexion: float, deviation: float) -> None:
+        self.data.qpos[self.q_fe] = flexion
+        self.data.qpos[self.q_dev] = deviation
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_tendon(self.model, self.data)
+
+    def tendon_length(self, flexion: float, deviation: float) -> float:
+        self.pose(flexion, deviation)
+        return float(self.data.ten_length[self.tendon])
+
+    def sweep(self, flexion, deviation):
+        """(muscle length m, dL/dθ_FE m, dL/dθ_RUD m) at each pose, each shape (n,)."""
+        n = len(flexion)
+        length, arm_fe, arm_dev = np.empty(n), np.empty(n), np.empty(n)
+        for k in range(n):
+            self.pose(flexion[k], deviation[k])
+            length[k] = self.offset + self.data.ten_length[self.tendon]
+            row = tendon_jacobian(self.model, self.data)[self.tendon]
+            arm_fe[k], arm_dev[k] = row[self.v_fe], row[self.v_dev]
+        return length, arm_fe, arm_dev
+
+
+def _held(variant: Variant, flexion, deviation):
+    if variant is Variant.ISOMETRIC:
+        return np.full_like(flexion, flexion[0]), np.full_like(deviation, deviation[0])
+    if variant is Variant.FLEXION_EXTENSION:
+        return flexion, np.full_like(deviation, deviation[0])
+    if variant is Variant.DEVIATION:
+        return np.full_like(flexion, flexion[0]), deviation
+    return flexion, deviation
+
+
+def resample(stroke: Stroke, dt: float):
+    """Simulation grid, angles (PCHIP) and EMG (linear) on it."""
+    start = max(stroke.kin_time[0], stroke.emg_time[0])
+    stop = min(stroke.kin_time[-1], stroke.emg_time[-1])
+    if not stop - start > 2 * dt:
+        raise ValueError(
+            f"kinematics ({stroke.kin_time[0]:g}..{stroke.kin_time[-1]:g} s) and EMG "
+            f"({stroke.emg_time[0]:g}..{stroke.emg_time[-1]:g} s) do not overlap")
+    t = np.arange(start, stop + 0.5 * dt, dt)
+    t = t[t <= stop + 1e-12]
+    fe = interpolate.PchipInterpolator(stroke.kin_time, stroke.flexion)(t)
+    dev = interpolate.PchipInterpolator(stroke.kin_time, stroke.deviation)(t)
+    u = np.clip(np.interp(t, stroke.emg_time, stroke.emg), 0.0, 1.0)
+    return t, fe, dev, u
+
+
+def replay(stroke: Stroke, variants=tuple(Variant), *, dt: float = DEFAULT_DT,
+           muscle: Musculotendon | None = None, kinematics: WristKinematics | None = None
+           ) -> dict[Variant, Replay]:
+    """Replays a stroke for each variant (see the module docstring)."""
+    muscle = muscle or Musculotendon(ecrb(), "methods")
+    kin = kinematics or WristKinematics(muscle)
+    t, fe, dev, u = resample(stroke, dt)
+    for name, angles in (("flexion", fe), ("deviation", dev)):
+        lo, hi = kin.range[name]
+        if angles.min() < lo or angles.max() > hi:
+            raise ValueError(
+                f"{name} leaves the model's range {math.degrees(lo):.0f}..{math.degrees(hi):.0f}"
+                f" deg ({math.degrees(angles.min()):.1f}..{math.degrees(angles.max()):.1f} deg)")
+    rest = kin.offset + kin.tendon_length(0.0, 0.0)
+    out = {}
+    for variant in variants:
+        variant = Variant(variant)
+        f, d = _held(variant, fe, dev)
+        length, arm_fe, arm_dev = kin.sweep(f, d)
+        r_theta = (length[0] + rc.ECRB_EXTENSION_MOMENT_ARM * (f - f[0])
+                   + rc.ECRB_RADIAL_MOMENT_ARM * (d - d[0]))
+        tr = muscle.simulate(t, u, length)
+        out[variant] = Replay(
+            variant=variant, time=t, stimulation=u, flexion=f, deviation=d, force=tr.force,
+            activation=tr.activation, mtu_length=length, tendon_length=tr.tendon_length,
+            fiber_length=tr.fiber_length, cc_length=tr.cc_length, secf_stretch=tr.secf_stretch,
+            extension_arm=arm_fe, deviation_arm=arm_dev, rest_length=rest,
+            excursion_check_m=float(np.max(np.abs(length - r_theta))),
+            tendon_csa=muscle.params.tendon_csa, impact=stroke.impact,
+        )
+    return out
+
+
+def columns(replays: dict[Variant, Replay]) -> dict[str, np.ndarray]:
+    """One table: time, inputs, and every variant's series (prefixed by its name)."""
+    first = next(iter(replays.values()))
+    cols = {"time_s": first.time, "stimulation": first.stimulation}
+    dyn = replays.get(Variant.DYNAMIC, first)
+    cols["flexion_rad"], cols["deviation_rad"] = dyn.flexion, dyn.deviation
+    for v, r in replays.items():
+        cols.update(r.columns(v.value.replace("-", "_")))
+    return cols
+
+
+def summary(replays: dict[Variant, Replay], stroke: Stroke) -> dict:
+    return {
+        "experiment": "backhand",
+        "source": stroke.source,
+        "impact_s": stroke.impact,
+        "rest_mtu_length_m": next(iter(replays.values())).rest_length,
+        **{v.value: r.summary() for v, r in replays.items()},
+    }
