@@ -9,6 +9,7 @@ import numpy as np
 
 from forearm_sim.musculotendon import N_OUT, OUT_ACT, OUT_LCC, Musculotendon, step_kernel
 from forearm_sim.parameters import fpl
+from forearm_sim.scaling import ecrb
 
 
 def muscle_step_us(steps: int = 200_000, batch: int = 1000) -> dict:
@@ -122,6 +123,25 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
     return out
 
 
+def replay_ms_per_stroke(repeats: int = 5) -> dict:
+    """Median wall ms to replay a 2 s stroke (dynamic variant) at 0.5 ms steps: kinematic
+    posing of the wrist model at every step, then the muscle integration."""
+    from forearm_sim.experiments import backhand as bh
+
+    t = np.arange(0.0, 2.0 + 1e-9, 1 / 143)
+    stroke = bh.Stroke(kin_time=t, flexion=np.radians(-20 + 25 * np.sin(2 * np.pi * t)),
+                       deviation=np.radians(5 + 15 * np.sin(np.pi * t)), emg_time=t,
+                       emg=0.3 + 0.2 * np.sin(3 * t), impact=1.0)
+    kin = bh.WristKinematics(Musculotendon(ecrb(), "methods"))
+    bh.replay(stroke, [bh.Variant.DYNAMIC], kinematics=kin)  # warm up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        bh.replay(stroke, [bh.Variant.DYNAMIC], kinematics=kin)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return {"replay_ms_per_stroke": float(np.median(times))}
+
+
 def machine() -> dict:
     return {
         "machine": platform.machine(),
@@ -134,5 +154,6 @@ def machine() -> dict:
 def run() -> dict:
     result = muscle_step_us()
     result.update(mujoco_coupling())
+    result.update(replay_ms_per_stroke())
     result["machine"] = machine()
     return result

@@ -160,6 +160,26 @@ def _cmd_stiffness(args) -> int:
     return 0
 
 
+def _cmd_backhand(args) -> int:
+    from forearm_sim import report
+
+    if args.group is None and args.input is None:
+        raise ValueError("give --group novice|advanced or --input FILE")
+    variants = None if args.all_variants or args.variant is None else [args.variant]
+    report.backhand(
+        Path(args.out),
+        group=args.group,
+        input=args.input,
+        emg=args.emg,
+        variants=variants,
+        flexion_column=args.flexion_column,
+        deviation_column=args.deviation_column,
+        emg_max=args.emg_max,
+    )
+    print(f"wrote {args.out}/summary.json, timeseries.csv, run.rrd and figures")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from forearm_sim import bench
 
@@ -222,6 +242,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--muscle", choices=["ecrb"], default="ecrb")
     p.add_argument("--out", required=True)
     p.set_defaults(func=_cmd_stimulate)
+    p = sub.add_parser(
+        "backhand", help="replay a backhand stroke: ECRB force and lengths (figs. 4.1-4.7)"
+    )
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--group", choices=["novice", "advanced"], help="built-in reconstructed stroke")
+    g.add_argument(
+        "--input",
+        help="stroke CSV (time_s, emg|emg_raw_V, flexion_deg, "
+        "deviation_deg) or OpenSim .mot/.sto (with --emg)",
+    )
+    p.add_argument("--emg", help="EMG CSV (time_s, emg|emg_raw_V) for a motion file")
+    p.add_argument("--flexion-column", default="flexion", help="motion-file column (flexion +)")
+    p.add_argument(
+        "--deviation-column", default="deviation", help="motion-file column (ulnar deviation +)"
+    )
+    p.add_argument("--emg-max", type=float, help="EMG envelope of a maximal contraction, V")
+    v = p.add_mutually_exclusive_group()
+    v.add_argument("--variant", choices=["dynamic", "isometric", "flexion-extension", "deviation"])
+    v.add_argument("--all-variants", action="store_true", help="all four (the default)")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_cmd_backhand)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_bench)

@@ -218,3 +218,76 @@ def stimulation_torques(result, path: Path) -> None:
     ax.set(xlabel="Time (s)", ylabel="Torque (N m)", title="Fig. 3.15 ECRB stimulation")
     ax.legend(fontsize=7, loc="upper left")
     _save(fig, path)
+
+
+def backhand_inputs(strokes: dict, path: Path) -> None:
+    """Fig. 4.1: stimulation, flexion-extension and radial-ulnar deviation per group."""
+    fig, axes = plt.subplots(3, 1, figsize=(5, 6.5), sharex=True)
+    for name, r in strokes.items():
+        axes[0].plot(r.time, r.stimulation, label=name)
+        axes[1].plot(r.time, np.degrees(r.flexion))
+        axes[2].plot(r.time, np.degrees(r.deviation))
+    for ax in axes:
+        if r.impact is not None:
+            ax.axvline(r.impact, color="k", ls=":", lw=0.8)
+    axes[0].set(ylabel="Stimulation", title="Fig. 4.1 backhand inputs (reconstructed)")
+    axes[1].set(ylabel="Flexion (+) (deg)")
+    axes[2].set(ylabel="Ulnar dev. (+) (deg)", xlabel="Time (s)")
+    axes[0].legend(fontsize=7)
+    _save(fig, path)
+
+
+def backhand_force(replays: dict, path: Path) -> None:
+    """Fig. 4.2: predicted ECRB force per group (dynamic)."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for name, r in replays.items():
+        ax.plot(r.time, r.force, label=name)
+        if r.impact is not None:
+            ax.axvline(r.impact, color="k", ls=":", lw=0.8)
+    ax.set(xlabel="Time (s)", ylabel="ECRB force (N)", title="Fig. 4.2 ECRB force")
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def backhand_length_change(replays: dict, path: Path) -> None:
+    """Fig. 4.3: musculotendon length change from rest, impact marked."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for name, r in replays.items():
+        ax.plot(r.time, r.length_change_from_rest * 1e3, label=name)
+        if r.impact is not None:
+            ax.axvline(r.impact, color="k", ls=":", lw=0.8, label=None)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set(
+        xlabel="Time (s)",
+        ylabel="Length change from rest (mm)",
+        title="Fig. 4.3 ECRB length change (impact dotted)",
+    )
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def backhand_variants(replays: dict, title: str, path: Path) -> None:
+    """Figs. 4.4/4.5: force under the dynamic, isometric and single-axis variants."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for variant, r in replays.items():
+        ax.plot(r.time, r.force, label=getattr(variant, "value", variant))
+    ax.set(xlabel="Time (s)", ylabel="ECRB force (N)", title=title)
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def backhand_elements(r, title: str, path: Path) -> None:
+    """Figs. 4.6/4.7: lengths of musculotendon, tendon, fibre, CC and SECf."""
+    fig, axes = plt.subplots(2, 1, figsize=(5, 5.5), sharex=True)
+    axes[0].plot(r.time, r.mtu_length * 1e3, label="musculotendon")
+    axes[0].plot(r.time, r.tendon_length * 1e3, label="tendon")
+    axes[1].plot(r.time, r.fiber_length * 1e3, label="fibre (CC + SECf)")
+    axes[1].plot(r.time, r.cc_length * 1e3, label="CC")
+    axes[1].plot(r.time, r.secf_stretch * 1e3, label="SECf stretch")
+    for ax in axes:
+        ax.legend(fontsize=7)
+        if r.impact is not None:
+            ax.axvline(r.impact, color="k", ls=":", lw=0.8)
+    axes[0].set(ylabel="Length (mm)", title=title)
+    axes[1].set(ylabel="Length (mm)", xlabel="Time (s)")
+    _save(fig, path)

@@ -120,8 +120,12 @@ def _check_range(path, values, lines, column, lo, hi):
     bad = np.flatnonzero((values < lo) | (values > hi))
     if bad.size:
         i = int(bad[0])
-        raise InputFileError(path, f"{float(values[i])!r} deg is outside the model's range "
-                             f"{lo:g}..{hi:g} deg", line=lines[i], column=column)
+        raise InputFileError(
+            path,
+            f"{float(values[i])!r} deg is outside the model's range {lo:g}..{hi:g} deg",
+            line=lines[i],
+            column=column,
+        )
 
 
 def read_emg(path, *, emg_max: float | None = None):
@@ -139,8 +143,12 @@ def read_emg(path, *, emg_max: float | None = None):
         bad = np.flatnonzero((e < 0) | (e > 1))
         if bad.size:
             i = int(bad[0])
-            raise InputFileError(path, f"emg must be within [0, 1], got {float(e[i])!r}",
-                                 line=lines["emg"][i], column="emg")
+            raise InputFileError(
+                path,
+                f"emg must be within [0, 1], got {float(e[i])!r}",
+                line=lines["emg"][i],
+                column="emg",
+            )
         return t, e
     if "emg_raw_V" in cols:
         fs = 1.0 / float(np.median(np.diff(t)))
@@ -163,8 +171,9 @@ def read_stroke_csv(path, *, emg_max=None, angle_range=None):
         dict(kin_time, flexion, deviation (rad), emg_time, emg, impact).
     """
     path = Path(path)
-    cols, meta, lines = read_table(path, required=("time_s", "flexion_deg", "deviation_deg"),
-                                   optional=("impact",))
+    cols, meta, lines = read_table(
+        path, required=("time_s", "flexion_deg", "deviation_deg"), optional=("impact",)
+    )
     t = cols["time_s"]
     check_time(path, t, lines["time_s"])
     for c in ("flexion_deg", "deviation_deg"):
@@ -176,13 +185,19 @@ def read_stroke_csv(path, *, emg_max=None, angle_range=None):
         try:
             impact = float(meta["impact_s"])
         except ValueError:
-            raise InputFileError(path, f"impact_s must be a number, got {meta['impact_s']!r}",
-                                 line=1) from None
+            raise InputFileError(
+                path, f"impact_s must be a number, got {meta['impact_s']!r}", line=1
+            ) from None
     elif "impact" in cols and np.any(cols["impact"] > 0):
         impact = float(t[int(np.flatnonzero(cols["impact"] > 0)[0])])
-    return dict(kin_time=t, flexion=np.radians(cols["flexion_deg"]),
-                deviation=np.radians(cols["deviation_deg"]), emg_time=et, emg=emg,
-                impact=impact)
+    return dict(
+        kin_time=t,
+        flexion=np.radians(cols["flexion_deg"]),
+        deviation=np.radians(cols["deviation_deg"]),
+        emg_time=et,
+        emg=emg,
+        impact=impact,
+    )
 
 
 def read_motion(path, *, flexion_column: str, deviation_column: str, angle_range=None):
@@ -213,27 +228,29 @@ def read_motion(path, *, flexion_column: str, deviation_column: str, angle_range
     labels = lines[end + 1].split()
     for c in ("time", flexion_column, deviation_column):
         if c not in labels:
-            raise InputFileError(path, f"column {c!r} not found (columns: {', '.join(labels)})",
-                                 line=end + 2)
+            raise InputFileError(
+                path, f"column {c!r} not found (columns: {', '.join(labels)})", line=end + 2
+            )
     idx = [labels.index(c) for c in ("time", flexion_column, deviation_column)]
     rows, numbers = [], []
-    for k, line in enumerate(lines[end + 2:], start=end + 3):
+    for k, line in enumerate(lines[end + 2 :], start=end + 3):
         if not line.strip():
             continue
         cells = line.split()
         if len(cells) != len(labels):
-            raise InputFileError(path, f"has {len(cells)} cells, expected {len(labels)}",
-                                 line=k)
+            raise InputFileError(path, f"has {len(cells)} cells, expected {len(labels)}", line=k)
         vals = []
         for j, name in zip(idx, ("time", flexion_column, deviation_column)):
             try:
                 v = float(cells[j])
             except ValueError:
-                raise InputFileError(path, f"not a number: {cells[j]!r}", line=k,
-                                     column=name) from None
+                raise InputFileError(
+                    path, f"not a number: {cells[j]!r}", line=k, column=name
+                ) from None
             if not math.isfinite(v):
-                raise InputFileError(path, f"not a finite number: {cells[j]!r}", line=k,
-                                     column=name)
+                raise InputFileError(
+                    path, f"not a finite number: {cells[j]!r}", line=k, column=name
+                )
             vals.append(v)
         numbers.append(vals)
         rows.append(k)

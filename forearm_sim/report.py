@@ -69,6 +69,55 @@ def stiffness_protocol(out: Path, *, progress=None, quick: bool = False) -> list
     return rows
 
 
+def backhand(
+    out: Path,
+    *,
+    group=None,
+    input=None,
+    emg=None,
+    variants=None,
+    flexion_column="flexion",
+    deviation_column="deviation",
+    emg_max=None,
+    record: bool = True,
+):
+    """Replays one stroke into ``out``: summary.json (per variant), timeseries.csv,
+    run.rrd and figures 4.1, 4.3-4.7. Returns (stroke, replays)."""
+    from forearm_sim.experiments import backhand as bh
+
+    variants = list(bh.Variant) if variants is None else [bh.Variant(v) for v in variants]
+    with run_output(out) as d:
+        stroke = (
+            bh.builtin_stroke(group)
+            if group is not None
+            else bh.load_stroke(
+                input,
+                emg=emg,
+                flexion_column=flexion_column,
+                deviation_column=deviation_column,
+                emg_max=emg_max,
+            )
+        )
+        replays = bh.replay(stroke, variants)
+        write_csv(d / "timeseries.csv", bh.columns(replays))
+        if record:
+            bh.record(replays, d / "run.rrd")
+        name = group or stroke.source
+        first = next(iter(replays.values()))
+        figures.backhand_inputs({name: first}, d / "fig4_1_inputs.png")
+        figures.backhand_length_change({name: first}, d / "fig4_3_length_change.png")
+        figures.backhand_variants(
+            replays, f"ECRB force by variant ({name})", d / "fig4_4_variants.png"
+        )
+        figures.backhand_elements(
+            replays.get(bh.Variant.DYNAMIC, first),
+            f"ECRB element lengths ({name})",
+            d / "fig4_6_elements.png",
+        )
+        write_json(d / "summary.json", bh.summary(replays, stroke))
+    return stroke, replays
+
+
 def reproduce(
     out: Path, *, progress=lambda name, start: None, quick: bool = False, bar=None
 ) -> Path:
@@ -274,6 +323,31 @@ def reproduce(
             "time courses only (inertia, passive stiffness not printed)",
             "total torque incl. hand inertia 3.0e-3 kg m² and passive 0.5 N m/rad (reconstructed)",
         )
+    )
+
+    strokes = {}
+    for group in ("novice", "advanced"):
+        progress(f"backhand replay, {group} (figs. 4.1-4.7)", start)
+        _, replays = backhand(out / f"backhand_{group}", group=group, record=not quick)
+        strokes[group] = replays
+        dyn = replays[next(iter(replays))]
+        s = {v.value: r.summary() for v, r in replays.items()}
+        rows.append(
+            _row(
+                f"backhand {group}: peak ECRB force (N), dynamic / isometric / FE only / RUD only",
+                " / ".join(f"{s[v]['peak_force_N']:.1f}" for v in s),
+                f"{ {'novice': 65.33, 'advanced': 89.9}[group] } (dynamic)",
+                "dynamic peak is the calibration target of the reconstructed EMG amplitude; "
+                f"peak {s['dynamic']['peak_force_time_rel_impact_s'] * 1e3:.0f} ms after impact, "
+                f"length change at impact {s['dynamic']['mtu_length_change_at_impact_mm']:.1f} mm",
+            )
+        )
+        del dyn
+    figures.backhand_force(
+        {g: r[next(iter(r))] for g, r in strokes.items()}, out / "fig4_2_backhand_force.png"
+    )
+    figures.backhand_length_change(
+        {g: r[next(iter(r))] for g, r in strokes.items()}, out / "fig4_3_backhand_length_change.png"
     )
 
     lines = [

@@ -111,7 +111,8 @@ class Replay:
         if self.impact is not None:
             out["peak_force_time_rel_impact_s"] = float(self.time[i] - self.impact)
             out["mtu_length_change_at_impact_mm"] = float(
-                np.interp(self.impact, self.time, self.length_change_from_rest) * 1e3)
+                np.interp(self.impact, self.time, self.length_change_from_rest) * 1e3
+            )
         return out
 
     def columns(self, prefix: str) -> dict[str, np.ndarray]:
@@ -144,7 +145,8 @@ class WristKinematics:
         self.v_dev = self.model.joint("deviation").dofadr[0]
         self.tendon = self.model.tendon("ecrb").id
         self.offset = muscle.reference_mtu_length() - self.tendon_length(
-            WRIST_REFERENCE["flexion"], WRIST_REFERENCE["deviation"])
+            WRIST_REFERENCE["flexion"], WRIST_REFERENCE["deviation"]
+        )
         self.range = {
             "flexion": tuple(self.model.jnt_range[self.model.joint("flexion").id]),
             "deviation": tuple(self.model.jnt_range[self.model.joint("deviation").id]),
@@ -154,6 +156,7 @@ class WristKinematics:
         self.data.qpos[self.q_fe] = flexion
         self.data.qpos[self.q_dev] = deviation
         mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_comPos(self.model, self.data)  # cdof: the tendon Jacobian needs it
         mujoco.mj_tendon(self.model, self.data)
 
     def tendon_length(self, flexion: float, deviation: float) -> float:
@@ -189,7 +192,8 @@ def resample(stroke: Stroke, dt: float):
     if not stop - start > 2 * dt:
         raise ValueError(
             f"kinematics ({stroke.kin_time[0]:g}..{stroke.kin_time[-1]:g} s) and EMG "
-            f"({stroke.emg_time[0]:g}..{stroke.emg_time[-1]:g} s) do not overlap")
+            f"({stroke.emg_time[0]:g}..{stroke.emg_time[-1]:g} s) do not overlap"
+        )
     t = np.arange(start, stop + 0.5 * dt, dt)
     t = t[t <= stop + 1e-12]
     fe = interpolate.PchipInterpolator(stroke.kin_time, stroke.flexion)(t)
@@ -198,9 +202,14 @@ def resample(stroke: Stroke, dt: float):
     return t, fe, dev, u
 
 
-def replay(stroke: Stroke, variants=tuple(Variant), *, dt: float = DEFAULT_DT,
-           muscle: Musculotendon | None = None, kinematics: WristKinematics | None = None
-           ) -> dict[Variant, Replay]:
+def replay(
+    stroke: Stroke,
+    variants=tuple(Variant),
+    *,
+    dt: float = DEFAULT_DT,
+    muscle: Musculotendon | None = None,
+    kinematics: WristKinematics | None = None,
+) -> dict[Variant, Replay]:
     """Replays a stroke for each variant (see the module docstring)."""
     muscle = muscle or Musculotendon(ecrb(), "methods")
     kin = kinematics or WristKinematics(muscle)
@@ -210,23 +219,39 @@ def replay(stroke: Stroke, variants=tuple(Variant), *, dt: float = DEFAULT_DT,
         if angles.min() < lo or angles.max() > hi:
             raise ValueError(
                 f"{name} leaves the model's range {math.degrees(lo):.0f}..{math.degrees(hi):.0f}"
-                f" deg ({math.degrees(angles.min()):.1f}..{math.degrees(angles.max()):.1f} deg)")
+                f" deg ({math.degrees(angles.min()):.1f}..{math.degrees(angles.max()):.1f} deg)"
+            )
     rest = kin.offset + kin.tendon_length(0.0, 0.0)
     out = {}
     for variant in variants:
         variant = Variant(variant)
         f, d = _held(variant, fe, dev)
         length, arm_fe, arm_dev = kin.sweep(f, d)
-        r_theta = (length[0] + rc.ECRB_EXTENSION_MOMENT_ARM * (f - f[0])
-                   + rc.ECRB_RADIAL_MOMENT_ARM * (d - d[0]))
+        r_theta = (
+            length[0]
+            + rc.ECRB_EXTENSION_MOMENT_ARM * (f - f[0])
+            + rc.ECRB_RADIAL_MOMENT_ARM * (d - d[0])
+        )
         tr = muscle.simulate(t, u, length)
         out[variant] = Replay(
-            variant=variant, time=t, stimulation=u, flexion=f, deviation=d, force=tr.force,
-            activation=tr.activation, mtu_length=length, tendon_length=tr.tendon_length,
-            fiber_length=tr.fiber_length, cc_length=tr.cc_length, secf_stretch=tr.secf_stretch,
-            extension_arm=arm_fe, deviation_arm=arm_dev, rest_length=rest,
+            variant=variant,
+            time=t,
+            stimulation=u,
+            flexion=f,
+            deviation=d,
+            force=tr.force,
+            activation=tr.activation,
+            mtu_length=length,
+            tendon_length=tr.tendon_length,
+            fiber_length=tr.fiber_length,
+            cc_length=tr.cc_length,
+            secf_stretch=tr.secf_stretch,
+            extension_arm=arm_fe,
+            deviation_arm=arm_dev,
+            rest_length=rest,
             excursion_check_m=float(np.max(np.abs(length - r_theta))),
-            tendon_csa=muscle.params.tendon_csa, impact=stroke.impact,
+            tendon_csa=muscle.params.tendon_csa,
+            impact=stroke.impact,
         )
     return out
 
@@ -250,3 +275,83 @@ def summary(replays: dict[Variant, Replay], stroke: Stroke) -> dict:
         "rest_mtu_length_m": next(iter(replays.values())).rest_length,
         **{v.value: r.summary() for v, r in replays.items()},
     }
+
+
+GROUPS = ("novice", "advanced")
+
+
+def model_angle_ranges() -> dict[str, tuple[float, float]]:
+    """The wrist model's joint ranges in degrees, keyed by the stroke CSV column names."""
+    m = load_wrist()
+    return {
+        f"{j}_deg": tuple(math.degrees(v) for v in m.jnt_range[m.joint(j).id])
+        for j in ("flexion", "deviation")
+    }
+
+
+def builtin_stroke(group: str) -> Stroke:
+    """A shipped reconstructed group-average stroke (``novice`` or ``advanced``)."""
+    from importlib import resources
+
+    if group not in GROUPS:
+        raise ValueError(f"unknown group {group!r}; choose one of {', '.join(GROUPS)}")
+    path = resources.files("forearm_sim.data") / f"backhand_{group}.csv"
+    return load_stroke(path)
+
+
+def load_stroke(
+    path, *, emg=None, flexion_column="flexion", deviation_column="deviation", emg_max=None
+) -> Stroke:
+    """A stroke from a CSV (angles and EMG in one file) or an OpenSim .mot/.sto with the
+    EMG in a second CSV (``emg``). See :mod:`forearm_sim.io` for the formats."""
+    from pathlib import Path
+
+    from forearm_sim import io
+
+    path = Path(str(path))
+    ranges = model_angle_ranges()
+    if path.suffix.lower() in (".mot", ".sto"):
+        if emg is None:
+            raise ValueError(f"{path}: a motion file needs the EMG in a second file (--emg)")
+        kin = io.read_motion(
+            path,
+            flexion_column=flexion_column,
+            deviation_column=deviation_column,
+            angle_range=ranges,
+        )
+        et, e = io.read_emg(emg, emg_max=emg_max)
+        kin.update(emg_time=et, emg=e)
+    else:
+        kin = io.read_stroke_csv(path, emg_max=emg_max, angle_range=ranges)
+        if emg is not None:
+            kin["emg_time"], kin["emg"] = io.read_emg(emg, emg_max=emg_max)
+    return Stroke(source=path.name, **kin)
+
+
+def record(replays: dict[Variant, Replay], path, *, every: int = 4) -> None:
+    """A rerun recording of the replay: the moving hand and ECRB path (dynamic variant,
+    coloured by force) and every variant's series under ``muscles/ecrb/<variant>/``."""
+    from forearm_sim.recording import RunRecorder
+
+    dyn = replays.get(Variant.DYNAMIC, next(iter(replays.values())))
+    kin = WristKinematics(Musculotendon(ecrb()))
+    rec = RunRecorder(path, kin.model)
+    po = ecrb().max_isometric_force
+    for k in range(0, len(dyn.time), every):
+        kin.pose(dyn.flexion[k], dyn.deviation[k])
+        kin.data.time = dyn.time[k]
+        scalars = {
+            "joints/flexion/angle_rad": dyn.flexion[k],
+            "joints/deviation/angle_rad": dyn.deviation[k],
+            "muscles/ecrb/stimulation": dyn.stimulation[k],
+        }
+        for v, r in replays.items():
+            base = f"muscles/ecrb/{v.value}"
+            scalars[f"{base}/force_N"] = r.force[k]
+            scalars[f"{base}/mtu_length_m"] = r.mtu_length[k]
+            scalars[f"{base}/tendon_length_m"] = r.tendon_length[k]
+            scalars[f"{base}/fiber_length_m"] = r.fiber_length[k]
+            scalars[f"{base}/cc_length_m"] = r.cc_length[k]
+            scalars[f"{base}/secf_stretch_m"] = r.secf_stretch[k]
+        rec.add(kin.data, scalars, {"ecrb": (dyn.force[k], po)})
+    rec.close()
