@@ -129,9 +129,14 @@ def replay_ms_per_stroke(repeats: int = 5) -> dict:
     from forearm_sim.experiments import backhand as bh
 
     t = np.arange(0.0, 2.0 + 1e-9, 1 / 143)
-    stroke = bh.Stroke(kin_time=t, flexion=np.radians(-20 + 25 * np.sin(2 * np.pi * t)),
-                       deviation=np.radians(5 + 15 * np.sin(np.pi * t)), emg_time=t,
-                       emg=0.3 + 0.2 * np.sin(3 * t), impact=1.0)
+    stroke = bh.Stroke(
+        kin_time=t,
+        flexion=np.radians(-20 + 25 * np.sin(2 * np.pi * t)),
+        deviation=np.radians(5 + 15 * np.sin(np.pi * t)),
+        emg_time=t,
+        emg=0.3 + 0.2 * np.sin(3 * t),
+        impact=1.0,
+    )
     kin = bh.WristKinematics(Musculotendon(ecrb(), "methods"))
     bh.replay(stroke, [bh.Variant.DYNAMIC], kinematics=kin)  # warm up
     times = []

@@ -95,7 +95,7 @@ def _cmd_isometric(args) -> int:
 
     def run(rrd):
         if args.stim:  # read inside the output scratch: a bad file clears old results too
-            t, u = io.read_stimulation(args.stim, emg_max=args.emg_max)
+            t, u = io.read_stimulation(args.stim, emg_max=_emg_max(args))
         else:
             t, u = signals.isometric_stimulation(args.preset)
         return X.isometric(t, u, muscle=args.muscle, name=name, rrd=rrd)
@@ -174,7 +174,7 @@ def _cmd_backhand(args) -> int:
         variants=variants,
         flexion_column=args.flexion_column,
         deviation_column=args.deviation_column,
-        emg_max=args.emg_max,
+        emg_max=lambda: _emg_max(args),
     )
     print(f"wrote {args.out}/summary.json, timeseries.csv, run.rrd and figures")
     return 0
@@ -190,6 +190,27 @@ def _cmd_bench(args) -> int:
         for key, value in result.items():
             print(f"{key}: {value}")
     return 0
+
+
+def _mvc_options(parser) -> None:
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument(
+        "--emg-max",
+        type=float,
+        help="EMG envelope of a maximal contraction, V "
+        "(normalises emg_raw_V; default: the trace's own peak)",
+    )
+    g.add_argument(
+        "--mvc-emg",
+        help="CSV (time_s, emg_raw_V) of a maximal contraction whose "
+        "envelope peak normalises emg_raw_V",
+    )
+
+
+def _emg_max(args):
+    from forearm_sim import io
+
+    return io.mvc_from_file(args.mvc_emg) if args.mvc_emg else args.emg_max
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -211,12 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--preset", choices=["slow", "fast"], help="built-in stimulation shape")
     g.add_argument("--stim", help="CSV: time_s and stimulation (0-1) or emg_raw_V")
-    p.add_argument(
-        "--emg-max",
-        type=float,
-        help="EMG envelope of a maximal contraction, V "
-        "(for emg_raw_V; default: the trace's own peak)",
-    )
+    _mvc_options(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_isometric)
     p = sub.add_parser("inertia", help="maximal FPL flexion against a load (figs. 3.12-3.14)")
@@ -257,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--deviation-column", default="deviation", help="motion-file column (ulnar deviation +)"
     )
-    p.add_argument("--emg-max", type=float, help="EMG envelope of a maximal contraction, V")
+    _mvc_options(p)
     v = p.add_mutually_exclusive_group()
     v.add_argument("--variant", choices=["dynamic", "isometric", "flexion-extension", "deviation"])
     v.add_argument("--all-variants", action="store_true", help="all four (the default)")

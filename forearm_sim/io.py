@@ -266,3 +266,21 @@ def read_motion(path, *, flexion_column: str, deviation_column: str, angle_range
         _check_range(path, fe, rows, flexion_column, *angle_range["flexion_deg"])
         _check_range(path, dev, rows, deviation_column, *angle_range["deviation_deg"])
     return dict(kin_time=t, flexion=np.radians(fe), deviation=np.radians(dev), impact=None)
+
+
+def mvc_from_file(path) -> float:
+    """Envelope peak (V) of a maximal contraction's raw EMG (CSV: time_s, emg_raw_V),
+    processed by the thesis pipeline; use it to normalise other EMG."""
+    path = Path(path)
+    cols, _, lines = read_table(path, required=("time_s", "emg_raw_V"))
+    check_time(path, cols["time_s"], lines["time_s"])
+    fs = 1.0 / float(np.median(np.diff(cols["time_s"])))
+    try:
+        peak = float(signals.linear_envelope(cols["emg_raw_V"], fs=fs).max())
+    except ValueError as exc:
+        raise InputFileError(path, str(exc), column="emg_raw_V") from None
+    if not peak > 0:
+        raise InputFileError(
+            path, "the maximal contraction's EMG envelope is zero", column="emg_raw_V"
+        )
+    return peak

@@ -163,6 +163,14 @@ def thumb_xml(fpl: CentroidSet, source: str) -> str:
   <option timestep="0.0005" integrator="implicitfast" gravity="0 0 0"
           actuatorgroupdisable="3"/>
 {_DEFAULTS}
+  <custom>
+    <!-- Named parameters (SI). See forearm_sim/thesis.py and reconstruction.py. -->
+    <numeric name="fpl_moment_arm" data="{thesis.FPL_IP_MOMENT_ARM:g}"/>
+    <numeric name="optimal_angle" data="{thesis.FPL_OPTIMAL_ANGLE:g}"/>
+    <numeric name="load_bar_radius" data="{thesis.LOAD_BAR_RADIUS:g}"/>
+    <numeric name="distal_phalanx_inertia" data="{thesis.DISTAL_PHALANX_INERTIA:g}"/>
+  </custom>
+
   <worldbody>
     <light name="light" pos="0 -0.3 0.3" dir="0 1 -1"/>
     <body name="forearm">
@@ -296,6 +304,17 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
   <option timestep="0.0005" integrator="implicitfast" gravity="0 0 0"
           actuatorgroupdisable="3"/>
 {_DEFAULTS}
+  <custom>
+    <!-- Named parameters (SI); the last two are reconstructed (the thesis measured but did
+         not print them): see forearm_sim/reconstruction.py. -->
+    <numeric name="ecrb_extension_moment_arm" data="{rc.ECRB_EXTENSION_MOMENT_ARM:g}"/>
+    <numeric name="ecrb_radial_moment_arm" data="{rc.ECRB_RADIAL_MOMENT_ARM:g}"/>
+    <numeric name="extension_transducer_distance" data="{EXTENSION_TRANSDUCER:g}"/>
+    <numeric name="deviation_transducer_distance" data="{DEVIATION_TRANSDUCER:g}"/>
+    <numeric name="hand_apparatus_inertia" data="{inertia:g}"/>
+    <numeric name="passive_extensor_stiffness" data="{rc.WRIST_PASSIVE_STIFFNESS:g}"/>
+  </custom>
+
   <worldbody>
     <light name="light" pos="0 -0.3 0.4" dir="0 1 -1"/>
     <body name="forearm">

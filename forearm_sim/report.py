@@ -37,7 +37,6 @@ def stiffness_protocol(out: Path, *, progress=None, quick: bool = False) -> list
     from forearm_sim.experiments import stiffness
 
     kwargs = {"rotations": stiffness.ROTATIONS[:1]} if quick else {}
-    rows = stiffness.protocol(progress=progress, **kwargs)
     p = fpl()
 
     def law(a):
@@ -46,6 +45,10 @@ def stiffness_protocol(out: Path, *, progress=None, quick: bool = False) -> list
         )
 
     with run_output(out) as d:
+        rows, series = stiffness.protocol(
+            progress=progress, rrd=None if quick else d / "run.rrd", **kwargs
+        )
+        write_csv(d / "timeseries.csv", series)
         cols = stiffness.table_columns(rows)
         cols["direction"] = [1.0 if v == "stretch" else -1.0 for v in cols["direction"]]
         write_csv(
@@ -64,6 +67,7 @@ def stiffness_protocol(out: Path, *, progress=None, quick: bool = False) -> list
                 "trials": rows,
                 "repeats_note": "deterministic model: the thesis's 5 "
                 "repeats per condition are identical, run once",
+                "recording": "run.rrd holds the 10 deg / 30 ms stretch from 0.75 N m",
             },
         )
     return rows
@@ -87,6 +91,8 @@ def backhand(
 
     variants = list(bh.Variant) if variants is None else [bh.Variant(v) for v in variants]
     with run_output(out) as d:
+        if callable(emg_max):  # read inside the scratch: a bad file clears old results too
+            emg_max = emg_max()
         stroke = (
             bh.builtin_stroke(group)
             if group is not None

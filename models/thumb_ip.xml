@@ -24,6 +24,14 @@
     </default>
   </default>
 
+  <custom>
+    <!-- Named parameters (SI). See forearm_sim/thesis.py and reconstruction.py. -->
+    <numeric name="fpl_moment_arm" data="0.0086"/>
+    <numeric name="optimal_angle" data="0.52"/>
+    <numeric name="load_bar_radius" data="0.07"/>
+    <numeric name="distal_phalanx_inertia" data="7.5e-07"/>
+  </custom>
+
   <worldbody>
     <light name="light" pos="0 -0.3 0.3" dir="0 1 -1"/>
     <body name="forearm">

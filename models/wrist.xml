@@ -25,6 +25,17 @@
     </default>
   </default>
 
+  <custom>
+    <!-- Named parameters (SI); the last two are reconstructed (the thesis measured but did
+         not print them): see forearm_sim/reconstruction.py. -->
+    <numeric name="ecrb_extension_moment_arm" data="0.015"/>
+    <numeric name="ecrb_radial_moment_arm" data="0.0117"/>
+    <numeric name="extension_transducer_distance" data="0.055"/>
+    <numeric name="deviation_transducer_distance" data="0.067"/>
+    <numeric name="hand_apparatus_inertia" data="0.003"/>
+    <numeric name="passive_extensor_stiffness" data="0.5"/>
+  </custom>
+
   <worldbody>
     <light name="light" pos="0 -0.3 0.4" dir="0 1 -1"/>
     <body name="forearm">

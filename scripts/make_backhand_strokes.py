@@ -39,16 +39,53 @@ TARGET_PEAK_N = {"advanced": 89.9, "novice": 65.33}  # thesis ch.4 §3.2
 
 KEYS = {
     "novice": {
-        "flexion": [(0, -25), (0.3, -20), (0.6, 0), (0.8, 10), (0.9, 8), (0.97, -2), (1.0, -8),
-                    (1.025, 2), (1.05, -10), (1.2, -22), (1.6, -35)],
-        "deviation": [(0, 5), (0.85, 6), (0.98, 15), (1.0, 16), (1.02, 16.5), (1.1, 24),
-                      (1.3, 15), (1.6, 5)],
+        "flexion": [
+            (0, -25),
+            (0.3, -20),
+            (0.6, 0),
+            (0.8, 10),
+            (0.9, 8),
+            (0.97, -2),
+            (1.0, -8),
+            (1.025, 2),
+            (1.05, -10),
+            (1.2, -22),
+            (1.6, -35),
+        ],
+        "deviation": [
+            (0, 5),
+            (0.85, 6),
+            (0.98, 15),
+            (1.0, 16),
+            (1.02, 16.5),
+            (1.1, 24),
+            (1.3, 15),
+            (1.6, 5),
+        ],
     },
     "advanced": {
-        "flexion": [(0, -30), (0.6, -29), (0.85, -12), (0.93, -13), (1.0, -22), (1.02, -19),
-                    (1.05, -23), (1.25, -30), (1.6, -38)],
-        "deviation": [(0, -10), (0.9, -9), (0.99, 2), (1.0, 3), (1.015, 1.5), (1.04, 4),
-                      (1.15, 15), (1.35, 9), (1.6, 3)],
+        "flexion": [
+            (0, -30),
+            (0.6, -29),
+            (0.85, -12),
+            (0.93, -13),
+            (1.0, -22),
+            (1.02, -19),
+            (1.05, -23),
+            (1.25, -30),
+            (1.6, -38),
+        ],
+        "deviation": [
+            (0, -10),
+            (0.9, -9),
+            (0.99, 2),
+            (1.0, 3),
+            (1.015, 1.5),
+            (1.04, 4),
+            (1.15, 15),
+            (1.35, 9),
+            (1.6, 3),
+        ],
     },
 }
 
@@ -66,14 +103,21 @@ def curve(keys, t):
 
 def stroke(group, amplitude, t):
     fe, dev = curve(KEYS[group]["flexion"], t), curve(KEYS[group]["deviation"], t)
-    return backhand.Stroke(kin_time=t, flexion=np.radians(fe), deviation=np.radians(dev),
-                           emg_time=t, emg=amplitude * emg_shape(t), impact=IMPACT,
-                           source=group)
+    return backhand.Stroke(
+        kin_time=t,
+        flexion=np.radians(fe),
+        deviation=np.radians(dev),
+        emg_time=t,
+        emg=amplitude * emg_shape(t),
+        impact=IMPACT,
+        source=group,
+    )
 
 
 def main():
     t = np.arange(0.0, 1.6 + 0.5 / FS, 1.0 / FS)
     for group, target in TARGET_PEAK_N.items():
+
         def excess(a, group=group, target=target):
             r = backhand.replay(stroke(group, a, t), [backhand.Variant.DYNAMIC])
             return r[backhand.Variant.DYNAMIC].force.max() - target
@@ -94,8 +138,10 @@ def main():
             "# columns: time s; emg processed 0-1; flexion_deg flexion +; deviation_deg ulnar +",
             "time_s,emg,flexion_deg,deviation_deg",
         ]
-        rows = [f"{a:.6f},{b:.6f},{c:.4f},{d:.4f}" for a, b, c, d in
-                zip(t, s.emg, np.degrees(s.flexion), np.degrees(s.deviation))]
+        rows = [
+            f"{a:.6f},{b:.6f},{c:.4f},{d:.4f}"
+            for a, b, c, d in zip(t, s.emg, np.degrees(s.flexion), np.degrees(s.deviation))
+        ]
         out.write_text("\n".join(header + rows) + "\n")
         print(f"wrote {out} (EMG amplitude {amplitude:.4f})")
 

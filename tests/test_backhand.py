@@ -1,7 +1,6 @@
 """Backhand replay: bookkeeping, variants, resampling, readers, bad files, CLI."""
 
 import json
-import math
 import subprocess
 import sys
 import tempfile

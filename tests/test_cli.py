@@ -106,6 +106,13 @@ def test_failed_experiment_leaves_no_complete_looking_output(tmp_path):
     assert not (out / "summary.json").exists()
 
 
+def rerun_cli():
+    import shutil
+    from pathlib import Path
+
+    return shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+
+
 def run_cli(*args):
     # Run outside the repository so that the installed package, not the source tree
     # (which lacks forearm_sim.models), is imported.
@@ -171,7 +178,10 @@ def test_experiment_commands_write_summary_series_and_recording(tmp_path, args, 
         assert isinstance(summary[key], float), key
     header = (out / "timeseries.csv").read_text().splitlines()[0]
     assert header.startswith("time_s,")
-    assert (out / "run.rrd").stat().st_size > 1000
+    verify = subprocess.run(
+        [rerun_cli(), "rrd", "verify", str(out / "run.rrd")], capture_output=True, text=True
+    )
+    assert verify.returncode == 0, verify.stderr
     assert not (out / ".partial").exists()
 
 
@@ -182,6 +192,13 @@ def test_stiffness_protocol_command(tmp_path):
     assert len(rows) == 1 + 18  # header + 3 rotations x 3 torques x stretch/release
     assert "recovered_secf_stiffness_N_per_mm" in rows[0]
     assert (tmp_path / "fig2_10_recovered_secf.png").exists()
+    series = (tmp_path / "timeseries.csv").read_text().splitlines()
+    assert series[0].startswith("trial,time_s,")
+    assert float(series[-1].split(",")[0]) == 17.0
+    verify = subprocess.run(
+        [rerun_cli(), "rrd", "verify", str(tmp_path / "run.rrd")], capture_output=True, text=True
+    )
+    assert verify.returncode == 0, verify.stderr
 
 
 @pytest.mark.parametrize(
@@ -218,6 +235,29 @@ def test_bad_stimulation_file_exits_2_and_leaves_nothing(tmp_path, content, mess
     assert proc.returncode == 2
     assert re.search(message, proc.stderr), proc.stderr
     assert not (out / "summary.json").exists() and not (out / "run.rrd").exists()
+
+
+def test_mvc_file_normalises_raw_emg(tmp_path):
+    import numpy as np
+
+    t = np.arange(0, 2.0, 1 / 2000)
+    noise = np.random.default_rng(0).standard_normal(t.size)
+    mvc = tmp_path / "mvc.csv"
+    mvc.write_text("time_s,emg_raw_V\n" + "\n".join(f"{a},{b}" for a, b in zip(t, noise)))
+    half = tmp_path / "half.csv"
+    half.write_text("time_s,emg_raw_V\n" + "\n".join(f"{a},{0.5 * b}" for a, b in zip(t, noise)))
+    proc = run_cli(
+        "isometric", "--stim", str(half), "--mvc-emg", str(mvc), "--out", str(tmp_path / "o")
+    )
+    assert proc.returncode == 0, proc.stderr
+    header = (tmp_path / "o" / "timeseries.csv").read_text().splitlines()[0].split(",")
+    u = np.loadtxt(
+        tmp_path / "o" / "timeseries.csv",
+        delimiter=",",
+        skiprows=1,
+        usecols=[header.index("fpl_stimulation")],
+    )
+    assert 0.4 < u.max() < 0.6  # half the maximal contraction's EMG
 
 
 def test_raw_emg_file_is_processed(tmp_path):

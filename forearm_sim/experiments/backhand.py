@@ -90,6 +90,7 @@ class Replay:
     extension_arm: np.ndarray
     deviation_arm: np.ndarray
     rest_length: float
+    mtu_velocity: np.ndarray
     excursion_check_m: float
     tendon_csa: float
     impact: float | None
@@ -123,6 +124,7 @@ class Replay:
             f"{prefix}_extension_torque_Nm": self.force * self.extension_arm,
             f"{prefix}_deviation_torque_Nm": self.force * self.deviation_arm,
             f"{prefix}_mtu_length_m": self.mtu_length,
+            f"{prefix}_mtu_velocity_m_per_s": self.mtu_velocity,
             f"{prefix}_length_change_from_rest_m": self.length_change_from_rest,
             f"{prefix}_tendon_length_m": self.tendon_length,
             f"{prefix}_fiber_length_m": self.fiber_length,
@@ -196,10 +198,10 @@ def resample(stroke: Stroke, dt: float):
         )
     t = np.arange(start, stop + 0.5 * dt, dt)
     t = t[t <= stop + 1e-12]
-    fe = interpolate.PchipInterpolator(stroke.kin_time, stroke.flexion)(t)
-    dev = interpolate.PchipInterpolator(stroke.kin_time, stroke.deviation)(t)
+    fe_i = interpolate.PchipInterpolator(stroke.kin_time, stroke.flexion)
+    dev_i = interpolate.PchipInterpolator(stroke.kin_time, stroke.deviation)
     u = np.clip(np.interp(t, stroke.emg_time, stroke.emg), 0.0, 1.0)
-    return t, fe, dev, u
+    return t, fe_i(t), dev_i(t), u, fe_i.derivative()(t), dev_i.derivative()(t)
 
 
 def replay(
@@ -213,7 +215,7 @@ def replay(
     """Replays a stroke for each variant (see the module docstring)."""
     muscle = muscle or Musculotendon(ecrb(), "methods")
     kin = kinematics or WristKinematics(muscle)
-    t, fe, dev, u = resample(stroke, dt)
+    t, fe, dev, u, fe_rate, dev_rate = resample(stroke, dt)
     for name, angles in (("flexion", fe), ("deviation", dev)):
         lo, hi = kin.range[name]
         if angles.min() < lo or angles.max() > hi:
@@ -226,6 +228,8 @@ def replay(
     for variant in variants:
         variant = Variant(variant)
         f, d = _held(variant, fe, dev)
+        f_rate = fe_rate if f is fe else np.zeros_like(fe_rate)
+        d_rate = dev_rate if d is dev else np.zeros_like(dev_rate)
         length, arm_fe, arm_dev = kin.sweep(f, d)
         r_theta = (
             length[0]
@@ -249,6 +253,7 @@ def replay(
             extension_arm=arm_fe,
             deviation_arm=arm_dev,
             rest_length=rest,
+            mtu_velocity=arm_fe * f_rate + arm_dev * d_rate,
             excursion_check_m=float(np.max(np.abs(length - r_theta))),
             tendon_csa=muscle.params.tendon_csa,
             impact=stroke.impact,

@@ -17,6 +17,7 @@ ROTATIONS = ((3.0, 9.0), (5.0, 15.0), (10.0, 30.0))  # deg, ms
 TORQUES = (0.25, 0.75, 1.25)  # N m
 DIRECTIONS = ("stretch", "release")
 COLUMNS = (
+    "trial",
     "torque_Nm",
     "activation",
     "initial_force_N",
@@ -38,22 +39,54 @@ def recovered_fibre_stiffness(k_total, k_tendon):
     return k_tendon * k_total / (k_tendon - k_total)
 
 
-def protocol(*, progress=None, rotations=ROTATIONS, torques=TORQUES) -> list[dict]:
-    """Runs every condition; returns one row (dict) per trial, keys :data:`COLUMNS`."""
-    rows = []
+RECORDED = ((10.0, 30.0), 0.75, "stretch")  # the trial written to run.rrd
+
+
+def protocol(*, progress=None, rotations=ROTATIONS, torques=TORQUES, rrd=None):
+    """Runs every condition.
+
+    Args:
+        rrd: Optional path: the trial :data:`RECORDED` (or the first) is recorded there.
+
+    Returns:
+        (rows, series): one dict per trial with keys :data:`COLUMNS`, and every trial's
+        time series stacked, with a ``trial`` index column.
+    """
+    rows, series = [], []
     conditions = [(r, t, d) for t in torques for r in rotations for d in DIRECTIONS]
+    recorded = RECORDED if RECORDED in conditions else conditions[0]
     for k, ((amp, ms), torque, direction) in enumerate(conditions):
-        s = stretch(
-            muscle="fpl", amplitude_deg=amp, duration_ms=ms, torque_nm=torque, direction=direction
-        ).summary
+        this = ((amp, ms), torque, direction)
+        result = stretch(
+            muscle="fpl",
+            amplitude_deg=amp,
+            duration_ms=ms,
+            torque_nm=torque,
+            direction=direction,
+            rrd=rrd if this == recorded else None,
+        )
+        s = result.summary
+        cols = {"trial": np.full(len(result.columns["time_s"]), float(k))}
+        for c in (
+            "time_s",
+            "ip_angle_rad",
+            "ip_motor_torque_Nm",
+            "fpl_force_N",
+            "fpl_mtu_length_m",
+            "fpl_cc_length_m",
+        ):
+            cols[c] = result.columns[c]
+        series.append(cols)
         row = {c: s[c] for c in COLUMNS if c in s}
         row["recovered_secf_stiffness_N_per_mm"] = recovered_fibre_stiffness(
             s["static_stiffness_N_per_mm"], s["tendon_stiffness_N_per_mm"]
         )
+        row["trial"] = k
         rows.append(row)
         if progress is not None:
             progress(k + 1, len(conditions))
-    return rows
+    stacked = {c: np.concatenate([s[c] for s in series]) for c in series[0]}
+    return rows, stacked
 
 
 def table_columns(rows) -> dict[str, np.ndarray | list]:
