@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from forearm_sim.errors import InputFileError
+from forearm_sim.io import read_text
 
 DEFAULT_PITCH_MM = 5.5
 CENTROID_COLUMNS = (
@@ -147,12 +148,7 @@ def read_centroids(path) -> CentroidSet:
         InputFileError: naming the file, line and column of the first problem.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputFileError(path, "not UTF-8 text") from None
+    text = read_text(path)
     header: dict[str, str] = {}
     rows: list[tuple[int, list[str]]] = []
     names: list[str] | None = None

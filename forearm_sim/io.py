@@ -22,12 +22,7 @@ def read_table(path, *, required: tuple[str, ...], optional: tuple[str, ...] = (
         InputFileError: naming file, line and column of the first problem.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputFileError(path, "not UTF-8 text") from None
+    text = read_text(path)
     meta, names, rows = {}, None, []
     for lineno, line in enumerate(text.splitlines(), start=1):
         s = line.strip()
@@ -82,50 +77,52 @@ def check_time(path, time, lines, column="time_s"):
         raise InputFileError(path, "time must increase strictly", line=lines[i], column=column)
 
 
-def read_stimulation(path, *, emg_max: float | None = None):
-    """A stimulation trace: CSV with ``time_s`` and either ``stimulation`` (processed,
-    in [0, 1]) or ``emg_raw_V`` (raw EMG, processed here by the thesis pipeline:
-    full-wave rectification, 3 Hz 2nd-order dual-pass Butterworth, normalised to
-    ``emg_max`` V or to the trace's own peak).
+def read_text(path) -> str:
+    """A user file's text, or an InputFileError naming it."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputFileError(path, "not UTF-8 text") from None
 
-    Returns:
-        (time s, stimulation), arrays of shape (n,).
-    """
+
+def _read_envelope(path, column: str, emg_max: float | None):
+    """``time_s`` and either ``column`` (processed, in [0, 1]) or ``emg_raw_V`` (raw EMG,
+    processed by the thesis pipeline: full-wave rectification, 3 Hz 2nd-order dual-pass
+    Butterworth, normalised to ``emg_max`` V or to the trace's own peak)."""
     path = Path(path)
-    cols, _, lines = read_table(path, required=("time_s",), optional=("stimulation", "emg_raw_V"))
+    cols, _, lines = read_table(path, required=("time_s",), optional=(column, "emg_raw_V"))
     t = cols["time_s"]
     check_time(path, t, lines["time_s"])
-    if "stimulation" in cols:
-        u = cols["stimulation"]
-        bad = np.flatnonzero((u < 0) | (u > 1))
-        if bad.size:
-            i = int(bad[0])
-            raise InputFileError(
-                path,
-                f"stimulation must be within [0, 1], got {float(u[i])!r}",
-                line=lines["stimulation"][i],
-                column="stimulation",
-            )
-        return t, u
+    if column in cols:
+        _check_range(
+            path,
+            cols[column],
+            lines[column],
+            column,
+            0.0,
+            1.0,
+            f"{column} must be within [0, 1], got {{value!r}}",
+        )
+        return t, cols[column]
     if "emg_raw_V" in cols:
         fs = 1.0 / float(np.median(np.diff(t)))
         try:
             return t, signals.stimulation_from_emg(cols["emg_raw_V"], fs=fs, maximum=emg_max)
         except ValueError as exc:
             raise InputFileError(path, str(exc), column="emg_raw_V") from None
-    raise InputFileError(path, "needs a 'stimulation' or an 'emg_raw_V' column", line=1)
+    raise InputFileError(path, f"needs a {column!r} or an 'emg_raw_V' column", line=1)
 
 
-def _check_range(path, values, lines, column, lo, hi):
-    bad = np.flatnonzero((values < lo) | (values > hi))
-    if bad.size:
-        i = int(bad[0])
-        raise InputFileError(
-            path,
-            f"{float(values[i])!r} deg is outside the model's range {lo:g}..{hi:g} deg",
-            line=lines[i],
-            column=column,
-        )
+def read_stimulation(path, *, emg_max: float | None = None):
+    """A stimulation trace: CSV with ``time_s`` and ``stimulation`` (processed, 0-1) or
+    ``emg_raw_V`` (processed here, see :func:`_read_envelope`).
+
+    Returns:
+        (time s, stimulation), arrays of shape (n,).
+    """
+    return _read_envelope(path, "stimulation", emg_max)
 
 
 def read_emg(path, *, emg_max: float | None = None):
@@ -134,29 +131,24 @@ def read_emg(path, *, emg_max: float | None = None):
     Returns:
         (time s, processed EMG in [0, 1]).
     """
-    path = Path(path)
-    cols, _, lines = read_table(path, required=("time_s",), optional=("emg", "emg_raw_V"))
-    t = cols["time_s"]
-    check_time(path, t, lines["time_s"])
-    if "emg" in cols:
-        e = cols["emg"]
-        bad = np.flatnonzero((e < 0) | (e > 1))
-        if bad.size:
-            i = int(bad[0])
-            raise InputFileError(
-                path,
-                f"emg must be within [0, 1], got {float(e[i])!r}",
-                line=lines["emg"][i],
-                column="emg",
-            )
-        return t, e
-    if "emg_raw_V" in cols:
-        fs = 1.0 / float(np.median(np.diff(t)))
-        try:
-            return t, signals.stimulation_from_emg(cols["emg_raw_V"], fs=fs, maximum=emg_max)
-        except ValueError as exc:
-            raise InputFileError(path, str(exc), column="emg_raw_V") from None
-    raise InputFileError(path, "needs an 'emg' or an 'emg_raw_V' column", line=1)
+    return _read_envelope(path, "emg", emg_max)
+
+
+def _check_range(
+    path,
+    values,
+    lines,
+    column,
+    lo,
+    hi,
+    message="{value!r} deg is outside the model's range {lo:g}..{hi:g} deg",
+):
+    bad = np.flatnonzero((values < lo) | (values > hi))
+    if bad.size:
+        i = int(bad[0])
+        raise InputFileError(
+            path, message.format(value=float(values[i]), lo=lo, hi=hi), line=lines[i], column=column
+        )
 
 
 def read_stroke_csv(path, *, emg_max=None, angle_range=None):
@@ -208,10 +200,7 @@ def read_motion(path, *, flexion_column: str, deviation_column: str, angle_range
         dict(kin_time, flexion, deviation (rad), impact=None).
     """
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read: {exc.strerror}") from None
+    lines = read_text(path).splitlines()
     in_degrees = None
     end = None
     for i, line in enumerate(lines):

@@ -1,3 +1,9 @@
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -57,3 +63,21 @@ def residuals(tr):
         )
     f = tr.force[1:]
     return np.abs(np.array(f_cc) - f), np.abs(np.array(f_f) - f), np.abs(np.array(f_t) - f)
+
+
+def run_cli(*args):
+    """Runs ``python -m forearm_sim.cli`` outside the repository, so that the installed
+    package (not the source tree, which lacks forearm_sim.models) is imported."""
+    return subprocess.run(
+        [sys.executable, "-m", "forearm_sim.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=tempfile.gettempdir(),
+    )
+
+
+def rerun_cli() -> str:
+    """The rerun CLI that ships with rerun-sdk."""
+    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    assert Path(exe).exists(), "the rerun CLI ships with rerun-sdk and must be on PATH"
+    return exe

@@ -1,12 +1,10 @@
 """Backhand replay: bookkeeping, variants, resampling, readers, bad files, CLI."""
 
 import json
-import subprocess
-import sys
-import tempfile
 
 import numpy as np
 import pytest
+from conftest import run_cli
 from numpy.testing import assert_allclose
 from scipy import interpolate
 
@@ -124,15 +122,6 @@ def test_mot_and_csv_readers_give_identical_results(tmp_path, novice, degrees):
     b = bh.replay(from_mot, [bh.Variant.DYNAMIC])[bh.Variant.DYNAMIC]
     assert_allclose(b.force, a.force, rtol=1e-6, atol=1e-6)
     assert_allclose(b.mtu_length, a.mtu_length, rtol=0, atol=1e-9)
-
-
-def run_cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "forearm_sim.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=tempfile.gettempdir(),
-    )
 
 
 def test_backhand_command(tmp_path):

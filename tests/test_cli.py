@@ -3,10 +3,9 @@
 import json
 import re
 import subprocess
-import sys
-import tempfile
 
 import pytest
+from conftest import rerun_cli, run_cli
 
 from forearm_sim.cli import main
 
@@ -104,24 +103,6 @@ def test_failed_experiment_leaves_no_complete_looking_output(tmp_path):
     with pytest.raises(ValueError, match="non-finite"):
         write_experiment(out, {"x": float("nan")})
     assert not (out / "summary.json").exists()
-
-
-def rerun_cli():
-    import shutil
-    from pathlib import Path
-
-    return shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-
-
-def run_cli(*args):
-    # Run outside the repository so that the installed package, not the source tree
-    # (which lacks forearm_sim.models), is imported.
-    return subprocess.run(
-        [sys.executable, "-m", "forearm_sim.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=tempfile.gettempdir(),
-    )
 
 
 @pytest.mark.parametrize(

@@ -1,20 +1,12 @@
 """Rerun recordings: files verify with the rerun CLI and hold the documented entities."""
 
-import shutil
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from conftest import rerun_cli
 
 from forearm_sim import signals
 from forearm_sim.experiments import mujoco_runs as X
-
-
-def rerun_cli():
-    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-    assert Path(exe).exists(), "the rerun CLI ships with rerun-sdk and must be on PATH"
-    return exe
 
 
 @pytest.fixture(scope="module")
