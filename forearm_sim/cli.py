@@ -55,17 +55,6 @@ def _bar(done: int, total: int) -> None:
     )
 
 
-def _save_result(out, result, figures=()):
-    from forearm_sim.output import run_output, write_csv, write_json
-
-    with run_output(Path(out)) as d:
-        write_csv(d / "timeseries.csv", result.columns)
-        for fig in figures:
-            fig(d)
-        write_json(d / "summary.json", result.summary)
-    _print_summary(result.summary, out)
-
-
 def _print_summary(summary, out):
     for key, value in summary.items():
         text = f"{value:.6g}" if isinstance(value, float) else str(value)

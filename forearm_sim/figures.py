@@ -88,20 +88,6 @@ def torque_angle(result, path: Path) -> None:
     _save(fig, path)
 
 
-def isometric(result, path: Path) -> None:
-    """Figs. 3.6/3.7: stimulation, activation and force of one isometric contraction."""
-    tr = result.trajectory
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    ax.plot(tr.time, tr.force, label="force (N)")
-    ax2 = ax.twinx()
-    ax2.plot(tr.time, tr.stimulation, "k:", label="stimulation")
-    ax2.plot(tr.time, tr.activation, "g--", label="activation")
-    ax2.set_ylim(0, 1.05)
-    ax.set(xlabel="Time (s)", ylabel="Force (N)", title=result.name.replace("_", " "))
-    ax2.legend(fontsize=7, loc="upper right")
-    _save(fig, path)
-
-
 def contraction(columns, muscle: str, title: str, path: Path) -> None:
     """Figs. 3.6/3.7 from a MuJoCo run: force with stimulation and activation."""
     t = columns["time_s"]
