@@ -370,7 +370,8 @@ def reproduce(
     lines += [
         "Figures: `element_curves/` (2.1, 2.3, 2.5, 2.9, 3.5), `mvc_torque_angle/`, "
         "`isometric_*/` (3.6, 3.7), `fig3_12_14_inertia.png`, `stiffness_protocol/` (2.6, "
-        "2.10), `stimulate_ecrb/` (3.15), `fig3_16_quick_stretch.png`. "
+        "2.10), `stimulate_ecrb/` (3.15), `fig3_16_quick_stretch.png`, `backhand_*/`, "
+        "`fig4_2_backhand_force.png` and `fig4_3_backhand_length_change.png` (4.1-4.7). "
         + (
             "Recordings were skipped (--quick)."
             if quick
