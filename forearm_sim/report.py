@@ -86,7 +86,7 @@ def backhand(
     record: bool = True,
 ):
     """Replays one stroke into ``out``: summary.json (per variant), timeseries.csv,
-    run.rrd and figures 4.1, 4.3-4.7. Returns (stroke, replays)."""
+    run.rrd and figures 4.1-4.7. Returns (stroke, replays)."""
     from forearm_sim.experiments import backhand as bh
 
     variants = list(bh.Variant) if variants is None else [bh.Variant(v) for v in variants]
@@ -111,6 +111,9 @@ def backhand(
         name = group or stroke.source
         first = next(iter(replays.values()))
         figures.backhand_inputs({name: first}, d / "fig4_1_inputs.png")
+        figures.backhand_force(
+            {name: replays.get(bh.Variant.DYNAMIC, first)}, d / "fig4_2_force.png"
+        )
         figures.backhand_length_change({name: first}, d / "fig4_3_length_change.png")
         figures.backhand_variants(
             replays, f"ECRB force by variant ({name})", d / "fig4_4_variants.png"

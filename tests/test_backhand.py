@@ -1,10 +1,11 @@
 """Backhand replay: bookkeeping, variants, resampling, readers, bad files, CLI."""
 
 import json
+import subprocess
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import rerun_cli, run_cli
 from numpy.testing import assert_allclose
 from scipy import interpolate
 
@@ -152,8 +153,17 @@ def test_backhand_command(tmp_path):
         "dynamic_fiber_length_m",
     ):
         assert col in header
-    assert (out / "run.rrd").stat().st_size > 1000
-    for fig in ("fig4_1_inputs", "fig4_3_length_change", "fig4_4_variants", "fig4_6_elements"):
+    verify = subprocess.run(
+        [rerun_cli(), "rrd", "verify", str(out / "run.rrd")], capture_output=True, text=True
+    )
+    assert verify.returncode == 0, verify.stderr
+    for fig in (
+        "fig4_1_inputs",
+        "fig4_2_force",
+        "fig4_3_length_change",
+        "fig4_4_variants",
+        "fig4_6_elements",
+    ):
         assert (out / f"{fig}.png").exists()
 
 

@@ -40,6 +40,13 @@ def test_fpl_example_reproduces_thesis_morphometry(fpl_set):
     )
 
 
+def test_stretch_amplitudes_are_the_stated_fractions_of_the_belly(fpl_set):
+    # Digest §2: 3, 5 and 10 deg at 8.6 mm are 0.4, 0.67 and 1.4 % of the FPL belly.
+    belly = c.muscle_length(fpl_set)
+    for deg, percent in ((3, 0.4), (5, 0.67), (10, 1.4)):
+        assert_allclose(8.6e-3 * math.radians(deg) / belly * 100, percent, atol=0.07)
+
+
 def test_ecrb_example_reproduces_thesis_morphometry(ecrb_set):
     assert_allclose(c.muscle_length(ecrb_set) * 0.38, 0.0786, rtol=1e-4)
     assert_allclose(c.path_length(ecrb_set), 0.296, rtol=1e-4)  # at the neutral wrist

@@ -21,6 +21,14 @@ def test_ecrb_stated_values(ecrb_params, fpl_params):
     assert e.tendon_line_modulus == fpl_params.tendon_line_modulus  # same material
 
 
+def test_pcsa_and_fibre_ratios(ecrb_params, fpl_params):
+    # Stated: PCSA ratio 1.24 (rounded; 199.4 / 161.3 = 1.236) and fibre ratio 2.91.
+    assert_allclose(ecrb_params.pcsa / fpl_params.pcsa, 1.24, rtol=5e-3)
+    assert_allclose(
+        ecrb_params.optimal_fiber_length / fpl_params.optimal_fiber_length, 2.91, rtol=1e-3
+    )
+
+
 def test_ratios_are_preserved(ecrb_params, fpl_params):
     # a/Po and b/Vmax stay those of FPL.
     assert_allclose(
