@@ -307,9 +307,10 @@ def stretch(
         mjcf.enable_motor(rig.model)
         if muscle == "ecrb":
             rig.lock("deviation_lock", angle=0.0)
-        # The servo's target starts where it holds the muscle's torque at theta0.
-        hold_torque = -f0 * arm * (-1.0 if muscle == "fpl" else 1.0)
-        offset = -hold_torque / kp
+        # The muscle's joint torque at the hold is -F dL/dθ = F r (FPL) or -F r (ECRB); the
+        # servo's target is offset so that its torque cancels it at theta0.
+        muscle_torque = -f0 * arm * (-1.0 if muscle == "fpl" else 1.0)
+        offset = -muscle_torque / kp
 
         def control(r, t):
             s = min(max((t - SETTLE) / ramp, 0.0), 1.0)
