@@ -339,7 +339,6 @@ def reproduce(
         progress(f"backhand replay, {group} (figs. 4.1-4.7)", start)
         _, replays = backhand(out / f"backhand_{group}", group=group, record=not quick)
         strokes[group] = replays
-        dyn = replays[next(iter(replays))]
         s = {v.value: r.summary() for v, r in replays.items()}
         rows.append(
             _row(
@@ -351,7 +350,6 @@ def reproduce(
                 f"length change at impact {s['dynamic']['mtu_length_change_at_impact_mm']:.1f} mm",
             )
         )
-        del dyn
     figures.backhand_force(
         {g: r[next(iter(r))] for g, r in strokes.items()}, out / "fig4_2_backhand_force.png"
     )
