@@ -61,34 +61,28 @@ def test_segment_length_is_euclidean_with_pitch(fpl_set):
     assert_allclose(c.muscle_length(fpl_set), np.sum(np.sqrt((d**2).sum(axis=1))))
 
 
-def test_pipeline_builds_the_muscles():
-    built = muscle_from_centroids(
-        DATA / "fpl_centroids.csv", fiber_to_muscle=0.24, pennation=math.radians(7)
-    )
-    ref = fpl()
-    for field in (
-        "max_isometric_force",
-        "optimal_fiber_length",
-        "tendon_slack_length",
-        "tendon_csa",
-        "hill_a",
-        "hill_b",
-        "secf_stiffness_max",
-    ):
-        assert_allclose(getattr(built, field), getattr(ref, field), rtol=1e-5, err_msg=field)
-    built = muscle_from_centroids(
-        DATA / "ecrb_centroids.csv", fiber_to_muscle=0.38, anchor_at_path_length=True
-    )
-    ref = ecrb()
-    for field in (
-        "max_isometric_force",
-        "optimal_fiber_length",
-        "tendon_slack_length",
-        "tendon_csa",
-        "hill_a",
-        "hill_b",
-        "secf_stiffness_max",
-    ):
+PIPELINE_FIELDS = (
+    "max_isometric_force",
+    "optimal_fiber_length",
+    "tendon_slack_length",
+    "tendon_csa",
+    "hill_a",
+    "hill_b",
+    "secf_stiffness_max",
+)
+
+
+@pytest.mark.parametrize(
+    "name, kwargs, reference",
+    [
+        ("fpl", dict(fiber_to_muscle=0.24, pennation=math.radians(7)), fpl),
+        ("ecrb", dict(fiber_to_muscle=0.38, anchor_at_path_length=True), ecrb),
+    ],
+)
+def test_pipeline_builds_the_muscles(name, kwargs, reference):
+    built = muscle_from_centroids(DATA / f"{name}_centroids.csv", **kwargs)
+    ref = reference()
+    for field in PIPELINE_FIELDS:
         assert_allclose(getattr(built, field), getattr(ref, field), rtol=1e-5, err_msg=field)
 
 
