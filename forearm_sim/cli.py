@@ -87,7 +87,9 @@ def _cmd_isometric(args) -> int:
             t, u = io.read_stimulation(args.stim, emg_max=_emg_max(args))
         else:
             t, u = signals.isometric_stimulation(args.preset)
-        return X.isometric(t, u, muscle=args.muscle, name=name, rrd=rrd)
+        return X.isometric(
+            t, u, muscle=args.muscle, name=name, rrd=rrd, relaxed_start=args.relaxed_start
+        )
 
     _run_with_rrd(
         args.out,
@@ -103,7 +105,7 @@ def _cmd_inertia(args) -> int:
 
     _run_with_rrd(
         args.out,
-        lambda rrd: X.inertia(args.load, rrd=rrd),
+        lambda rrd: X.inertia(args.load, rrd=rrd, relaxed_start=args.relaxed_start),
         [lambda d, r: figures.inertia_kinematics([r], d / "kinematics.png")],
     )
     return 0
@@ -135,7 +137,7 @@ def _cmd_stimulate(args) -> int:
 
     _run_with_rrd(
         args.out,
-        lambda rrd: X.stimulate(rrd=rrd),
+        lambda rrd: X.stimulate(rrd=rrd, relaxed_start=args.relaxed_start),
         [lambda d, r: figures.stimulation_torques(r, d / "torques.png")],
     )
     return 0
@@ -164,6 +166,7 @@ def _cmd_backhand(args) -> int:
         flexion_column=args.flexion_column,
         deviation_column=args.deviation_column,
         emg_max=lambda: _emg_max(args),
+        relaxed_start=args.relaxed_start,
     )
     print(f"wrote {args.out}/summary.json, timeseries.csv, run.rrd and figures")
     return 0
@@ -196,6 +199,15 @@ def _mvc_options(parser) -> None:
     )
 
 
+def _start_option(parser) -> None:
+    parser.add_argument(
+        "--relaxed-start",
+        action="store_true",
+        help="start at activation 0 (default: the steady state of the first delayed "
+        "stimulation sample at the initial posture, so there is no start-up transient)",
+    )
+
+
 def _emg_max(args):
     from forearm_sim import io
 
@@ -222,10 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--preset", choices=["slow", "fast"], help="built-in stimulation shape")
     g.add_argument("--stim", help="CSV: time_s and stimulation (0-1) or emg_raw_V")
     _mvc_options(p)
+    _start_option(p)
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=_cmd_isometric)
     p = sub.add_parser("inertia", help="maximal FPL flexion against a load (figs. 3.12-3.14)")
     p.add_argument("--load", choices=["small", "medium", "large"], required=True)
+    _start_option(p)
     p.add_argument("--out", required=True)
     p.set_defaults(func=_cmd_inertia)
     p = sub.add_parser("stretch", help="torque-motor stretch or release from a hold")
@@ -245,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_stiffness)
     p = sub.add_parser("stimulate", help="ECRB 800 ms stimulation train, wrist locked (fig. 3.15)")
     p.add_argument("--muscle", choices=["ecrb"], default="ecrb")
+    _start_option(p)
     p.add_argument("--out", required=True)
     p.set_defaults(func=_cmd_stimulate)
     p = sub.add_parser(
@@ -266,6 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
     v = p.add_mutually_exclusive_group()
     v.add_argument("--variant", choices=["dynamic", "isometric", "flexion-extension", "deviation"])
     v.add_argument("--all-variants", action="store_true", help="all four (the default)")
+    _start_option(p)
     p.add_argument("--out", required=True)
     p.set_defaults(func=_cmd_backhand)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")

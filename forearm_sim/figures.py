@@ -23,7 +23,12 @@ def force_length(curves, path: Path) -> None:
     ax.plot(curves.fl_x, curves.fl, label="model (reconstructed)")
     pts = np.array([(1.0, 1.0), *curves.fl_points])
     ax.plot(pts[:, 0], pts[:, 1], "o", label="stated: 1.0 at Lo, 0.65 / 0.64 at 60° / 0°")
-    ax.set(xlabel="CC length (L/Lo)", ylabel="Force (P/Po)", title="Fig. 2.1 CC force-length")
+    if curves.fl_axis == "kinematic":
+        ax.axvline(curves.fl_rest, color="k", ls=":", lw=0.8, label="rest 1.01 Lo (0.52 rad)")
+        xlabel = "Muscle length from joint angle, L/Lo (kinematic axis)"
+    else:
+        xlabel = "CC length (L_cc/Lo)"
+    ax.set(xlabel=xlabel, ylabel="Force (P/Po)", title="Fig. 2.1 CC force-length")
     ax.legend(fontsize=7)
     _save(fig, path)
 
@@ -140,33 +145,38 @@ def quick_stretch(results, path: Path) -> None:
 
 
 def stiffness_force(rows, path: Path) -> None:
-    """Fig. 2.6: static series stiffness against initial force, per rotation."""
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    for amp in sorted({r["amplitude_deg"] for r in rows}):
+    """Fig. 2.6: recovered SECf stiffness against initial force per rotation (stretches),
+    beside the thesis's fig. 2.6 lines and the model's SECf law at each hold."""
+    from forearm_sim import thesis
+
+    fig, ax = plt.subplots(figsize=(5.6, 4.0))
+    window = (rows[0]["static_window_start_ms"], rows[0]["static_window_end_ms"])
+    forces = np.linspace(0.0, max(r["initial_force_N"] for r in rows) * 1.05, 50)
+    for i, amp in enumerate(sorted({r["amplitude_deg"] for r in rows})):
+        colour = f"C{i}"
         sel = [r for r in rows if r["amplitude_deg"] == amp and r["direction"] == "stretch"]
         ax.plot(
             [r["initial_force_N"] for r in sel],
-            [r["static_stiffness_N_per_mm"] for r in sel],
+            [r["recovered_secf_stiffness_N_per_mm"] for r in sel],
             "o-",
-            label=f"{amp:g}° stretch",
+            color=colour,
+            label=f"model {amp:g}°",
         )
-    sel = [
-        r
-        for r in rows
-        if r["amplitude_deg"] == rows[0]["amplitude_deg"] and r["direction"] == "stretch"
-    ]
-    ax.plot(
-        [r["initial_force_N"] for r in sel],
-        [r["model_series_stiffness_N_per_mm"] for r in sel],
-        "k--",
-        label="model kt·kf series",
-    )
+        slope, intercept = thesis.FIG2_6_SECF_LINES[amp]
+        line = slope * forces + intercept
+        ax.plot(forces, line, "--", color=colour, label=f"thesis fig. 2.6, {amp:g}°")
+    stretches = [r for r in rows if r["direction"] == "stretch"]
+    sel = sorted({(r["initial_force_N"], r["secf_stiffness_N_per_mm"]) for r in stretches})
+    ax.plot(*zip(*sel), "k^", label="model SECf law at the hold")
     ax.set(
         xlabel="Initial force (N)",
-        ylabel="Stiffness (N/mm)",
-        title="Fig. 2.6 series stiffness vs force",
+        ylabel="SECf stiffness (N/mm)",
+        title=f"Fig. 2.6 SECf stiffness vs force (read {window[0]:g}-{window[1]:g} ms after ramp)",
+        xlim=(0, forces[-1]),
+        ylim=(0, None),
     )
-    ax.legend(fontsize=7)
+    ax.title.set_fontsize(8)
+    ax.legend(fontsize=6, ncol=2, loc="upper left")
     _save(fig, path)
 
 

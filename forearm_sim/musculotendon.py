@@ -24,7 +24,16 @@ velocity. h is continuous and is bracketed by
   F_sec = 0 <= F_cc and h(L_hi) <= 0.
 
 A Newton iteration warm-started at the previous CC length falls back to bisection
-whenever it would leave the bracket, so it always converges. At zero activation the CC
+whenever it would leave the bracket, so it always converges.
+
+Force-length argument (``MuscleParameters.force_length_axis``). On the thesis's
+**kinematic** axis F-L is read at the muscle length given by the musculotendon length
+alone, x = 1.01 + (L_mtu - L_mtu,ref) / Lo, which is fixed over a step. Then h is strictly
+decreasing in L wherever it is not flat — F_sec(L_mtu - L) does not increase with L and
+F_cc increases with the implied velocity (L - L_cc_prev) / dt — so the root in the bracket
+is unique. On the **cc** axis (FL(L_cc / Lo)) the F-L slope enters h as well; on the
+descending limb it can make h locally increasing, and the bracketed iteration still
+returns a root (the one Newton reaches from the warm start). At zero activation the CC
 offers no resistance (Po_eff = 0), the root is the SEC going slack and the force relaxes
 to zero; there is no parallel elastic element (the thesis ignored it).
 
@@ -46,12 +55,18 @@ from numba import njit
 from forearm_sim import curves
 from forearm_sim.activation import activation_step, check_stimulation, delayed
 from forearm_sim.errors import MuscleStateError
-from forearm_sim.parameters import ActivationParameters, MuscleParameters, activation_preset
+from forearm_sim.parameters import (
+    ActivationParameters,
+    ForceLengthAxis,
+    MuscleParameters,
+    activation_preset,
+)
 
 # Layout of the packed parameter vector read by the kernels.
 PO, LO, HILL_A, HILL_B, SATURATION, KF0, KF1, KFE, L_SLACK, CSA, TENDON, E_LINE = range(12)
-FL_W_SHORT, FL_W_LONG, TAU_RISE, TAU_FALL = range(12, 16)
-N_PARAMS = 16
+FL_W_SHORT, FL_W_LONG, TAU_RISE, TAU_FALL, FL_AXIS, FL_X_REF, L_MTU_REF = range(12, 19)
+N_PARAMS = 19
+FL_AXIS_KINEMATIC = int(ForceLengthAxis.KINEMATIC)
 
 # Layout of one step's output vector.
 OUT_ACT, OUT_LCC, OUT_VCC, OUT_FORCE, OUT_XF, OUT_LT, OUT_ITER, OUT_STATUS = range(8)
@@ -68,8 +83,27 @@ _FORCE_TOL = 1e-10  # relative to Po
 _LENGTH_TOL = 1e-15  # m
 
 
+def reference_mtu_length(params: MuscleParameters) -> float:
+    """Musculotendon length at which the CC is at Lo carrying Po (activation 1), m.
+
+    This anchors absolute lengths (digest: "anchoring"): L_cc = Lo, SECf stretched by
+    Po / k_f(1), tendon at its length under Po. A model's reference posture (FPL: 0.52 rad
+    of IP flexion; ECRB: the neutral wrist) is where the musculotendon has this length;
+    on the kinematic F-L axis the muscle length there is ``fl_reference_length`` x Lo.
+    """
+    po = params.max_isometric_force
+    strain = curves.tendon_strain(
+        po / params.tendon_csa, int(params.tendon_model), params.tendon_line_modulus
+    )
+    return (
+        params.optimal_fiber_length
+        + po / params.secf_stiffness_max
+        + params.tendon_slack_length * (1.0 + strain)
+    )
+
+
 def pack(params: MuscleParameters, activation: ActivationParameters) -> np.ndarray:
-    """Packs parameters into the float vector the compiled kernels read, shape (16,)."""
+    """Packs parameters into the float vector the compiled kernels read, shape (N_PARAMS,)."""
     p = np.empty(N_PARAMS)
     p[PO] = params.max_isometric_force
     p[LO] = params.optimal_fiber_length
@@ -87,7 +121,30 @@ def pack(params: MuscleParameters, activation: ActivationParameters) -> np.ndarr
     p[FL_W_LONG] = params.fl_width_long
     p[TAU_RISE] = activation.tau_rise
     p[TAU_FALL] = activation.tau_fall
+    p[FL_AXIS] = int(params.force_length_axis)
+    p[FL_X_REF] = params.fl_reference_length
+    p[L_MTU_REF] = reference_mtu_length(params)
     return p
+
+
+@njit(cache=True)
+def fl_argument(length, l_mtu, p):
+    """Where F-L is read, x = L / Lo, and dx/dL_cc.
+
+    Kinematic axis: the muscle length from the musculotendon length alone,
+    x = x_ref + (L_mtu - L_mtu,ref) / Lo, fixed over a step (dx/dL_cc = 0). CC axis:
+    x = L_cc / Lo.
+    """
+    if p[FL_AXIS] == FL_AXIS_KINEMATIC:
+        return p[FL_X_REF] + (l_mtu - p[L_MTU_REF]) / p[LO], 0.0
+    return length / p[LO], 1.0 / p[LO]
+
+
+@njit(cache=True)
+def force_length_factor(length, l_mtu, p):
+    """FL at a CC length and musculotendon length, on the muscle's F-L axis."""
+    x, _ = fl_argument(length, l_mtu, p)
+    return curves.force_length(x, p[FL_W_SHORT], p[FL_W_LONG])[0]
 
 
 @njit(cache=True)
@@ -139,12 +196,13 @@ def series_force(x, kf, p):
 def _balance(length, a, l_prev, l_mtu, dt, kf, p):
     """h(L) of the module docstring and dh/dL."""
     f_sec, k_sec, _, _ = series_force(l_mtu - length, kf, p)
-    fl, dfl = curves.force_length(length / p[LO], p[FL_W_SHORT], p[FL_W_LONG])
+    x, dx = fl_argument(length, l_mtu, p)
+    fl, dfl = curves.force_length(x, p[FL_W_SHORT], p[FL_W_LONG])
     po_eff = a * fl * p[PO]
     f_cc, df_dv, df_dpo = curves.force_velocity(
         (length - l_prev) / dt, po_eff, p[HILL_A], p[HILL_B], p[SATURATION]
     )
-    dh = -k_sec - df_dv / dt - df_dpo * a * p[PO] * dfl / p[LO]
+    dh = -k_sec - df_dv / dt - df_dpo * a * p[PO] * dfl * dx
     return f_sec - f_cc, dh
 
 
@@ -236,10 +294,11 @@ def equilibrium_kernel(p, l_mtu, a):
     kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
     lo = 0.0
     length = min(p[LO], 0.5 * hi) if a > 0.0 else hi
-    dx = hi - lo
+    step = hi - lo
     for _ in range(200):
         f_sec, k_sec, _, _ = series_force(l_mtu - length, kf, p)
-        fl, dfl = curves.force_length(length / p[LO], p[FL_W_SHORT], p[FL_W_LONG])
+        x, dx = fl_argument(length, l_mtu, p)
+        fl, dfl = curves.force_length(x, p[FL_W_SHORT], p[FL_W_LONG])
         h = f_sec - a * fl * p[PO]
         if h > 0.0:
             lo = length
@@ -247,8 +306,8 @@ def equilibrium_kernel(p, l_mtu, a):
             hi = length
         if abs(h) <= _FORCE_TOL * p[PO] or hi - lo <= _LENGTH_TOL:
             return length, STATUS_OK
-        dh = -k_sec - a * p[PO] * dfl / p[LO]
-        length, dx = _next_iterate(length, h, dh, lo, hi, dx)
+        dh = -k_sec - a * p[PO] * dfl * dx
+        length, step = _next_iterate(length, h, dh, lo, hi, step)
     return length, STATUS_NO_CONVERGENCE
 
 
@@ -381,9 +440,11 @@ class Musculotendon:
     Example:
         >>> from forearm_sim.parameters import fpl
         >>> m = Musculotendon(fpl())
-        >>> state = m.equilibrium(m.reference_mtu_length(), activation=1.0)
-        >>> round(m.force(state, m.reference_mtu_length()), 1)
-        161.3
+        >>> L = m.reference_mtu_length()  # FPL at 0.52 rad of IP flexion
+        >>> round(m.steady_force(L, activation=1.0), 1)  # FL(1.01) Po
+        161.1
+        >>> round(0.25 / 8.6e-3 / m.steady_force(L, 1.0), 3)  # activation of a 0.25 N m hold
+        0.18
     """
 
     def __init__(
@@ -397,23 +458,16 @@ class Musculotendon:
         self._out = np.zeros(N_OUT)
 
     def reference_mtu_length(self) -> float:
-        """Musculotendon length at which the CC is at Lo under MVC (force Po), m.
+        """Musculotendon length of the reference posture, m (:func:`reference_mtu_length`)."""
+        return float(self.packed[L_MTU_REF])
 
-        This anchors absolute lengths: L_cc = Lo, SECf stretched by Po/k_f(1), tendon at
-        its length under Po.
-        """
-        po = self.params.max_isometric_force
-        kf = self.params.secf_stiffness_max
-        strain = curves.tendon_strain(
-            po / self.params.tendon_csa,
-            int(self.params.tendon_model),
-            self.params.tendon_line_modulus,
-        )
-        return (
-            self.params.optimal_fiber_length
-            + po / kf
-            + self.params.tendon_slack_length * (1.0 + strain)
-        )
+    def force_length_factor(self, cc_length: float, mtu_length: float) -> float:
+        """FL on the muscle's F-L axis (kinematic: from ``mtu_length``; cc: ``cc_length``)."""
+        return float(force_length_factor(float(cc_length), float(mtu_length), self.packed))
+
+    def steady_force(self, mtu_length: float, activation: float) -> float:
+        """Isometric steady-state force at a musculotendon length and activation, N."""
+        return self.force(self.equilibrium(mtu_length, activation), mtu_length)
 
     def equilibrium(self, mtu_length: float, activation: float) -> MuscleState:
         """Static (isometric) equilibrium at a musculotendon length and activation.
@@ -483,6 +537,7 @@ class Musculotendon:
         mtu_length,
         *,
         initial_state: MuscleState | None = None,
+        relaxed_start: bool = False,
     ) -> Trajectory:
         """Integrates the muscle over sampled inputs.
 
@@ -491,8 +546,12 @@ class Musculotendon:
             stimulation: u(t) at the samples, shape (n,), in [0, 1]; the
                 electromechanical delay is applied here (first sample held before t0).
             mtu_length: Musculotendon length at the samples, m, shape (n,) or a scalar.
-            initial_state: State at time[0]; default: static equilibrium at
-                (mtu_length[0], activation 0).
+            initial_state: State at time[0]; default: the steady state of the first
+                delayed stimulation sample u0 at mtu_length[0] (activation u0 — the
+                fixed point of the activation dynamics — and the CC in isometric
+                equilibrium), so a run has no start-up transient.
+            relaxed_start: Start from activation 0 instead (ignored with
+                ``initial_state``).
 
         Returns:
             The trajectory.
@@ -520,9 +579,9 @@ class Musculotendon:
             raise ValueError(
                 f"mtu_length must be finite and > 0 m; got {float(lmtu[i])!r} at index {i}"
             )
-        if initial_state is None:
-            initial_state = self.equilibrium(lmtu[0], 0.0)
         u_del = delayed(time, u, self.activation.delay)
+        if initial_state is None:
+            initial_state = self.equilibrium(lmtu[0], 0.0 if relaxed_start else float(u_del[0]))
         out = np.zeros((time.size, N_OUT))
         done = simulate_kernel(
             self.packed, time, u_del, lmtu, initial_state.activation, initial_state.cc_length, out

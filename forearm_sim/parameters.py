@@ -36,6 +36,23 @@ class Provenance(str, enum.Enum):
     RECONSTRUCTED = "reconstructed"
 
 
+class ForceLengthAxis(enum.IntEnum):
+    """Which length the CC force-length relation is read at. Values are kernel codes.
+
+    The CC length always carries the dynamics (its velocity enters F-V, the SEC stretches
+    follow from the force balance); this only chooses the argument of FL.
+    """
+
+    CC = 0
+    """FL(L_cc / Lo): the modern reading (e.g. Zajac 1989); kept for comparison."""
+    KINEMATIC = 1
+    """FL(L_k / Lo) with L_k = fl_reference_length * Lo + (L_mtu - L_mtu,ref): the muscle
+    length the thesis measured F-L on (joint angle x moment arm, ch.2 §3.2), independent of
+    the SEC stretch. The thesis's reading, and the only one that satisfies its stated hold
+    activations (0.18 / 0.54 / 0.90 for 0.25 / 0.75 / 1.25 N m, ch.2 §2.3) together with
+    the 1.01 Lo resting length; the default."""
+
+
 class TendonModel(enum.IntEnum):
     """Tendon (SECt) force-length law. Values are the codes the compiled kernel reads."""
 
@@ -150,6 +167,10 @@ class MuscleParameters:
         tendon_model: Which tendon law the muscle uses.
         fl_width_short: Width of the ascending (L < Lo) limb of the F-L Gaussian, in Lo.
         fl_width_long: Width of the descending (L > Lo) limb of the F-L Gaussian, in Lo.
+        force_length_axis: Which length F-L is read at (:class:`ForceLengthAxis`).
+        fl_reference_length: With the kinematic axis, L_k / Lo at the reference posture
+            (the musculotendon length :func:`forearm_sim.musculotendon.reference_mtu_length`),
+            dimensionless: 1.01, the thesis's resting length (ch.2 §3.2).
         notes: Unit, provenance and source of each numeric field.
     """
 
@@ -171,11 +192,19 @@ class MuscleParameters:
     tendon_model: TendonModel
     fl_width_short: float
     fl_width_long: float
+    force_length_axis: ForceLengthAxis = ForceLengthAxis.KINEMATIC
+    fl_reference_length: float = thesis.FPL_RESTING_LENGTH_RATIO
     notes: Mapping[str, Note] = dataclasses.field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
         for field in dataclasses.fields(self):
-            if field.name in ("name", "notes", "tendon_model", "pennation_angle"):
+            if field.name in (
+                "name",
+                "notes",
+                "tendon_model",
+                "force_length_axis",
+                "pennation_angle",
+            ):
                 continue
             _check_positive(field.name, getattr(self, field.name))
         if not math.isfinite(self.pennation_angle) or not 0 <= self.pennation_angle < math.pi / 2:
@@ -188,6 +217,7 @@ class MuscleParameters:
                 f"got {self.eccentric_saturation!r}"
             )
         object.__setattr__(self, "tendon_model", TendonModel(self.tendon_model))
+        object.__setattr__(self, "force_length_axis", ForceLengthAxis(self.force_length_axis))
 
     # Derived quantities (one formula each).
     @property
@@ -223,6 +253,8 @@ class MuscleParameters:
             note = self.notes.get(name)
             if name == "tendon_model":
                 value = TendonModel(value).name.lower()
+            if name == "force_length_axis":
+                value = ForceLengthAxis(value).name.lower()
             out[name] = {
                 "value": value if isinstance(value, str) else float(value),
                 "unit": note.unit if note else "",
@@ -235,17 +267,25 @@ class MuscleParameters:
 # FPL: measured in chapter 2 of the thesis. -------------------------------------------------
 
 
-def fpl(*, tendon_model: TendonModel = TendonModel.LINE) -> MuscleParameters:
+def fpl(
+    *,
+    tendon_model: TendonModel = TendonModel.LINE,
+    force_length_axis: ForceLengthAxis = ForceLengthAxis.KINEMATIC,
+) -> MuscleParameters:
     """Flexor pollicis longus as measured in chapter 2 of the thesis.
 
     Args:
         tendon_model: Tendon law; the thesis used the straight-line fit (default).
+        force_length_axis: Where F-L is read; the thesis's kinematic length (default) or
+            the CC length, each with its own reconstructed F-L widths.
 
     Returns:
         The FPL parameters with their notes.
     """
     po = thesis.FPL_MAX_ISOMETRIC_FORCE
-    widths = rc.force_length_widths()
+    axis = ForceLengthAxis(force_length_axis)
+    widths = rc.force_length_widths(axis.name.lower())
+    widths_source = f"reconstruction.force_length_widths({axis.name.lower()!r})"
     notes = {
         "max_isometric_force": Note("N", Provenance.STATED, "ch.2 §3.1: 1.39 N m / 8.6 mm"),
         "optimal_fiber_length": Note(
@@ -275,8 +315,19 @@ def fpl(*, tendon_model: TendonModel = TendonModel.LINE) -> MuscleParameters:
             "(reconstruction.tendon_line_fit)",
         ),
         "tendon_model": Note("", Provenance.STATED, "ch.2 §3.4: line fit used by the model"),
-        "fl_width_short": Note("1", Provenance.RECONSTRUCTED, "reconstruction.force_length_widths"),
-        "fl_width_long": Note("1", Provenance.RECONSTRUCTED, "reconstruction.force_length_widths"),
+        "fl_width_short": Note("1", Provenance.RECONSTRUCTED, widths_source),
+        "fl_width_long": Note("1", Provenance.RECONSTRUCTED, widths_source),
+        "force_length_axis": Note(
+            "",
+            Provenance.STATED if axis is ForceLengthAxis.KINEMATIC else Provenance.RECONSTRUCTED,
+            "ch.2 §2.2-2.3, §3.2: F-L measured on the joint-angle muscle length; holds of "
+            "0.25/0.75/1.25 N m = activation 0.18/0.54/0.90"
+            if axis is ForceLengthAxis.KINEMATIC
+            else "modern reading (CC length); contradicts the stated hold activations",
+        ),
+        "fl_reference_length": Note(
+            "1", Provenance.STATED, "ch.2 §3.2: resting length 1.01 Lo at 0.52 rad (kinematic axis)"
+        ),
     }
     return MuscleParameters(
         name="fpl",
@@ -297,5 +348,6 @@ def fpl(*, tendon_model: TendonModel = TendonModel.LINE) -> MuscleParameters:
         tendon_model=tendon_model,
         fl_width_short=widths[0],
         fl_width_long=widths[1],
+        force_length_axis=axis,
         notes=notes,
     )

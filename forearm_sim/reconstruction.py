@@ -21,10 +21,23 @@ Facts and choices:
    model's modulus; the line model's slack length is where the line crosses zero stress.
 4. CC force-length curve (4th-order polynomial, coefficients lost): an asymmetric
    Gaussian FL(x) = exp(-((x - 1)/w)^2), w = w_short for x < 1, w_long for x > 1, with
-   FL(1) = 1 the maximum, never negative, never rising away from Lo. The widths are
-   computed from the model's own SEC laws (:func:`force_length_widths`) so that the
-   model's MVC torque-angle curve of the thumb peaks at 0.52 rad and is 0.64 Po at
-   0 deg and 0.65 Po at 60 deg.
+   FL(1) = 1 the maximum, never negative, never rising away from Lo. The widths put it
+   through the thesis's MVC end points on the axis F-L is read on
+   (:func:`force_length_widths`):
+
+   * ``kinematic`` (the thesis's reading, the default): x is the kinematic muscle length
+     L_k / Lo = 1.01 + (L_mtu - L_mtu,ref) / Lo, from the joint angle by E = r θ, with
+     1.01 at 0.52 rad (stated resting length). The end points are then stated values
+     only: x = 1.01 + r (0.52 rad - θ) / Lo, i.e. 1.176 -> 0.64 at 0 deg and
+     0.842 -> 0.65 at 60 deg. Facts satisfied: the hold activations 0.18 / 0.54 / 0.90
+     for 0.25 / 0.75 / 1.25 N m at 0.52 rad (FL(1.01) = 0.9985, so activation = F/Po
+     within 0.003), MVC torque 0.64 / 0.65 of peak at 0 / 60 deg, peak Po r = 1.39 N m
+     (at 0.551 rad, where L_k = Lo), rest 1.01 Lo at 0.52 rad.
+   * ``cc`` (the session-1 reading, kept for comparison): x = L_cc / Lo, widths computed
+     from the model's own SEC laws so that the MVC torque-angle curve peaks at 0.52 rad
+     (CC at Lo under MVC there) and is 0.64 / 0.65 of peak at 0 / 60 deg; points
+     0.93 / 1.27 Lo. It contradicts the hold activations (0.238 / 0.581 / 0.904) and
+     puts the relaxed CC at 1.29 Lo at 0.52 rad.
 5. ECRB moment arms, extension : radial deviation stated as 1.28 : 1, values unreadable:
    **15.0 mm and 11.7 mm** (ratio 1.282).
 6. ECRB musculotendon length at the neutral wrist: **0.296 m** (fig. 4.7 axes). The
@@ -143,50 +156,70 @@ def tendon_line_fit(fit_from_force: float = 30.0) -> LineFit:
     return LineFit(float(slope), float(intercept))
 
 
-@functools.cache
-def force_length_widths() -> tuple[float, float]:
-    """Widths of the asymmetric-Gaussian F-L curve from the model's own SEC laws.
+FORCE_LENGTH_AXES = ("kinematic", "cc")
 
-    Under MVC (act = 1, isometric) the CC is at Lo at 0.52 rad of IP flexion, where the
-    series elasticity carries Po. At another angle θ the musculotendon is shorter by
-    r (θ - 0.52) and the SEC carries f Po, so the CC sits at
-    x = 1 + [s(Po) - s(f Po) - r (θ - 0.52)] / Lo, where s(F) is the stretch of SECf
-    (act = 1) plus the tendon line model. Through (x, f) the Gaussian width is
-    |x - 1| / sqrt(-ln f).
 
-    Returns:
-        (w_short, w_long) in units of Lo.
+def _kinematic_fl_point(angle: float) -> float:
+    """L_k / Lo of FPL at an IP angle: 1.01 at 0.52 rad, E = r θ (stated values only)."""
+    return (
+        thesis.FPL_RESTING_LENGTH_RATIO
+        - thesis.FPL_IP_MOMENT_ARM * (angle - thesis.FPL_OPTIMAL_ANGLE) / FPL_OPTIMAL_FIBER_LENGTH
+    )
+
+
+def _cc_fl_point(angle: float, f: float) -> float:
+    """L_cc / Lo of FPL under MVC at an IP angle where the SEC carries f Po.
+
+    Under MVC the CC is at Lo at 0.52 rad, where the series elasticity carries Po. At
+    another angle θ the musculotendon is shorter by r (θ - 0.52) and the SEC carries
+    f Po, so the CC sits at x = 1 + [s(Po) - s(f Po) - r (θ - 0.52)] / Lo, where s(F) is
+    the stretch of SECf (act = 1) plus the tendon line model.
     """
     po = thesis.FPL_MAX_ISOMETRIC_FORCE
     k_f = (thesis.SECF_PASSIVE_PER_PO + thesis.SECF_GAIN_PER_PO) * po
     k_t = tendon_line_fit().modulus * thesis.FPL_TENDON_CSA / thesis.FPL_TENDON_LENGTH
     compliance = 1.0 / k_f + 1.0 / k_t  # m/N, both laws linear above slack
-
-    def cc_length(angle, f):
-        return (
-            1.0
-            + (
-                compliance * po * (1.0 - f)
-                - thesis.FPL_IP_MOMENT_ARM * (angle - thesis.FPL_OPTIMAL_ANGLE)
-            )
-            / FPL_OPTIMAL_FIBER_LENGTH
-        )
-
-    x_short = cc_length(thesis.FL_SHORTEST_ANGLE, thesis.FL_FORCE_AT_SHORTEST)
-    x_long = cc_length(thesis.FL_LONGEST_ANGLE, thesis.FL_FORCE_AT_LONGEST)
-    w_short = (1.0 - x_short) / math.sqrt(-math.log(thesis.FL_FORCE_AT_SHORTEST))
-    w_long = (x_long - 1.0) / math.sqrt(-math.log(thesis.FL_FORCE_AT_LONGEST))
-    return w_short, w_long
-
-
-def force_length_points() -> tuple[tuple[float, float], tuple[float, float]]:
-    """The two MVC end points (x = L/Lo, FL) the F-L reconstruction passes through."""
-    w_short, w_long = force_length_widths()
-    f_s, f_l = thesis.FL_FORCE_AT_SHORTEST, thesis.FL_FORCE_AT_LONGEST
     return (
-        (1.0 - w_short * math.sqrt(-math.log(f_s)), f_s),
-        (1.0 + w_long * math.sqrt(-math.log(f_l)), f_l),
+        1.0
+        + (
+            compliance * po * (1.0 - f)
+            - thesis.FPL_IP_MOMENT_ARM * (angle - thesis.FPL_OPTIMAL_ANGLE)
+        )
+        / FPL_OPTIMAL_FIBER_LENGTH
     )
+
+
+def force_length_points(axis: str = "kinematic") -> tuple[tuple[float, float], tuple[float, float]]:
+    """The two MVC end points ((x_short, 0.65), (x_long, 0.64)) on an F-L axis.
+
+    Args:
+        axis: ``"kinematic"`` or ``"cc"`` (reconstruction 4).
+    """
+    if axis not in FORCE_LENGTH_AXES:
+        raise ValueError(f"unknown force-length axis {axis!r}; choose one of {FORCE_LENGTH_AXES}")
+    f_s, f_l = thesis.FL_FORCE_AT_SHORTEST, thesis.FL_FORCE_AT_LONGEST
+    if axis == "kinematic":
+        xs, xl = (
+            _kinematic_fl_point(thesis.FL_SHORTEST_ANGLE),
+            _kinematic_fl_point(thesis.FL_LONGEST_ANGLE),
+        )
+    else:
+        xs = _cc_fl_point(thesis.FL_SHORTEST_ANGLE, f_s)
+        xl = _cc_fl_point(thesis.FL_LONGEST_ANGLE, f_l)
+    return (xs, f_s), (xl, f_l)
+
+
+@functools.cache
+def force_length_widths(axis: str = "kinematic") -> tuple[float, float]:
+    """Widths (w_short, w_long), in Lo, of the asymmetric-Gaussian F-L curve.
+
+    Through a point (x, f) the Gaussian's width is |x - 1| / sqrt(-ln f).
+
+    Args:
+        axis: ``"kinematic"`` or ``"cc"`` (reconstruction 4).
+    """
+    (xs, f_s), (xl, f_l) = force_length_points(axis)
+    return (1.0 - xs) / math.sqrt(-math.log(f_s)), (xl - 1.0) / math.sqrt(-math.log(f_l))
 
 
 # 8-9. Wrist apparatus (ch.3 §2.5.3): measured in the thesis (inertia by 20 Hz

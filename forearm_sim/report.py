@@ -84,6 +84,7 @@ def backhand(
     deviation_column="deviation",
     emg_max=None,
     record: bool = True,
+    relaxed_start: bool = False,
 ):
     """Replays one stroke into ``out``: summary.json (per variant), timeseries.csv,
     run.rrd and figures 4.1-4.7. Returns (stroke, replays)."""
@@ -104,7 +105,7 @@ def backhand(
                 emg_max=emg_max,
             )
         )
-        replays = bh.replay(stroke, variants)
+        replays = bh.replay(stroke, variants, relaxed_start=relaxed_start)
         write_csv(d / "timeseries.csv", bh.columns(replays))
         if record:
             bh.record(replays, d / "run.rrd")

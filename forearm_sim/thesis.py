@@ -29,12 +29,16 @@ RACK_ROSS_COEFFICIENT = 39.06e3  # N/m (39.06 N/mm)
 RACK_ROSS_LENGTH = 0.100  # m
 RACK_ROSS_CSA = 9.1e-6  # m^2
 FPL_IP_MOMENT_ARM = 8.6e-3  # m, constant (MRI), ch.2 §3.1
+FPL_RESTING_LENGTH_RATIO = 1.01  # L/Lo at 0.52 rad, on the joint-angle length axis, ch.2 §3.2
 FPL_OPTIMAL_ANGLE = 0.52  # rad of IP flexion: rest angle and angle of maximal torque, ch.2 §3.2
 FL_FORCE_AT_LONGEST = 0.64  # Po, at 0 deg IP flexion, ch.2 §3.2
 FL_FORCE_AT_SHORTEST = 0.65  # Po, at 60 deg IP flexion, ch.2 §3.2
 FL_LONGEST_ANGLE = 0.0  # rad
 FL_SHORTEST_ANGLE = math.radians(60.0)  # rad
 PASSIVE_SERIES_STIFFNESS = 2.79e3  # N/m (2.79 N/mm), ch.2 §3.5
+# Fig. 2.6: recovered SECf stiffness k = slope F + intercept (k in N/mm, F in N) for the
+# 3, 5 and 10 deg rotations (0.4, 0.67, 1.4 % length change), ch.2 §3.5.
+FIG2_6_SECF_LINES = {3.0: (0.274, 5.666), 5.0: (0.210, 3.110), 10.0: (0.072, 5.478)}
 DISTAL_PHALANX_INERTIA = 7.5e-7  # kg m^2 (7.5 g cm^2), ch.2
 
 # --- Activation (Pandy et al. 1992 form) ------------------------------------------------

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.parameters import TendonModel, fpl
+from forearm_sim.parameters import ForceLengthAxis, TendonModel, fpl
 from forearm_sim.scaling import ecrb
 
 
@@ -22,13 +22,16 @@ def ecrb_params():
     return ecrb()
 
 
-@pytest.fixture(params=["fpl", "ecrb", "fpl_curve"], scope="session")
+@pytest.fixture(params=["fpl", "ecrb", "fpl_curve", "fpl_cc"], scope="session")
 def any_muscle(request):
-    """Every built-in muscle, and FPL with the integrated Rack & Ross tendon."""
+    """Every built-in muscle, FPL with the integrated Rack & Ross tendon, and FPL with
+    F-L read at the CC length (the ``cc`` axis)."""
     if request.param == "fpl":
         return Musculotendon(fpl())
     if request.param == "ecrb":
         return Musculotendon(ecrb())
+    if request.param == "fpl_cc":
+        return Musculotendon(fpl(force_length_axis=ForceLengthAxis.CC))
     return Musculotendon(fpl(tendon_model=TendonModel.CURVE))
 
 
@@ -37,12 +40,11 @@ def residuals(tr):
     from forearm_sim import curves
 
     p = tr.params
+    muscle = Musculotendon(p)  # F-L on the muscle's own axis (activation plays no part)
     f_cc, f_f, f_t = [], [], []
     for i in range(1, len(tr.time)):
         a = tr.activation[i]
-        fl = curves.force_length(
-            tr.cc_length[i] / p.optimal_fiber_length, p.fl_width_short, p.fl_width_long
-        )[0]
+        fl = muscle.force_length_factor(tr.cc_length[i], tr.mtu_length[i])
         f_cc.append(
             curves.force_velocity(
                 tr.cc_velocity[i],

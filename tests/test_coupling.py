@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim import coupling, curves, thesis
+from forearm_sim import coupling, thesis
 from forearm_sim import models as mjcf
 from forearm_sim.errors import MuscleStateError
 from forearm_sim.simulation import Rig
@@ -44,9 +44,7 @@ def test_isometric_steady_torque_is_act_fl_po_r(thumb, u):
     h = thumb.muscles["fpl"]
     p = h.muscle.params
     s = h.state(thumb.data)
-    fl = curves.force_length(
-        s.cc_length / p.optimal_fiber_length, p.fl_width_short, p.fl_width_long
-    )[0]
+    fl = h.muscle.force_length_factor(s.cc_length, h.mtu_length(thumb.data))
     expected = s.activation * fl * p.max_isometric_force * thesis.FPL_IP_MOMENT_ARM
     assert_allclose(s.activation, u, rtol=1e-6)
     assert_allclose(-thumb.lock_torque("ip"), expected, rtol=2e-3)  # the lock's reading

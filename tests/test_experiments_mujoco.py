@@ -31,7 +31,17 @@ def test_impulse_momentum_agrees_with_mujoco(loads):
     # the thesis's impulse-momentum update): within 5e-3 rad (0.3 deg) up to 90 deg.
     for r in loads:
         assert r.summary["impulse_momentum_max_angle_diff_rad"] < 5e-3
-        assert r.summary["impulse_momentum_compared_until_s"] > 0.2
+        # Compared over the whole flexion to 90 deg (reached at 0.19-0.22 s).
+        until = r.summary["impulse_momentum_compared_until_s"]
+        i = int(np.argmin(np.abs(r.columns["time_s"] - until)))
+        assert r.columns["ip_angle_rad"][i] > np.radians(88.0)
+
+
+def test_inertia_runs_stop_at_the_range_limit(loads):
+    # The 100 deg range limit is a hard stop: overshoot at most 1 deg in every run.
+    for r in loads:
+        assert np.degrees(r.summary["max_angle_rad"]) <= 101.0
+        assert np.degrees(r.columns["ip_angle_rad"].max()) > 99.0  # it did reach the stop
 
 
 def test_mujoco_isometric_matches_muscle_alone():
@@ -45,11 +55,21 @@ def test_mujoco_isometric_matches_muscle_alone():
 def test_small_quick_stretch_stiffness_matches_series_stiffness():
     """3 deg in 9 ms from 1.25 N m: at the ramp's end the measured stiffness is within 15 %
     of kt and kf in series; it is lower because the CC lengthens during the ramp (F-V), and
-    lower still 10-20 ms later (the force relaxes), so static < ramp-end < series."""
+    lower still 1-3 ms later (static window) and 10-20 ms later (late window) as the CC
+    keeps yielding: late < static < ramp-end < series."""
     s = X.stretch(muscle="fpl", amplitude_deg=3, duration_ms=9, torque_nm=1.25).summary
     series = s["model_series_stiffness_N_per_mm"]
     assert_allclose(s["ramp_end_stiffness_N_per_mm"], series, rtol=0.15)
-    assert s["static_stiffness_N_per_mm"] < s["ramp_end_stiffness_N_per_mm"] < series
+    assert (
+        s["late_stiffness_N_per_mm"]
+        < s["static_stiffness_N_per_mm"]
+        < s["ramp_end_stiffness_N_per_mm"]
+        < series
+    )
+    assert s["static_window_ms"] == [1.0, 3.0]
+    # The CC's share of the stretch grows through the windows.
+    shares = [s[f"cc_share_of_stretch_{w}"] for w in ("ramp_end", "static", "late")]
+    assert 0 < shares[0] < shares[1] < shares[2] < 1
     assert_allclose(s["initial_force_N"], 1.25 / 8.6e-3, rtol=1e-6)
 
 

@@ -19,7 +19,7 @@ from forearm_sim.musculotendon import (
     Musculotendon,
     step_kernel,
 )
-from forearm_sim.parameters import ActivationParameters, fpl
+from forearm_sim.parameters import ActivationParameters, ForceLengthAxis, fpl
 
 NO_DELAY = ActivationParameters(0.045, 0.090, 0.0)
 
@@ -34,18 +34,28 @@ def test_isometric_steady_state_is_act_fl_po(any_muscle, u):
     L = any_muscle.reference_mtu_length()
     tr = held(any_muscle, u, L)
     p = any_muscle.params
-    fl = curves.force_length(
-        tr.cc_length[-1] / p.optimal_fiber_length, p.fl_width_short, p.fl_width_long
-    )[0]
+    fl = any_muscle.force_length_factor(tr.cc_length[-1], L)
     assert_allclose(tr.activation[-1], u, rtol=1e-6)
     assert_allclose(tr.force[-1], u * fl * p.max_isometric_force, rtol=1e-5)
     assert abs(tr.cc_velocity[-1]) < 1e-6
 
 
 def test_full_activation_at_reference_length_gives_po(any_muscle):
-    tr = held(any_muscle, 1.0, any_muscle.reference_mtu_length(), duration=2.0)
-    assert_allclose(tr.force[-1], any_muscle.params.max_isometric_force, rtol=1e-5)
-    assert_allclose(tr.cc_length[-1], any_muscle.params.optimal_fiber_length, rtol=1e-5)
+    """At the reference posture under MVC: the cc axis puts the CC at Lo carrying Po (its
+    anchoring); the kinematic axis reads F-L at 1.01 Lo, so the force is FL(1.01) Po and
+    the CC sits where the SEC carries that force."""
+    p = any_muscle.params
+    L = any_muscle.reference_mtu_length()
+    tr = held(any_muscle, 1.0, L, duration=2.0)
+    if p.force_length_axis is ForceLengthAxis.CC:
+        assert_allclose(tr.force[-1], p.max_isometric_force, rtol=1e-5)
+        assert_allclose(tr.cc_length[-1], p.optimal_fiber_length, rtol=1e-5)
+        return
+    fl = curves.force_length(p.fl_reference_length, p.fl_width_short, p.fl_width_long)[0]
+    assert 0.998 < fl < 1.0  # 1.01 Lo is 1 % of Lo up the descending limb
+    assert_allclose(tr.force[-1], fl * p.max_isometric_force, rtol=1e-5)
+    # The SEC carries less than Po, so the CC sits longer than Lo by the SEC's slack-off.
+    assert tr.cc_length[-1] > p.optimal_fiber_length
 
 
 def stretch_trajectory(muscle, dt, *, amp=8.6e-3 * math.radians(10), ramp=0.03, u=0.8):
@@ -153,17 +163,32 @@ def test_near_zero_activation_fast_stretch_stays_finite(dt):
     assert tr.force.max() < 1.72 * 1e-6 * 161.3 * 1.0001 + 1e-9
 
 
+@pytest.mark.parametrize("axis", list(ForceLengthAxis))
 @pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3])
-def test_eccentric_force_approaches_but_never_exceeds_ps(dt):
-    m = Musculotendon(fpl(), NO_DELAY)
+def test_eccentric_force_approaches_but_never_exceeds_ps(dt, axis):
+    """A fast stretch under full activation: the force climbs to within 10 % of the
+    eccentric plateau Ps = 1.72 act FL Po of each step, never above it.
+
+    8 ms ramps: 4 mm at 0.5 m/s on the kinematic axis (where F-L falls as the muscle is
+    stretched, 16 mm would take it to FL = 0.006), 16 mm at 2 m/s on the cc axis (where
+    the SEC takes most of the stretch and the CC stays near Lo).
+    """
+    m = Musculotendon(fpl(force_length_axis=axis), NO_DELAY)
     L0 = m.reference_mtu_length()
     t = np.arange(0, 0.03 + dt / 2, dt)
-    L = L0 + 2.0 * np.clip(t - 0.02, 0, 0.008)  # 16 mm at 2 m/s, full activation
+    speed = 0.5 if axis is ForceLengthAxis.KINEMATIC else 2.0
+    L = L0 + speed * np.clip(t - 0.02, 0, 0.008)
     tr = m.simulate(t, np.ones_like(t), L, initial_state=m.equilibrium(L0, 1.0))
+    ps = np.array(
+        [
+            1.72 * tr.activation[i] * 161.3 * m.force_length_factor(tr.cc_length[i], L[i])
+            for i in range(len(t))
+        ]
+    )
     assert np.all(np.isfinite(tr.force))
-    assert tr.force.max() < 1.72 * 161.3
+    assert np.all(tr.force < ps)
     if dt <= 1e-3:  # resolved ramps (>= 8 steps) reach the eccentric plateau
-        assert tr.force.max() > 1.5 * 161.3
+        assert (tr.force / ps).max() > 0.9
 
 
 def test_fast_stretch_agrees_across_time_steps():
@@ -219,14 +244,19 @@ segments = st.lists(st.floats(0.0, 1.0), min_size=2, max_size=8)
     amps=st.lists(st.floats(-4e-3, 4e-3), min_size=1, max_size=3),
     freqs=st.lists(st.floats(0.5, 12.0), min_size=3, max_size=3),
     dt=st.floats(1e-4, 2e-3),
-    which=st.sampled_from(["fpl", "ecrb", "fpl_curve"]),
+    which=st.sampled_from(["fpl", "ecrb", "fpl_curve", "fpl_cc"]),
 )
 @settings(max_examples=40, deadline=None)
 def test_random_trajectories_are_finite_nonnegative_and_balanced(u_levels, amps, freqs, dt, which):
     from forearm_sim.parameters import TendonModel
     from forearm_sim.scaling import ecrb
 
-    params = {"fpl": fpl(), "ecrb": ecrb(), "fpl_curve": fpl(tendon_model=TendonModel.CURVE)}
+    params = {
+        "fpl": fpl(),
+        "ecrb": ecrb(),
+        "fpl_curve": fpl(tendon_model=TendonModel.CURVE),
+        "fpl_cc": fpl(force_length_axis=ForceLengthAxis.CC),
+    }
     m = Musculotendon(params[which])
     t = np.arange(0, 0.4, dt)
     u = np.array(u_levels)[np.minimum((t / 0.4 * len(u_levels)).astype(int), len(u_levels) - 1)]

@@ -211,8 +211,13 @@ def replay(
     dt: float = DEFAULT_DT,
     muscle: Musculotendon | None = None,
     kinematics: WristKinematics | None = None,
+    relaxed_start: bool = False,
 ) -> dict[Variant, Replay]:
-    """Replays a stroke for each variant (see the module docstring)."""
+    """Replays a stroke for each variant (see the module docstring).
+
+    Each replay starts in the steady state of the first (delayed) EMG sample at the
+    initial posture (no start-up transient), or at activation 0 with ``relaxed_start``.
+    """
     muscle = muscle or Musculotendon(ecrb(), "methods")
     kin = kinematics or WristKinematics(muscle)
     t, fe, dev, u, fe_rate, dev_rate = resample(stroke, dt)
@@ -236,7 +241,7 @@ def replay(
             + rc.ECRB_EXTENSION_MOMENT_ARM * (f - f[0])
             + rc.ECRB_RADIAL_MOMENT_ARM * (d - d[0])
         )
-        tr = muscle.simulate(t, u, length)
+        tr = muscle.simulate(t, u, length, relaxed_start=relaxed_start)
         out[variant] = Replay(
             variant=variant,
             time=t,

@@ -67,6 +67,7 @@ def isometric(
     name: str = "isometric",
     rrd: Path | None = None,
     timestep: float = 5e-4,
+    relaxed_start: bool = False,
 ) -> Result:
     """Isometric contraction: FPL with the IP joint locked at 0.52 rad (the optimal
     angle), or ECRB with the wrist locked at neutral.
@@ -74,16 +75,18 @@ def isometric(
     Args:
         time, stimulation: The stimulation trace (processed, in [0, 1]); the
             electromechanical delay is applied.
+        relaxed_start: Start at activation 0; by default the run starts in the steady
+            state of its first (delayed) stimulation sample.
     """
     _check_muscle(muscle)
     rig, joint, arm = _rig(muscle, timestep=timestep)
     try:
         angle = thesis.FPL_OPTIMAL_ANGLE if muscle == "fpl" else 0.0
-        rig.reset({joint: angle})
-        for lock in ("ip_lock",) if muscle == "fpl" else ("flexion_lock", "deviation_lock"):
-            rig.lock(lock, angle=angle if lock != "deviation_lock" else 0.0)
         h = rig.muscles[muscle]
         u = stimulation_schedule(time, stimulation, h.muscle.activation.delay)
+        rig.reset({joint: angle}, activation=0.0 if relaxed_start else u(0.0))
+        for lock in ("ip_lock",) if muscle == "fpl" else ("flexion_lock", "deviation_lock"):
+            rig.lock(lock, angle=angle if lock != "deviation_lock" else 0.0)
         rec = _recorder(rrd, rig)
         cols = run(rig, float(time[-1] - time[0]), stimulation={muscle: u}, recorder=rec)
         _finish(rec)
@@ -112,6 +115,7 @@ def isometric(
 # The maximal flexion contraction (synthetic, the thesis's averaged EMG is unpublished):
 # stimulation rises from 0 to 1 over 50 ms from t = 20 ms and stays on.
 MAXIMAL = dict(onset=0.02, rise=0.05, hold=10.0, fall=0.1, peak=1.0)
+INERTIA_START_ANGLE = 0.0  # rad: full extension (see :func:`inertia`)
 INERTIA_STOP_ANGLE = math.radians(90.0)
 
 
@@ -128,12 +132,19 @@ def inertia(
     timestep: float = 5e-4,
     time=None,
     stimulation=None,
+    relaxed_start: bool = False,
 ) -> Result:
     """Maximal FPL flexion from full extension against the load bar (Ismall/Imed/Ilarge).
 
-    The run lasts ``duration`` s; the joint's range limit (100 deg) stops the flexion, so
-    the peak velocity is reached just before the limit (the CC nears Lo only late in the
-    range: relaxed at full extension it sits at 1.46 Lo).
+    Starting posture: the IP joint at full extension (0 rad), at rest. The thesis gives
+    the posture of the apparatus (ch.2 §2.1, the MRI posture: thumb fully extended) and
+    describes the trials as maximal flexion contractions whose angle is measured from
+    full extension (figs. 3.12-3.14 start at 0 rad); the built-in stimulation is 0 at
+    t = 0, so the muscle starts relaxed (its steady state). A user stimulation that starts
+    above 0 starts in its steady state at that posture unless ``relaxed_start``.
+
+    The run lasts ``duration`` s; the joint's range limit (100 deg, a hard stop) ends the
+    flexion, so the peak velocity is reached before the limit.
 
     Side by side, the thesis's impulse-momentum joint integration (ω += F r dt / I,
     θ += ω dt, the same muscle model fed the same stimulation) is run on the same time
@@ -145,16 +156,17 @@ def inertia(
         time, stimulation = maximal_stimulation(duration)
     rig = Rig.thumb(load=load, activation="methods", timestep=timestep)
     try:
-        rig.reset({"ip": 0.0})
         h = rig.muscles["fpl"]
         u = stimulation_schedule(time, stimulation, h.muscle.activation.delay)
+        a0 = 0.0 if relaxed_start else u(0.0)
+        rig.reset({"ip": INERTIA_START_ANGLE}, activation=a0)
         inertia_kgm2 = float(mjcf.mass_matrix(rig.model, rig.data)[0, 0])
         rec = _recorder(rrd, rig)
         cols = run(rig, duration, stimulation={"fpl": u}, recorder=rec)
         _finish(rec)
     finally:
         rig.close()
-    im_angle = impulse_momentum(h.muscle, cols["time_s"], u, inertia_kgm2)
+    im_angle = impulse_momentum(h.muscle, cols["time_s"], u, inertia_kgm2, activation=a0)
     t = cols["time_s"]
     angle, vel, acc = (
         cols["ip_angle_rad"],
@@ -172,6 +184,9 @@ def inertia(
         "peak_velocity_rad_s": float(vel[i]),
         "time_of_peak_velocity_s": float(t[i]),
         "peak_acceleration_rad_s2": float(acc.max()),
+        "start_angle_rad": INERTIA_START_ANGLE,
+        "max_angle_rad": float(angle.max()),
+        "range_limit_rad": float(rig.model.jnt_range[rig.model.joint("ip").id][1]),
         "final_angle_rad": float(angle[-1]),
         "final_time_s": float(t[-1]),
         "impulse_momentum_compared_until_s": float(t[both][-1]),
@@ -181,7 +196,9 @@ def inertia(
     return Result(f"inertia_{load}", summary, cols)
 
 
-def impulse_momentum(muscle: Musculotendon, time, u, inertia_kgm2: float) -> np.ndarray:
+def impulse_momentum(
+    muscle: Musculotendon, time, u, inertia_kgm2: float, *, activation: float = 0.0
+) -> np.ndarray:
     """The thesis's joint integration: angular impulse = change of angular momentum.
 
     ω_{n+1} = ω_n + F_n r Δt / I, θ_{n+1} = θ_n + ω_{n+1} Δt, with the FPL length
@@ -196,8 +213,8 @@ def impulse_momentum(muscle: Musculotendon, time, u, inertia_kgm2: float) -> np.
     def length(theta):
         return l_ref - r * (theta - thesis.FPL_OPTIMAL_ANGLE)
 
-    theta, omega = 0.0, 0.0
-    state = muscle.equilibrium(length(theta), 0.0)
+    theta, omega = INERTIA_START_ANGLE, 0.0
+    state = muscle.equilibrium(length(theta), activation)
     force = muscle.force(state, length(theta))
     out = np.empty(len(time))
     out[0] = theta
@@ -219,7 +236,15 @@ SERVO_KP = {"fpl": 100.0, "ecrb": 2000.0}  # N m/rad: far stiffer than the muscl
 HOLD_ANGLE = {"fpl": thesis.FPL_OPTIMAL_ANGLE, "ecrb": 0.0}
 SETTLE = 0.05  # s before the ramp
 AFTER = 0.10  # s after the ramp
-STATIC_WINDOW = (0.010, 0.020)  # s after the ramp's end: after the motor's transient
+# Static stiffness is read in a window after the ramp's end: after the motor's transient,
+# before the CC has yielded much (the model has no reflexes; the thesis read "after
+# transients, before reflexes"). The model's own transients set the start: the FPL
+# phalanx (7.5e-7 kg m^2) on its 100 N m/rad servo settles within 0.5 ms of the ramp's
+# end, the hand (3.0e-3 kg m^2) on its 2000 N m/rad servo within about 10 ms. Reading
+# FPL 10-20 ms after the ramp (session 1) let the CC take 40-76 % of the stretch there
+# and halved the recovered fibre stiffness. LATE_WINDOW is reported beside it.
+STATIC_WINDOW = {"fpl": (0.001, 0.003), "ecrb": (0.010, 0.020)}  # s after the ramp's end
+LATE_WINDOW = (0.010, 0.020)  # s after the ramp's end
 
 
 def activation_for_torque(muscle: Musculotendon, l_mtu: float, torque: float, arm: float) -> float:
@@ -266,8 +291,10 @@ def stretch(
     The hold is at 0.52 rad (FPL) or neutral (ECRB), at the steady stimulation that holds
     ``torque_nm`` (found here) or at ``activation``. ``stretch`` lengthens the muscle
     (IP extension, wrist flexion), ``release`` shortens it. Static stiffness is
-    Δtorque/Δangle between the hold and 10-20 ms after the ramp (after the motor's
-    transient); the muscle's part, in N/mm, is its force change over its length change.
+    Δtorque/Δangle between the hold and a window after the ramp (after the motor's
+    transient: :data:`STATIC_WINDOW`, FPL 1-3 ms, ECRB 10-20 ms); the muscle's part, in
+    N/mm, is its force change over its length change, also at the ramp's end and in
+    :data:`LATE_WINDOW`.
     For ECRB the motor's torque includes the hand's inertia and the passive wrist
     stiffness, as in the thesis's measured total torque.
     """
@@ -329,17 +356,30 @@ def stretch(
     finally:
         rig.close()
     t = cols["time_s"]
-    theta = cols[f"{joint}_angle_rad"]
-    total = cols[f"{joint}_motor_torque_Nm"]
-    force = cols[f"{muscle}_force_N"]
-    length = cols[f"{muscle}_mtu_length_m"]
     before = (t >= SETTLE - 0.02) & (t <= SETTLE)
-    after = (t >= SETTLE + ramp + STATIC_WINDOW[0]) & (t <= SETTLE + ramp + STATIC_WINDOW[1])
-    at_end = int(np.argmin(np.abs(t - (SETTLE + ramp))))
-    d_theta = theta[after].mean() - theta[before].mean()
-    d_total = total[after].mean() - total[before].mean()
-    d_force = force[after].mean() - force[before].mean()
-    d_len = length[after].mean() - length[before].mean()
+    at_end = np.zeros_like(before)
+    at_end[int(np.argmin(np.abs(t - (SETTLE + ramp))))] = True
+
+    def change(series, window):
+        """Mean of a series over a window after the ramp's end minus its mean at the hold."""
+        if window is None:
+            sel = at_end
+        else:
+            sel = (t >= SETTLE + ramp + window[0]) & (t <= SETTLE + ramp + window[1])
+        return float(cols[series][sel].mean() - cols[series][before].mean())
+
+    def muscle_stiffness(window):
+        """Muscle force change over musculotendon length change, N/m."""
+        return abs(change(f"{muscle}_force_N", window) / change(f"{muscle}_mtu_length_m", window))
+
+    def cc_share(window):
+        """Fraction of the musculotendon length change taken up by the CC."""
+        return change(f"{muscle}_cc_length_m", window) / change(f"{muscle}_mtu_length_m", window)
+
+    window = STATIC_WINDOW[muscle]
+    d_theta = change(f"{joint}_angle_rad", window)
+    d_total = change(f"{joint}_motor_torque_Nm", window)
+    force = cols[f"{muscle}_force_N"]
     k_series, k_t, k_f = series_stiffness(h.muscle, f0, activation)
     cols["muscle_torque_Nm"] = force * arm
     summary = {
@@ -352,12 +392,15 @@ def stretch(
         "activation": float(activation),
         "initial_force_N": float(f0),
         "angle_change_rad": float(d_theta),
+        "static_window_ms": [window[0] * 1e3, window[1] * 1e3],
         "static_stiffness_Nm_per_rad": float(abs(d_total / d_theta)),
-        "static_stiffness_N_per_mm": float(abs(d_force / d_len) / 1e3),
-        "ramp_end_stiffness_N_per_mm": float(
-            abs((force[at_end] - force[before].mean()) / (length[at_end] - length[before].mean()))
-            / 1e3
-        ),
+        "static_stiffness_N_per_mm": muscle_stiffness(window) / 1e3,
+        "ramp_end_stiffness_N_per_mm": muscle_stiffness(None) / 1e3,
+        "late_window_ms": [LATE_WINDOW[0] * 1e3, LATE_WINDOW[1] * 1e3],
+        "late_stiffness_N_per_mm": muscle_stiffness(LATE_WINDOW) / 1e3,
+        "cc_share_of_stretch_ramp_end": cc_share(None),
+        "cc_share_of_stretch_static": cc_share(window),
+        "cc_share_of_stretch_late": cc_share(LATE_WINDOW),
         "model_series_stiffness_N_per_mm": float(k_series / 1e3),
         "model_series_stiffness_Nm_per_rad": float(k_series * arm**2),
         "tendon_stiffness_N_per_mm": float(k_t / 1e3),
@@ -392,7 +435,9 @@ def pulse_train(
     return t, on.astype(float)
 
 
-def stimulate(*, rrd: Path | None = None, timestep: float = 5e-4) -> Result:
+def stimulate(
+    *, rrd: Path | None = None, timestep: float = 5e-4, relaxed_start: bool = False
+) -> Result:
     """ECRB driven by its processed stimulation train, wrist locked at neutral.
 
     The train is processed like EMG (rectified, 3 Hz dual-pass Butterworth, normalised to
@@ -404,7 +449,15 @@ def stimulate(*, rrd: Path | None = None, timestep: float = 5e-4) -> Result:
     u = signals.stimulation_from_emg(raw, fs=TRAIN["fs"])
     t = t_raw[::20]
     u = u[::20]
-    result = isometric(t, u, muscle="ecrb", name="stimulate_ecrb", rrd=rrd, timestep=timestep)
+    result = isometric(
+        t,
+        u,
+        muscle="ecrb",
+        name="stimulate_ecrb",
+        rrd=rrd,
+        timestep=timestep,
+        relaxed_start=relaxed_start,
+    )
     cols = result.columns
     ext = cols["flexion_constraint_torque_Nm"]
     dev = cols["deviation_constraint_torque_Nm"]

@@ -2,7 +2,8 @@
 
 The thumb is represented here by its constant-moment-arm excursion E = r θ (Landsmeer
 model I, ch.2 §3.2): the FPL musculotendon shortens by r per radian of IP flexion from
-its reference length at 0.52 rad, where the CC is at Lo under MVC.
+its reference length at 0.52 rad (where the CC is at Lo carrying Po, and the kinematic
+muscle length F-L sees is 1.01 Lo).
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class IsometricResult:
     name: str
     trajectory: Trajectory
     moment_arm: float
+    muscle: Musculotendon
 
     def summary(self) -> dict:
         tr = self.trajectory
@@ -82,11 +84,7 @@ class IsometricResult:
             "isometric_capacity_at_peak_N": float(
                 tr.activation[i]
                 * tr.params.max_isometric_force
-                * curves.force_length(
-                    tr.cc_length[i] / tr.params.optimal_fiber_length,
-                    tr.params.fl_width_short,
-                    tr.params.fl_width_long,
-                )[0]
+                * self.muscle.force_length_factor(tr.cc_length[i], tr.mtu_length[i])
             ),
             "mtu_length_m": float(tr.mtu_length[0]),
             "dt_s": float(tr.time[1] - tr.time[0]),
@@ -105,6 +103,7 @@ def isometric_contraction(
     muscle: Musculotendon | None = None,
     dt: float = 5e-4,
     name: str = "isometric",
+    relaxed_start: bool = False,
 ) -> IsometricResult:
     """FPL held at the optimal joint angle, driven by a stimulation trace.
 
@@ -114,14 +113,16 @@ def isometric_contraction(
         muscle: Default FPL with the ``isometric`` activation preset (ch.3 §3.3).
         dt: Integration step, s; the stimulation is linearly resampled to it.
         name: Experiment name recorded in the summary.
+        relaxed_start: Start at activation 0 instead of the steady state of the first
+            (delayed) stimulation sample.
     """
     muscle = muscle or Musculotendon(fpl(), activation="isometric")
     time = np.asarray(time, dtype=float)
     t = np.arange(time[0], time[-1] + 0.5 * dt, dt)
     u = np.interp(t, time, check_stimulation(stimulation))
     length = float(fpl_mtu_length(muscle, thesis.FPL_OPTIMAL_ANGLE))
-    tr = muscle.simulate(t, u, length)
-    return IsometricResult(name, tr, thesis.FPL_IP_MOMENT_ARM)
+    tr = muscle.simulate(t, u, length, relaxed_start=relaxed_start)
+    return IsometricResult(name, tr, thesis.FPL_IP_MOMENT_ARM, muscle)
 
 
 def preset_isometric(shape: str, **kwargs) -> IsometricResult:
@@ -137,6 +138,8 @@ class ElementCurves:
     fl_x: np.ndarray
     fl: np.ndarray
     fl_points: tuple
+    fl_axis: str  # "kinematic" or "cc": the length F-L is read at
+    fl_rest: float  # L/Lo at the reference posture (kinematic axis)
     fv_force: dict  # activation -> (velocity m/s (shortening +), force N)
     tendon_strain_percent: np.ndarray  # thesis axis
     tendon_stress_mpa: np.ndarray
@@ -183,7 +186,9 @@ def element_curves(fpl_params: MuscleParameters, ecrb_params: MuscleParameters) 
     return ElementCurves(
         fl_x=x,
         fl=fl,
-        fl_points=reconstruction.force_length_points(),
+        fl_points=reconstruction.force_length_points(p.force_length_axis.name.lower()),
+        fl_axis=p.force_length_axis.name.lower(),
+        fl_rest=p.fl_reference_length,
         fv_force=fv_force,
         tendon_strain_percent=strain,
         tendon_stress_mpa=stress / 1e6,

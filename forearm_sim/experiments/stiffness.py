@@ -4,13 +4,24 @@
 The thesis made 5 repeats of each (45 trials); a deterministic model gives the same
 numbers every repeat, so each condition runs once. The fibre stiffness is recovered as
 the thesis did, springs in series: kf = kt kT / (kt - kT), with kT the measured static
-stiffness and kt the tendon's stiffness at the initial force.
+stiffness and kt the tendon's stiffness at the initial force, and set beside the thesis's
+fig. 2.6 lines (its recovered SECf stiffness against force, per rotation) and the model's
+SECf law at the hold activation (fig. 2.9).
+
+Where the recovered stiffness differs from the law (measured, see the report): the CC
+yields. Under the stretch the CC force rises above its isometric value and the eccentric
+F-V branch lets the CC lengthen, so part of the imposed length change is taken up by the
+CC, not by the springs; the recovered kf is therefore below the SECf law, by more the
+later it is read and the larger the rotation. ``recovered_secf_stiffness_*`` are given
+at the ramp's end, in the static window and in the late window (10-20 ms), with the CC's
+share of the stretch.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from forearm_sim import thesis
 from forearm_sim.experiments.mujoco_runs import stretch
 
 ROTATIONS = ((3.0, 9.0), (5.0, 15.0), (10.0, 30.0))  # deg, ms
@@ -24,14 +35,29 @@ COLUMNS = (
     "amplitude_deg",
     "duration_ms",
     "direction",
+    "static_window_start_ms",
+    "static_window_end_ms",
     "static_stiffness_Nm_per_rad",
     "static_stiffness_N_per_mm",
     "ramp_end_stiffness_N_per_mm",
+    "late_stiffness_N_per_mm",
     "model_series_stiffness_N_per_mm",
     "tendon_stiffness_N_per_mm",
     "secf_stiffness_N_per_mm",
     "recovered_secf_stiffness_N_per_mm",
+    "recovered_secf_stiffness_ramp_end_N_per_mm",
+    "recovered_secf_stiffness_late_N_per_mm",
+    "thesis_fig2_6_secf_stiffness_N_per_mm",
+    "cc_share_of_stretch_ramp_end",
+    "cc_share_of_stretch_static",
+    "cc_share_of_stretch_late",
 )
+
+
+def fig2_6_secf_stiffness(amplitude_deg: float, force: float) -> float:
+    """The thesis's fig. 2.6 line for a rotation at an initial force, N/mm."""
+    slope, intercept = thesis.FIG2_6_SECF_LINES[amplitude_deg]
+    return slope * force + intercept
 
 
 def recovered_fibre_stiffness(k_total, k_tendon):
@@ -78,8 +104,17 @@ def protocol(*, progress=None, rotations=ROTATIONS, torques=TORQUES, rrd=None):
             cols[c] = result.columns[c]
         series.append(cols)
         row = {c: s[c] for c in COLUMNS if c in s}
-        row["recovered_secf_stiffness_N_per_mm"] = recovered_fibre_stiffness(
-            s["static_stiffness_N_per_mm"], s["tendon_stiffness_N_per_mm"]
+        row["static_window_start_ms"], row["static_window_end_ms"] = s["static_window_ms"]
+        for suffix, key in (
+            ("", "static_stiffness_N_per_mm"),
+            ("_ramp_end", "ramp_end_stiffness_N_per_mm"),
+            ("_late", "late_stiffness_N_per_mm"),
+        ):
+            row[f"recovered_secf_stiffness{suffix}_N_per_mm"] = recovered_fibre_stiffness(
+                s[key], s["tendon_stiffness_N_per_mm"]
+            )
+        row["thesis_fig2_6_secf_stiffness_N_per_mm"] = fig2_6_secf_stiffness(
+            amp, s["initial_force_N"]
         )
         row["trial"] = k
         rows.append(row)
