@@ -108,24 +108,54 @@ def contraction(columns, muscle: str, title: str, path: Path) -> None:
 
 
 def inertia_kinematics(results, path: Path) -> None:
-    """Figs. 3.12-3.14: IP angle, velocity and acceleration for Ismall, Imed, Ilarge."""
-    fig, axes = plt.subplots(3, 1, figsize=(5, 6.5), sharex=True)
-    for r in results:
+    """Figs. 3.12-3.14: IP angle, velocity and acceleration for Ismall, Imed, Ilarge.
+
+    The joint's 100 deg range limit is a hard stop: hitting it decelerates the phalanx at
+    tens of thousands of rad/s^2 for a step or two. The acceleration axis is scaled to the
+    flexion before the first impact (the spikes run off it, as marked), so that the
+    contraction itself stays readable.
+    """
+    fig, axes = plt.subplots(3, 1, figsize=(5.2, 6.8), sharex=True)
+    free_acc = []
+    first_stop = np.inf
+    for i, r in enumerate(results):
         c = r.columns
+        colour = f"C{i}"
         label = f"{r.summary['load']} ({r.summary['inertia_kgm2']:.2e} kg m²)"
-        axes[0].plot(c["time_s"], np.degrees(c["ip_angle_rad"]), label=label)
+        axes[0].plot(c["time_s"], np.degrees(c["ip_angle_rad"]), color=colour, label=label)
         shown = c["time_s"] <= r.summary["impulse_momentum_compared_until_s"]
         axes[0].plot(
-            c["time_s"][shown], np.degrees(c["impulse_momentum_angle_rad"][shown]), "k:", lw=0.8
+            c["time_s"][shown],
+            np.degrees(c["impulse_momentum_angle_rad"][shown]),
+            "k:",
+            lw=0.8,
+            label="impulse-momentum (thesis's integration)" if i == 0 else None,
         )
-        axes[1].plot(c["time_s"], c["ip_velocity_rad_s"])
-        axes[2].plot(c["time_s"], c["ip_acceleration_rad_s2"])
-    axes[0].set(
-        ylabel="Angle (deg)", title="Figs. 3.12-3.14 inertial loads (dotted: impulse-momentum)"
-    )
+        axes[1].plot(c["time_s"], c["ip_velocity_rad_s"], color=colour)
+        axes[2].plot(c["time_s"], c["ip_acceleration_rad_s2"], color=colour)
+        at_stop = np.flatnonzero(c["ip_angle_rad"] >= r.summary["range_limit_rad"] - 0.02)
+        stop = int(at_stop[0]) if at_stop.size else len(c["time_s"])
+        first_stop = min(first_stop, float(c["time_s"][min(stop, len(c["time_s"]) - 1)]))
+        free_acc.append(c["ip_acceleration_rad_s2"][: max(stop - 2, 1)])
+    lo = min(float(a.min()) for a in free_acc)
+    hi = max(float(a.max()) for a in free_acc)
+    pad = 0.1 * (hi - lo or 1.0)
+    axes[2].set_ylim(lo - pad, hi + pad)
+    axes[0].axhline(np.degrees(results[0].summary["range_limit_rad"]), color="k", lw=0.5)
+    axes[0].set(ylabel="IP angle (deg)", title="Figs. 3.12-3.14 maximal flexion, inertial loads")
+    axes[0].title.set_fontsize(9)
     axes[1].set(ylabel="Velocity (rad/s)")
     axes[2].set(ylabel="Accel. (rad/s²)", xlabel="Time (s)")
-    axes[0].legend(fontsize=7)
+    if np.isfinite(first_stop):
+        axes[2].annotate(
+            "joint stop at 100°:\nimpact spikes off scale",
+            xy=(first_stop, lo - pad),
+            xytext=(0.02, 0.1),
+            textcoords="axes fraction",
+            fontsize=7,
+            arrowprops={"arrowstyle": "->", "lw": 0.6},
+        )
+    axes[0].legend(fontsize=6.5, loc="center left")
     _save(fig, path)
 
 

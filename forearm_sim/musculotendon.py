@@ -465,6 +465,13 @@ class Musculotendon:
         """FL on the muscle's F-L axis (kinematic: from ``mtu_length``; cc: ``cc_length``)."""
         return float(force_length_factor(float(cc_length), float(mtu_length), self.packed))
 
+    def force_length_position(self, cc_length, mtu_length) -> np.ndarray:
+        """L/Lo where F-L is read (kinematic or CC length), at each sample; shape (n,)."""
+        cc, mtu = np.broadcast_arrays(np.asarray(cc_length, float), np.asarray(mtu_length, float))
+        return np.array(
+            [fl_argument(c, m, self.packed)[0] for c, m in zip(cc.ravel(), mtu.ravel())]
+        )
+
     def steady_force(self, mtu_length: float, activation: float) -> float:
         """Isometric steady-state force at a musculotendon length and activation, N."""
         return self.force(self.equilibrium(mtu_length, activation), mtu_length)

@@ -7,17 +7,22 @@ from pathlib import Path
 
 import numpy as np
 
-from forearm_sim import figures, reconstruction, signals
+from forearm_sim import figures, reconstruction, signals, thesis
 from forearm_sim.experiments import mujoco_runs as X
 from forearm_sim.experiments import muscle as mx
-from forearm_sim.musculotendon import Musculotendon
+from forearm_sim.musculotendon import Musculotendon, reference_mtu_length
 from forearm_sim.output import run_output, write_csv, write_experiment, write_json
 from forearm_sim.parameters import fpl
 from forearm_sim.scaling import ecrb
 
+# How our number relates to the thesis's (the report's "agreement" column).
+BY_CONSTRUCTION = "by construction"  # a stated input, a reconstruction fitted to it, a calibration
+PREDICTION = "prediction"  # follows from the model; nothing was fitted to it
+COMPARISON = "comparison only"  # no like-for-like thesis number (inputs or protocol differ)
 
-def _row(quantity, ours, thesis_value, note=""):
-    return f"| {quantity} | {ours} | {thesis_value} | {note} |"
+
+def _row(quantity, ours, thesis_value, agreement, note=""):
+    return f"| {quantity} | {ours} | {thesis_value} | {agreement} | {note} |"
 
 
 def _run(out: Path, run, quick: bool, figs=()):
@@ -29,6 +34,80 @@ def _run(out: Path, run, quick: bool, figs=()):
             fig(d, result)
         write_json(d / "summary.json", result.summary)
     return result
+
+
+def _stiffness_section(table: list[dict]) -> list[str]:
+    """The report's per-condition fibre-stiffness table (stretches) and what it shows."""
+    stretches = [r for r in table if r["direction"] == "stretch"]
+    window = (stretches[0]["static_window_start_ms"], stretches[0]["static_window_end_ms"])
+    lines = [
+        "## Fibre stiffness (fig. 2.6): the model's recovered kf beside the thesis's",
+        "",
+        "Per condition (stretches), kf = kt·kT/(kt − kT) recovered from the model's static "
+        f"stiffness kT read {window[0]:g}-{window[1]:g} ms after the ramp (the model's motor "
+        "transient is over within 0.5 ms), at the ramp's end and 10-20 ms after it; beside "
+        "it the thesis's fig. 2.6 line at the same force and the model's SECf law (fig. 2.9) "
+        "at the hold activation. Agreement: **prediction** (nothing fitted to fig. 2.6). "
+        "All trials, releases too, are in `stiffness_protocol/stiffness.csv`.",
+        "",
+        "| hold (N m) | activation | rotation | kf static (N/mm) | kf ramp end | kf 10-20 ms "
+        "| thesis fig. 2.6 | model SECf law | CC share of stretch (static) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in stretches:
+        lines.append(
+            f"| {r['torque_Nm']:g} | {r['activation']:.3f} | {r['amplitude_deg']:g}° in "
+            f"{r['duration_ms']:g} ms | {r['recovered_secf_stiffness_N_per_mm']:.1f} | "
+            f"{r['recovered_secf_stiffness_ramp_end_N_per_mm']:.1f} | "
+            f"{r['recovered_secf_stiffness_late_N_per_mm']:.1f} | "
+            f"{r['thesis_fig2_6_secf_stiffness_N_per_mm']:.1f} | "
+            f"{r['secf_stiffness_N_per_mm']:.1f} | {r['cc_share_of_stretch_static']:.0%} |"
+        )
+    late = [r["cc_share_of_stretch_late"] for r in stretches]
+    ratio = [
+        r["secf_stiffness_N_per_mm"] / r["recovered_secf_stiffness_late_N_per_mm"]
+        for r in stretches
+    ]
+    above = max(
+        stretches,
+        key=lambda r: r["thesis_fig2_6_secf_stiffness_N_per_mm"] / r["secf_stiffness_N_per_mm"],
+    )
+    largest = max(r["amplitude_deg"] for r in stretches)
+    ramp_end_gap = max(
+        abs(
+            r["recovered_secf_stiffness_ramp_end_N_per_mm"]
+            / r["thesis_fig2_6_secf_stiffness_N_per_mm"]
+            - 1
+        )
+        for r in stretches
+        if r["amplitude_deg"] == largest
+    )
+    lines += [
+        "",
+        "Where the gap comes from. (1) *The CC yields*: under the stretch the CC force rises "
+        "above its isometric value and the eccentric F-V branch lets the CC lengthen, so "
+        "part of the imposed length change is not in the springs and the recovered kf is "
+        "below the SECf law — more the later it is read and the larger the rotation (the "
+        f"CC's share of the stretch is {min(late):.0%}-{max(late):.0%} 10-20 ms after the "
+        "ramp, where session 1 read it, which put kf "
+        f"{min(ratio):.1f}-{max(ratio):.1f}x below the law). That part was the model's to "
+        "close: the static stiffness is now read after the model's own transient. (2) *The "
+        "hold activation* follows the stated 0.18 / 0.54 / 0.90, so the SECf law is "
+        "evaluated where the thesis was. (3) *What remains* is the thesis's own: its fig. "
+        "2.6 lines rise above its fig. 2.9 SECf law at small rotations and high forces "
+        f"(e.g. {above['thesis_fig2_6_secf_stiffness_N_per_mm']:.1f} against "
+        f"{above['secf_stiffness_N_per_mm']:.1f} N/mm at {above['initial_force_N']:.0f} N, "
+        f"{above['amplitude_deg']:g}°); the model uses the fig. 2.9 law as stated, and a "
+        "recovered kf cannot exceed the law it is built on."
+        + (
+            f" For the largest rotation ({largest:g}°) the ramp-end value is within "
+            f"{ramp_end_gap:.0%} of the fig. 2.6 line at every force."
+            if len({r["amplitude_deg"] for r in stretches}) > 1
+            else ""
+        ),
+        "",
+    ]
+    return lines
 
 
 def stiffness_protocol(out: Path, *, progress=None, quick: bool = False) -> list[dict]:
@@ -174,25 +253,75 @@ def reproduce(
             lambda d: figures.fv_ecrb_fpl(curves, d / "fig3_5_fv_ecrb_vs_fpl.png"),
         ],
     )
+    ref = Musculotendon(p_fpl)
+    rest = float(ref.force_length_position(0.0, ref.reference_mtu_length())[0])
+    holds = [
+        X.activation_for_torque(ref, ref.reference_mtu_length(), t, thesis.FPL_IP_MOMENT_ARM)
+        for t in (0.25, 0.75, 1.25)
+    ]
     rows += [
-        _row("FPL Vmax = b·Po/a (m/s)", f"{p_fpl.max_shortening_velocity:.3f}", "0.346 (derived)"),
-        _row("ECRB Vmax (m/s)", f"{p_ecrb.max_shortening_velocity:.3f}", "1.003 (derived)"),
+        _row(
+            "F-L axis in force",
+            p_fpl.force_length_axis.name.lower(),
+            "F-L measured on the joint-angle muscle length (ch.2 §2.2, §3.2)",
+            BY_CONSTRUCTION,
+            "the reading chosen because it satisfies the next two rows",
+        ),
+        _row(
+            "FPL rest length on the F-L axis at 0.52 rad (L/Lo)",
+            f"{rest:.3f}",
+            "1.01",
+            BY_CONSTRUCTION,
+            "stated, an input of the kinematic axis",
+        ),
+        _row(
+            "activation holding 0.25 / 0.75 / 1.25 N m at 0.52 rad",
+            " / ".join(f"{a:.3f}" for a in holds),
+            "0.18 / 0.54 / 0.90",
+            BY_CONSTRUCTION,
+            "follows from the kinematic reading (FL(1.01) = 0.9985); cc axis: 0.238 / 0.581 "
+            "/ 0.904",
+        ),
+        _row(
+            "FPL Vmax = b·Po/a (m/s)",
+            f"{p_fpl.max_shortening_velocity:.3f}",
+            "0.346 (derived)",
+            BY_CONSTRUCTION,
+        ),
+        _row(
+            "ECRB Vmax (m/s)",
+            f"{p_ecrb.max_shortening_velocity:.3f}",
+            "1.003 (derived)",
+            BY_CONSTRUCTION,
+            "scaling rule",
+        ),
         _row(
             "SECf stiffness, act 0 / 1 (N/mm)",
             f"{p_fpl.secf_stiffness_passive / 1e3:.2f} / {p_fpl.secf_stiffness_max / 1e3:.1f}",
             "2.79 / 28.2",
+            BY_CONSTRUCTION,
+            "stated law (fig. 2.9)",
         ),
         _row(
             "tendon line fit σ = m·ε + c (MPa, %)",
             f"m = {fit.slope_mpa_per_percent:.2f}, c = {fit.intercept_mpa:.2f}",
             "lost (digest: ≈12.1, −6.7)",
-            "reconstructed",
+            BY_CONSTRUCTION,
+            "reconstruction 1-3",
+        ),
+        _row(
+            "tendon strain at Po (%)",
+            f"{curve_summary['tendon_strain_at_po_percent']:.2f}",
+            "≈2.1 (digest)",
+            BY_CONSTRUCTION,
+            "the Rack & Ross exponent p = 0.30 was chosen for it",
         ),
         _row(
             "ECRB Po, a, b",
             f"{p_ecrb.max_isometric_force:.1f} N, {p_ecrb.hill_a:.1f} N, {p_ecrb.hill_b:.3f} m/s",
             "199.4 N, 173.6 N, 0.873 m/s",
-            "a from PCSA ratio 1.236 (thesis rounds to 1.24)",
+            BY_CONSTRUCTION,
+            "scaling rule; a from PCSA ratio 1.236 (thesis rounds to 1.24)",
         ),
     ]
 
@@ -216,14 +345,32 @@ def reproduce(
         },
         figures=[lambda d: figures.torque_angle(ta, d / "torque_angle.png")],
     )
+    lk_peak = (
+        thesis.FPL_OPTIMAL_ANGLE
+        + (p_fpl.fl_reference_length - 1.0) * p_fpl.optimal_fiber_length / thesis.FPL_IP_MOMENT_ARM
+    )
     rows += [
-        _row("MVC torque peak angle (rad)", f"{peak_angle:.3f}", "0.52"),
         _row(
             "MVC torque at 0° / 60° (of peak)",
             f"{ta_summary['torque_rel_at_0deg']:.3f} / {ta_summary['torque_rel_at_60deg']:.3f}",
             "0.64 / 0.65",
+            BY_CONSTRUCTION,
+            "F-L widths fitted to them (reconstruction 4)",
         ),
-        _row("MVC peak torque (N m)", f"{ta.torque.max():.3f}", "1.39"),
+        _row(
+            "MVC peak torque (N m)",
+            f"{ta.torque.max():.3f}",
+            "1.39",
+            BY_CONSTRUCTION,
+            "Po = 1.39 N m / 8.6 mm",
+        ),
+        _row(
+            "MVC torque peak angle (rad)",
+            f"{peak_angle:.3f}",
+            "not printed; rest (and 'optimal') angle 0.52",
+            PREDICTION,
+            f"where L_k = Lo: 0.52 rad + (1.01 - 1) Lo / r = {lk_peak:.4f} rad (0.1° grid)",
+        ),
     ]
 
     for shape in ("slow", "fast"):
@@ -242,12 +389,17 @@ def reproduce(
         )
         alone = mx.preset_isometric(shape).summary()
         s = res.summary
+        peak_u = float(np.max(u))
+        thesis_slope = {"slow": 0.917, "fast": 0.684}[shape]
         rows.append(
             _row(
-                f"isometric {shape.upper()}: peak force (N), time to peak (s)",
-                f"{s['peak_force_N']:.1f}, {s['time_to_peak_s']:.3f}",
-                "time courses only (EMG not published)",
-                f"synthetic stimulation; muscle alone (no MuJoCo): {alone['peak_force_N']:.1f} N",
+                f"isometric {shape.upper()}: peak force / Po per peak stimulation",
+                f"{s['peak_force_rel'] / peak_u:.3f} (peak {s['peak_force_N']:.1f} N at u "
+                f"{peak_u:.2f}, time to peak {s['time_to_peak_s']:.3f} s)",
+                f"model slope {thesis_slope} (figs. 3.8 / 3.10, the thesis's EMG)",
+                COMPARISON,
+                "synthetic raised-cosine stimulation held at its peak (EMG not published); "
+                f"muscle alone (no MuJoCo): {alone['peak_force_N']:.1f} N",
             )
         )
 
@@ -258,7 +410,7 @@ def reproduce(
             _run(out / f"inertia_{load}", lambda rrd, load=load: X.inertia(load, rrd=rrd), quick)
         )
     figures.inertia_kinematics(inertia_results, out / "fig3_12_14_inertia.png")
-    rows.append(
+    rows += [
         _row(
             "inertia small / medium / large: peak velocity (rad/s) at time (s)",
             " / ".join(
@@ -267,34 +419,28 @@ def reproduce(
                 )
                 for r in inertia_results
             ),
-            "peak velocity falls, its time rises with inertia (model ran ahead of the data)",
-            "largest MuJoCo vs impulse-momentum angle difference: "
+            "figs. 3.12-3.14; velocity axes tick to 20 rad/s (OCR); as inertia grew the "
+            "model ran ahead of the data",
+            COMPARISON,
+            "built-in maximal stimulation (0→1 in 50 ms), not the thesis's averaged EMG; "
+            "start at full extension, relaxed",
+        ),
+        _row(
+            "inertia small / medium / large: largest angle (deg), stop at 100°",
+            " / ".join(f"{np.degrees(r.summary['max_angle_rad']):.2f}" for r in inertia_results),
+            "—",
+            PREDICTION,
+            "hard joint stop; MuJoCo vs the thesis's impulse-momentum integration: "
             + ", ".join(
-                f"{r.summary['impulse_momentum_max_angle_diff_rad']:.2e} rad"
-                for r in inertia_results
-            ),
-        )
-    )
+                f"{r.summary['impulse_momentum_max_angle_diff_rad']:.1e}" for r in inertia_results
+            )
+            + " rad apart up to 90°",
+        ),
+    ]
 
     progress("series-stiffness protocol (figs. 2.6, 2.10)", start)
     table = stiffness_protocol(out / "stiffness_protocol", progress=bar, quick=quick)
-    small = [
-        r
-        for r in table
-        if r["amplitude_deg"] == min(x["amplitude_deg"] for x in table)
-        and r["direction"] == "stretch"
-    ]
-    rows.append(
-        _row(
-            "smallest stretch: static / model series stiffness (N/mm) at 0.25, 0.75, 1.25 N m",
-            ", ".join(
-                f"{r['static_stiffness_N_per_mm']:.1f}/{r['model_series_stiffness_N_per_mm']:.1f}"
-                for r in small
-            ),
-            "passive 2.79 N/mm; stiffness rises with force (fig. 2.6)",
-            "static < series: the CC lengthens during and after the ramp (F-V)",
-        )
-    )
+    stiffness_lines = _stiffness_section(table)
 
     progress("ECRB stimulation train (fig. 3.15)", start)
     stim = _run(
@@ -308,8 +454,9 @@ def reproduce(
             "ECRB extension / radial-deviation torque ratio",
             f"{stim.summary['torque_ratio']:.3f} (peak), "
             f"{stim.summary['torque_ratio_end_of_train']:.3f} (end)",
-            "measured 1.6 (peak), 1.46 (end); model = moment-arm ratio 1.28",
-            "reconstructed moment arms 15.0 / 11.7 mm",
+            "measured 1.6 (peak), 1.46 (end); the thesis's model: moment-arm ratio 1.28",
+            PREDICTION,
+            "equals the reconstructed moment-arm ratio 15.0 / 11.7 mm, as in the thesis",
         )
     )
 
@@ -331,6 +478,7 @@ def reproduce(
             "ECRB quick stretch 3° / 10° from 0.3 N m: static stiffness (N m/rad)",
             " / ".join(f"{r.summary['static_stiffness_Nm_per_rad']:.3f}" for r in stretches),
             "time courses only (inertia, passive stiffness not printed)",
+            COMPARISON,
             "total torque incl. hand inertia 3.0e-3 kg m² and passive 0.5 N m/rad (reconstructed)",
         )
     )
@@ -341,16 +489,47 @@ def reproduce(
         _, replays = backhand(out / f"backhand_{group}", group=group, record=not quick)
         strokes[group] = replays
         s = {v.value: r.summary() for v, r in replays.items()}
-        rows.append(
+        dyn = s["dynamic"]
+        rows += [
             _row(
-                f"backhand {group}: peak ECRB force (N), dynamic / isometric / FE only / RUD only",
-                " / ".join(f"{s[v]['peak_force_N']:.1f}" for v in s),
-                f"{ {'novice': 65.33, 'advanced': 89.9}[group] } (dynamic)",
-                "dynamic peak is the calibration target of the reconstructed EMG amplitude; "
-                f"peak {s['dynamic']['peak_force_time_rel_impact_s'] * 1e3:.0f} ms after impact, "
-                f"length change at impact {s['dynamic']['mtu_length_change_at_impact_mm']:.1f} mm",
-            )
+                f"backhand {group}: peak ECRB force, dynamic (N)",
+                f"{dyn['peak_force_N']:.2f}",
+                f"{ {'novice': 65.33, 'advanced': 89.9}[group] }",
+                BY_CONSTRUCTION,
+                "the calibration target of the reconstructed EMG amplitude",
+            ),
+            _row(
+                f"backhand {group}: peak force isometric / FE only / RUD only (N)",
+                " / ".join(
+                    f"{s[v]['peak_force_N']:.1f}"
+                    for v in ("isometric", "flexion-extension", "deviation")
+                ),
+                "not in the excerpt",
+                PREDICTION,
+                "reconstructed strokes",
+            ),
+            _row(
+                f"backhand {group}: dynamic peak after impact (ms); MTU change at impact (mm); "
+                "F-L position at impact (L/Lo)",
+                f"{dyn['peak_force_time_rel_impact_s'] * 1e3:.0f}; "
+                f"{dyn['mtu_length_change_at_impact_mm']:.1f}; {dyn['fl_position_at_impact']:.3f}",
+                "not in the excerpt",
+                PREDICTION,
+                "reconstructed strokes; F-L position on the kinematic axis",
+            ),
+        ]
+    rest_elements = Musculotendon(p_ecrb, "methods").simulate(
+        np.arange(0.0, 0.2, 5e-4), np.full(400, 0.05), reference_mtu_length(p_ecrb)
+    )
+    rows.append(
+        _row(
+            "ECRB tendon / fibre length at the neutral wrist, u = 0.05 (m)",
+            f"{rest_elements.tendon_length[-1]:.4f} / {rest_elements.fiber_length[-1]:.4f}",
+            "fig. 4.7 axes: tendon 0.196-0.206, fibre ≈0.09-0.10",
+            PREDICTION,
+            "the absolute-length anchoring (CC at Lo carrying Po at 0.296 m)",
         )
+    )
     figures.backhand_force(
         {g: r[next(iter(r))] for g, r in strokes.items()}, out / "fig4_2_backhand_force.png"
     )
@@ -364,10 +543,16 @@ def reproduce(
         "Our results beside the figures the thesis states (Riek 1996). Each experiment's "
         "directory holds `summary.json`, its data and figures.",
         "",
-        "| quantity | ours | thesis | note |",
-        "|---|---|---|---|",
+        "The *agreement* column says what a match means: **by construction** (a stated "
+        "input, a reconstruction fitted to that number, or a calibration: agreement is "
+        "expected), **prediction** (nothing was fitted to it) or **comparison only** (no "
+        "like-for-like thesis number: the inputs or the protocol differ).",
+        "",
+        "| quantity | ours | thesis | agreement | note |",
+        "|---|---|---|---|---|",
         *rows,
         "",
+        *stiffness_lines,
     ]
     lines += [
         "Figures: `element_curves/` (2.1, 2.3, 2.5, 2.9, 3.5), `mvc_torque_angle/`, "

@@ -135,3 +135,70 @@ def test_reference_posture_is_where_the_kinematic_length_is_1_01_lo():
     ta = mx.mvc_torque_angle(m, np.array([0.52, peak, math.radians(60)]))
     assert ta.torque[1] > ta.torque[0] > ta.torque[2]
     assert_allclose(ta.force[1], m.params.max_isometric_force, rtol=1e-6)
+
+
+# --- The cc axis through MuJoCo, and the stiffness table ---------------------------------
+
+
+def test_cc_axis_through_the_mujoco_coupling_holds_act_fl_po():
+    import mujoco
+
+    from forearm_sim import coupling
+    from forearm_sim import models as mjcf
+
+    model = mjcf.load_thumb(load="none")
+    muscle = Musculotendon(fpl(force_length_axis=ForceLengthAxis.CC), "isometric")
+    (h,) = coupling.attach(model, {"fpl": muscle}, reference_qpos={"ip": 0.52})
+    try:
+        data = mujoco.MjData(model)
+        data.qpos[0] = 0.52
+        coupling.initialize(model, data, activation=0.6)
+        mjcf.set_lock(model, data, "ip_lock", active=True, angle=0.52)
+        with coupling.hill_callbacks():
+            for _ in range(400):
+                data.ctrl[h.state_id] = 0.6
+                mujoco.mj_step(model, data)
+            mujoco.mj_forward(model, data)
+        s = h.state(data)
+        fl = muscle.force_length_factor(s.cc_length, h.mtu_length(data))
+        # On the cc axis F-L is read at the CC length: here, away from 1.
+        assert fl == pytest.approx(
+            float(
+                np.exp(
+                    -(
+                        (
+                            ((s.cc_length / muscle.params.optimal_fiber_length) - 1)
+                            / muscle.params.fl_width_long
+                        )
+                        ** 2
+                    )
+                )
+            ),
+            rel=1e-12,
+        )
+        # Started in equilibrium, held by the (slightly compliant) lock: within 1e-4.
+        assert_allclose(h.force(data), 0.6 * fl * muscle.params.max_isometric_force, rtol=1e-4)
+    finally:
+        coupling.detach(model)
+
+
+def test_stiffness_rows_put_fig_2_6_and_the_law_beside_the_recovered_kf():
+    from forearm_sim.experiments import stiffness
+
+    rows, _ = stiffness.protocol(rotations=stiffness.ROTATIONS[:1])
+    assert len(rows) == 6  # 3 holds x stretch and release
+    for r in rows:
+        slope, intercept = thesis.FIG2_6_SECF_LINES[r["amplitude_deg"]]
+        assert_allclose(
+            r["thesis_fig2_6_secf_stiffness_N_per_mm"], slope * r["initial_force_N"] + intercept
+        )
+        # The CC yields, so a recovered kf never exceeds the SECf law it is built on, and
+        # it falls the later it is read.
+        assert (
+            r["recovered_secf_stiffness_late_N_per_mm"]
+            < r["recovered_secf_stiffness_N_per_mm"]
+            < r["recovered_secf_stiffness_ramp_end_N_per_mm"]
+            < r["secf_stiffness_N_per_mm"]
+        )
+        assert (r["static_window_start_ms"], r["static_window_end_ms"]) == (1.0, 3.0)
+        assert set(stiffness.COLUMNS) <= set(r)

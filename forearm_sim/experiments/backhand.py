@@ -91,6 +91,7 @@ class Replay:
     deviation_arm: np.ndarray
     rest_length: float
     mtu_velocity: np.ndarray
+    fl_position: np.ndarray  # L/Lo where F-L is read (the kinematic muscle length)
     excursion_check_m: float
     tendon_csa: float
     impact: float | None
@@ -109,10 +110,14 @@ class Replay:
             "max_length_change_from_rest_mm": float(self.length_change_from_rest.max() * 1e3),
             "max_excursion_difference_vs_r_theta_mm": float(self.excursion_check_m * 1e3),
         }
+        out["fl_position_at_peak_force"] = float(self.fl_position[i])
         if self.impact is not None:
             out["peak_force_time_rel_impact_s"] = float(self.time[i] - self.impact)
             out["mtu_length_change_at_impact_mm"] = float(
                 np.interp(self.impact, self.time, self.length_change_from_rest) * 1e3
+            )
+            out["fl_position_at_impact"] = float(
+                np.interp(self.impact, self.time, self.fl_position)
             )
         return out
 
@@ -130,6 +135,7 @@ class Replay:
             f"{prefix}_fiber_length_m": self.fiber_length,
             f"{prefix}_cc_length_m": self.cc_length,
             f"{prefix}_secf_stretch_m": self.secf_stretch,
+            f"{prefix}_fl_position_L_per_Lo": self.fl_position,
             f"{prefix}_flexion_rad": self.flexion,
             f"{prefix}_deviation_rad": self.deviation,
         }
@@ -259,6 +265,7 @@ def replay(
             deviation_arm=arm_dev,
             rest_length=rest,
             mtu_velocity=arm_fe * f_rate + arm_dev * d_rate,
+            fl_position=muscle.force_length_position(tr.cc_length, length),
             excursion_check_m=float(np.max(np.abs(length - r_theta))),
             tendon_csa=muscle.params.tendon_csa,
             impact=stroke.impact,
