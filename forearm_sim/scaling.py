@@ -110,6 +110,7 @@ def scale_muscle(
         tendon_line_modulus=Note("Pa", d, f"same tendon material as {ref} (ch.3 §2.4)"),
         fl_width_short=Note("1", d, f"normalised F-L curve of {ref} (ch.3 §2.4)"),
         fl_width_long=Note("1", d, f"normalised F-L curve of {ref} (ch.3 §2.4)"),
+        force_length_axis=Note("", d, f"as {ref}: the normalised F-L curve is kept (ch.3 §2.4)"),
     )
     return reference.replace(
         name=name,
@@ -169,6 +170,12 @@ def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
             "CC at Lo under MVC there",
         ),
         pennation_angle=Note("rad", Provenance.STATED, "not given; 0"),
+        fl_reference_length=Note(
+            "1",
+            Provenance.RECONSTRUCTED,
+            "by analogy with FPL: the kinematic muscle length is 1.01 Lo at the reference "
+            "posture, for ECRB the neutral wrist (0.296 m musculotendon)",
+        ),
     )
     return params.replace(notes=notes)
 

@@ -38,10 +38,14 @@ def test_info_says_which_force_length_axis_is_in_force(capsys):
     assert main(["info", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)["muscles"]
     for name in ("fpl", "ecrb"):
-        axis = data[name]["force_length_axis"]
-        assert axis["value"] == "kinematic"
-        assert axis["provenance"] == "stated"
+        assert data[name]["force_length_axis"]["value"] == "kinematic"
         assert data[name]["fl_reference_length"]["value"] == pytest.approx(1.01)
+    assert data["fpl"]["force_length_axis"]["provenance"] == "stated"
+    assert data["fpl"]["fl_reference_length"]["provenance"] == "stated"
+    # ECRB's reference posture (the neutral wrist) is a reconstruction by analogy.
+    assert data["ecrb"]["force_length_axis"]["provenance"] == "derived"
+    assert data["ecrb"]["fl_reference_length"]["provenance"] == "reconstructed"
+    assert "analogy" in data["ecrb"]["fl_reference_length"]["source"]
     assert main(["info", "--muscle", "fpl"]) == 0
     assert re.search(r"force_length_axis\s+kinematic", capsys.readouterr().out)
 
