@@ -9,7 +9,6 @@ import numpy as np
 
 from forearm_sim.musculotendon import N_OUT, OUT_ACT, OUT_LCC, Musculotendon, step_kernel
 from forearm_sim.parameters import fpl
-from forearm_sim.scaling import ecrb
 
 
 def muscle_step_us(steps: int = 200_000, batch: int = 1000) -> dict:
@@ -137,7 +136,7 @@ def replay_ms_per_stroke(repeats: int = 5) -> dict:
         emg=0.3 + 0.2 * np.sin(3 * t),
         impact=1.0,
     )
-    kin = bh.WristKinematics(Musculotendon(ecrb(), "methods"))
+    kin = bh.WristKinematics()
     bh.replay(stroke, [bh.Variant.DYNAMIC], kinematics=kin)  # warm up
     times = []
     for _ in range(repeats):

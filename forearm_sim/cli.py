@@ -172,6 +172,78 @@ def _cmd_backhand(args) -> int:
     return 0
 
 
+def _cmd_sensitivity(args) -> int:
+    from forearm_sim import report
+
+    changes = _float_list(args.changes, "--changes")
+    report.sensitivity(
+        Path(args.out), stim=args.stim, changes_pct=changes, emg_max=lambda: _emg_max(args)
+    )
+    print(f"wrote {args.out}/sensitivity.csv, summary.json and figures")
+    return 0
+
+
+def _float_list(text: str, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{option} must be comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise ValueError(f"{option} must list at least one number")
+    return values
+
+
+def _cmd_sweep(args) -> int:
+    from forearm_sim import sweeps
+
+    spec = sweeps.load_spec(args.spec)
+    if args.n is not None:
+        spec = sweeps.parse_spec(
+            sweeps.override_n(spec, args.n), source=f"{spec.source} with --n {args.n}", fmt="json"
+        )
+    if args.workers is not None and args.scheduler is not None:
+        raise ValueError("give --workers or --scheduler, not both")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").unlink(missing_ok=True)  # a rerun's summary is written last
+    result = sweeps.run(
+        spec,
+        out,
+        workers=args.workers or 2,
+        scheduler=args.scheduler,
+        progress=_sweep_progress(),
+    )
+    sweeps.write(result, out)
+    print(
+        f"wrote {out}/indices.csv, summary.json, samples.csv, report.md and figures "
+        f"({len(result.x)} samples, {result.evaluated} evaluated now, {result.wall_time_s:.1f} s)"
+    )
+    return 0
+
+
+def _sweep_progress():
+    """tqdm on a terminal; plain lines every 10 % otherwise (logs, CI)."""
+    from tqdm import tqdm
+
+    state = {"bar": None, "last": -1}
+
+    def update(done: int, total: int) -> None:
+        if sys.stderr.isatty():
+            if state["bar"] is None:
+                state["bar"] = tqdm(total=total, initial=done, unit="sample", file=sys.stderr)
+            else:
+                state["bar"].update(done - state["bar"].n)
+            if done == total:
+                state["bar"].close()
+            return
+        decile = 10 * done // total
+        if decile != state["last"]:
+            state["last"] = decile
+            print(f"sweep: {done}/{total} samples", file=sys.stderr, flush=True)
+
+    return update
+
+
 def _cmd_bench(args) -> int:
     from forearm_sim import bench
 
@@ -284,6 +356,32 @@ def build_parser() -> argparse.ArgumentParser:
     _start_option(p)
     p.add_argument("--out", required=True)
     p.set_defaults(func=_cmd_backhand)
+    p = sub.add_parser(
+        "sensitivity", help="appendix A: peak isometric force as each parameter changes"
+    )
+    p.add_argument("--muscle", choices=["fpl"], default="fpl", help="muscle (default fpl)")
+    p.add_argument(
+        "--stim",
+        help="stimulation CSV (time_s and stimulation 0-1 or emg_raw_V); default: the "
+        "reconstructed twitch-like contraction (base peak 0.557 Po)",
+    )
+    _mvc_options(p)
+    p.add_argument(
+        "--changes",
+        default="5,10,25,50",
+        help="changes in %% of each parameter's value, each applied up and down "
+        "(default 5,10,25,50; each in (0, 100))",
+    )
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_cmd_sensitivity)
+    p = sub.add_parser("sweep", help="Sobol or Morris sensitivity over a parameter sweep, on Dask")
+    p.add_argument("spec", help="spec file (.toml/.json) or built-in: isometric-fpl, backhand-ecrb")
+    p.add_argument("--out", required=True, help="sweep directory (resumable: keeps store/)")
+    p.add_argument("--n", type=int, help="override the spec's N (Sobol: a power of two)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, help="local worker processes (default 2)")
+    g.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT")
+    p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_bench)

@@ -317,3 +317,124 @@ def backhand_elements(r, title: str, path: Path) -> None:
     axes[0].set(ylabel="Length (mm)", title=title)
     axes[1].set(ylabel="Length (mm)", xlabel="Time (s)")
     _save(fig, path)
+
+
+# --- Sensitivity (appendix A) and sweeps ---------------------------------------------------
+
+
+def sensitivity_force_time(rows, path: Path) -> None:
+    """Figs. A1-A8 (force-time): the base contraction and the ±largest change per parameter."""
+    params = list(dict.fromkeys(r.parameter for r in rows[1:]))
+    base = rows[0]
+    fig, axes = plt.subplots(len(params), 1, figsize=(5, 1.6 * len(params) + 0.6), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, name in zip(axes, params):
+        sel = [r for r in rows if r.parameter == name]
+        lo, hi = min(sel, key=lambda r: r.change_pct), max(sel, key=lambda r: r.change_pct)
+        ax.plot(base.time, base.force, "k-", lw=1, label="base")
+        ax.plot(lo.time, lo.force, "C0--", label=f"{lo.change_pct:+g} %")
+        ax.plot(hi.time, hi.force, "C3:", label=f"{hi.change_pct:+g} %")
+        ax.set_ylabel("Force (N)")
+        ax.set_title(name, fontsize=8, loc="left")
+        ax.legend(fontsize=6, loc="upper right")
+    axes[-1].set_xlabel("Time (s)")
+    fig.suptitle("Appendix A: FPL isometric force, one parameter changed", fontsize=9)
+    _save(fig, path)
+
+
+def sensitivity_peak_change(rows, path: Path) -> None:
+    """Figs. A (peak change): % change in peak force against % change in each parameter."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for name in dict.fromkeys(r.parameter for r in rows[1:]):
+        sel = sorted((r for r in rows if r.parameter == name), key=lambda r: r.change_pct)
+        xs = [r.change_pct for r in sel]
+        ys = [r.peak_change_pct for r in sel]
+        i = xs.index(min(xs, key=abs))
+        xs.insert(i + (xs[i] < 0), 0.0)  # through the base run
+        ys.insert(i + (xs[i] < 0), 0.0)
+        ax.plot(xs, ys, "o-", ms=3, label=name)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set(
+        xlabel="Change in parameter (%)",
+        ylabel="Change in peak force (%)",
+        title="Appendix A: sensitivity of the peak isometric force",
+    )
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def tornado(bars: dict[str, tuple[float, float]], *, xlabel: str, title: str, path: Path) -> None:
+    """Horizontal bars of an outcome's change for a parameter's low and high setting.
+
+    Args:
+        bars: Parameter -> (change at the low setting, change at the high setting).
+    """
+    names = sorted(bars, key=lambda n: max(abs(v) for v in bars[n]))
+    fig, ax = plt.subplots(figsize=(5, 0.45 * len(names) + 1.2))
+    y = np.arange(len(names))
+    ax.barh(y, [bars[n][0] for n in names], color="C0", label="decrease")
+    ax.barh(y, [bars[n][1] for n in names], color="C3", label="increase")
+    ax.set_yticks(y, names, fontsize=7)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set(xlabel=xlabel, title=title)
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=7, loc="lower right")
+    _save(fig, path)
+
+
+def sobol_indices(rows: list[dict], outcome: str, path: Path) -> None:
+    """First-order and total Sobol indices of one outcome, with their 95 % intervals."""
+    sel = [r for r in rows if r["outcome"] == outcome]
+    sel.sort(key=lambda r: r["ST"])
+    y = np.arange(len(sel))
+    fig, ax = plt.subplots(figsize=(5.2, 0.35 * len(sel) + 1.4))
+    ax.barh(
+        y - 0.18,
+        [r["S1"] for r in sel],
+        0.36,
+        xerr=[r["S1_conf"] for r in sel],
+        color="C0",
+        label="first order S1",
+        error_kw={"lw": 0.8},
+    )
+    ax.barh(
+        y + 0.18,
+        [r["ST"] for r in sel],
+        0.36,
+        xerr=[r["ST_conf"] for r in sel],
+        color="C1",
+        label="total ST",
+        error_kw={"lw": 0.8},
+    )
+    ax.set_yticks(y, [r["parameter"] for r in sel], fontsize=7)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set(xlabel="Sobol index (bars: 95 % interval)", title=f"Sobol indices: {outcome}")
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=7, loc="lower right")
+    _save(fig, path)
+
+
+def morris_screening(rows: list[dict], outcome: str, path: Path) -> None:
+    """Morris mu* (with its 95 % interval) against sigma for one outcome."""
+    sel = [r for r in rows if r["outcome"] == outcome]
+    fig, ax = plt.subplots(figsize=(5, 3.8))
+    ax.errorbar(
+        [r["mu_star"] for r in sel],
+        [r["sigma"] for r in sel],
+        xerr=[r["mu_star_conf"] for r in sel],
+        fmt="o",
+        ms=4,
+        lw=0.8,
+    )
+    for r in sel:
+        ax.annotate(
+            r["parameter"],
+            (r["mu_star"], r["sigma"]),
+            fontsize=6,
+            xytext=(3, 3),
+            textcoords="offset points",
+        )
+    ax.set(xlabel="μ* (mean |elementary effect|)", ylabel="σ", title=f"Morris: {outcome}")
+    ax.title.set_fontsize(9)
+    _save(fig, path)

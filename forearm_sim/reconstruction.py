@@ -44,6 +44,14 @@ Facts and choices:
    tendon's slack length follows from it (:func:`forearm_sim.scaling.tendon_slack_length_for`).
 7. ECRB tendon CSA: **11.5 mm^2** (derived in the digest from chapter 4's stress and force
    figures; no MRI value printed).
+8-10. Wrist apparatus and distal phalanx split: see the constants below.
+11. Appendix A's base contraction ("a single isometric contraction" of FPL, its EMG
+    unpublished): a twitch-like processed-EMG bump
+    (:func:`forearm_sim.signals.twitch_stimulation`, a 100 ms burst through the 3 Hz
+    filter) of amplitude **0.7274**, chosen so that the default FPL model (methods
+    activation constants 45 / 90 ms, 50 ms delay, isometric at 0.52 rad) peaks at
+    **0.557 Po**, the thesis's initial value. A calibration to a thesis output, like the
+    backhand EMG amplitudes; nothing else of the sensitivity analysis is tuned.
 """
 
 from __future__ import annotations
@@ -238,3 +246,7 @@ WRIST_PASSIVE_STIFFNESS = 0.5  # N m / rad, flexion-extension
 # and centre of mass is chosen (5 g at 1 cm) and does not change the inertia.
 DISTAL_PHALANX_MASS = 0.005  # kg
 DISTAL_PHALANX_COM = 0.010  # m
+
+# 11. Appendix A's base contraction (see the module docstring).
+APPENDIX_A_TWITCH_AMPLITUDE = 0.727426  # peak of the processed EMG, of maximum
+APPENDIX_A_BASE_PEAK = 0.557  # Po, the thesis's initial value (appendix A)

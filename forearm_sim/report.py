@@ -110,6 +110,87 @@ def _stiffness_section(table: list[dict]) -> list[str]:
     return lines
 
 
+def sensitivity(out: Path, *, stim=None, changes_pct=None, emg_max=None):
+    """Appendix A into ``out``: sensitivity.csv, summary.json, figures. Returns the rows."""
+    from forearm_sim import io
+    from forearm_sim.experiments import sensitivity as sa
+
+    changes_pct = sa.CHANGES_PCT if changes_pct is None else changes_pct
+    with run_output(out) as d:
+        if stim is not None:  # read inside the scratch: a bad file leaves no results
+            if callable(emg_max):
+                emg_max = emg_max()
+            t, u = io.read_stimulation(stim, emg_max=emg_max)
+            rows = sa.one_at_a_time(time=t, stimulation=u, changes_pct=changes_pct)
+        else:
+            rows = sa.one_at_a_time(changes_pct=changes_pct)
+        write_csv_rows(d / "sensitivity.csv", sa.table(rows))
+        figures.sensitivity_force_time(rows, d / "figA_force_time.png")
+        figures.sensitivity_peak_change(rows, d / "figA_peak_change.png")
+        summary = sa.summary(rows)
+        largest = max(abs(c) for c in summary["changes_pct"])
+        figures.tornado(
+            {
+                p: tuple(
+                    next(r.peak_change_pct for r in rows if r.parameter == p and r.change_pct == c)
+                    for c in (-largest, largest)
+                )
+                for p in summary["parameters"]
+            },
+            xlabel=f"Change in peak force for a ±{largest:g} % change (%)",
+            title="Appendix A: one-at-a-time sensitivity (tornado)",
+            path=d / "tornado.png",
+        )
+        summary["stimulation"] = str(stim) if stim is not None else "reconstructed twitch"
+        write_json(d / "summary.json", summary)
+    return rows
+
+
+def write_csv_rows(path: Path, columns: dict[str, list]) -> None:
+    """A CSV whose columns may hold text (names) as well as numbers."""
+    names = list(columns)
+    lines = [",".join(names)]
+    for row in zip(*columns.values()):
+        lines.append(",".join(v if isinstance(v, str) else f"{v:.10g}" for v in row))
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def _sensitivity_section(rows) -> list[str]:
+    base = rows[0]
+    largest = max(abs(r.change_pct) for r in rows)
+    params = list(dict.fromkeys(r.parameter for r in rows[1:]))
+    lines = [
+        "## Sensitivity (appendix A): one parameter at a time",
+        "",
+        f"FPL isometric at 0.52 rad, the reconstructed twitch-like contraction: base peak "
+        f"{base.peak_force_rel:.4f} Po (thesis 0.557 Po, **by construction**: the "
+        "contraction's amplitude is calibrated to it, reconstruction 11). Each parameter "
+        f"changed by ±5, 10, 25, 50 % with all else fixed; the changes of the peak are "
+        "**predictions** (the thesis's results are withheld from the excerpt). Figures in "
+        "`sensitivity/`.",
+        "",
+        "| parameter | "
+        + " | ".join(f"{c:+g} %" for c in sorted({r.change_pct for r in rows[1:]}))
+        + " |",
+        "|---|" + "---|" * len({r.change_pct for r in rows[1:]}),
+    ]
+    for p in params:
+        sel = sorted((r for r in rows if r.parameter == p), key=lambda r: r.change_pct)
+        lines.append(f"| {p} | " + " | ".join(f"{r.peak_change_pct:+.2f}" for r in sel) + " |")
+    order = sorted(
+        params,
+        key=lambda p: -max(abs(r.peak_change_pct) for r in rows if r.parameter == p),
+    )
+    lines += [
+        "",
+        f"Change of the peak force, %. Largest effect at ±{largest:g} %: "
+        + ", ".join(order)
+        + " (most to least).",
+        "",
+    ]
+    return lines
+
+
 def stiffness_protocol(out: Path, *, progress=None, quick: bool = False) -> list[dict]:
     """The series-stiffness protocol into ``out``: stiffness.csv, summary.json, figures."""
     from forearm_sim import curves
@@ -438,6 +519,9 @@ def reproduce(
         ),
     ]
 
+    progress("sensitivity, one at a time (appendix A)", start)
+    sensitivity_lines = _sensitivity_section(sensitivity(out / "sensitivity"))
+
     progress("series-stiffness protocol (figs. 2.6, 2.10)", start)
     table = stiffness_protocol(out / "stiffness_protocol", progress=bar, quick=quick)
     stiffness_lines = _stiffness_section(table)
@@ -553,12 +637,15 @@ def reproduce(
         *rows,
         "",
         *stiffness_lines,
+        *sensitivity_lines,
     ]
     lines += [
         "Figures: `element_curves/` (2.1, 2.3, 2.5, 2.9, 3.5), `mvc_torque_angle/`, "
         "`isometric_*/` (3.6, 3.7), `fig3_12_14_inertia.png`, `stiffness_protocol/` (2.6, "
         "2.10), `stimulate_ecrb/` (3.15), `fig3_16_quick_stretch.png`, `backhand_*/`, "
-        "`fig4_2_backhand_force.png` and `fig4_3_backhand_length_change.png` (4.1-4.7). "
+        "`fig4_2_backhand_force.png` and `fig4_3_backhand_length_change.png` (4.1-4.7), "
+        "`sensitivity/` (appendix A). Global sensitivity (Sobol, Morris) is `forearm-sim "
+        "sweep`, which writes its own `report.md`. "
         + (
             "Recordings were skipped (--quick)."
             if quick

@@ -36,9 +36,41 @@ def linear_envelope(raw, *, fs: float, cutoff: float = thesis.EMG_LOWPASS_HZ, or
         raise ValueError(f"raw EMG sample {i} is not finite ({raw[i]!r})")
     if not (fs > 0 and cutoff > 0 and cutoff < fs / 2):
         raise ValueError(f"need 0 < cutoff < fs/2, got cutoff={cutoff!r} Hz, fs={fs!r} Hz")
+    return _lowpass(np.abs(raw - raw.mean()), fs=fs, cutoff=cutoff, order=order)
+
+
+def _lowpass(x, *, fs: float, cutoff: float, order: int):
+    """The thesis's zero-phase Butterworth low-pass of a rectified signal (clipped at 0)."""
     sos = signal.butter(order, cutoff, btype="lowpass", fs=fs, output="sos")
-    rectified = np.abs(raw - raw.mean())
-    return np.maximum(signal.sosfiltfilt(sos, rectified), 0.0)
+    return np.maximum(signal.sosfiltfilt(sos, x), 0.0)
+
+
+def twitch_stimulation(
+    *,
+    amplitude: float,
+    burst: float = 0.1,
+    onset: float = 0.2,
+    duration: float = 1.0,
+    fs: float = 2000.0,
+):
+    """A twitch-like contraction's processed EMG (synthetic; the thesis's is unpublished).
+
+    The thesis set its activation constants on "a twitch-like contraction of FPL" (ch.3
+    §2.2) and ran its sensitivity analysis on "a single isometric contraction" (appendix
+    A). Reconstructed here as a brief burst of rectified EMG (constant envelope for
+    ``burst`` s from ``onset``) through the thesis's 3 Hz 2nd-order dual-pass Butterworth,
+    normalised to its peak and scaled to ``amplitude``: a smooth single bump about 0.2 s
+    wide at half height.
+
+    Returns:
+        (time s, stimulation), each shape (n,), sampled at ``fs``.
+    """
+    if not 0 < amplitude <= 1:
+        raise ValueError(f"amplitude must be in (0, 1], got {amplitude!r}")
+    t = np.arange(0.0, duration, 1.0 / fs)
+    rectified = ((t >= onset) & (t < onset + burst)).astype(float)
+    env = _lowpass(rectified, fs=fs, cutoff=thesis.EMG_LOWPASS_HZ, order=2)
+    return t, amplitude * env / env.max()
 
 
 def stimulation_from_emg(raw, *, fs: float, maximum: float | None = None, **filter_kwargs):

@@ -142,9 +142,14 @@ class Replay:
 
 
 class WristKinematics:
-    """ECRB length and moment arms from the wrist model, by kinematics only."""
+    """ECRB length changes and moment arms from the wrist model, by kinematics only.
 
-    def __init__(self, muscle: Musculotendon):
+    The geometry does not depend on the muscle's parameters: a muscle sees its reference
+    musculotendon length plus the path's change from the neutral wrist (see
+    :func:`replay_prepared`).
+    """
+
+    def __init__(self, muscle: Musculotendon | None = None):
         self.model = load_wrist()
         self.data = mujoco.MjData(self.model)
         self.q_fe = self.model.joint("flexion").qposadr[0]
@@ -152,7 +157,7 @@ class WristKinematics:
         self.v_fe = self.model.joint("flexion").dofadr[0]
         self.v_dev = self.model.joint("deviation").dofadr[0]
         self.tendon = self.model.tendon("ecrb").id
-        self.offset = muscle.reference_mtu_length() - self.tendon_length(
+        self.neutral_length = self.tendon_length(
             WRIST_REFERENCE["flexion"], WRIST_REFERENCE["deviation"]
         )
         self.range = {
@@ -172,12 +177,13 @@ class WristKinematics:
         return float(self.data.ten_length[self.tendon])
 
     def sweep(self, flexion, deviation):
-        """(muscle length m, dL/dθ_FE m, dL/dθ_RUD m) at each pose, each shape (n,)."""
+        """(path length change from neutral m, dL/dθ_FE m, dL/dθ_RUD m) at each pose,
+        each shape (n,)."""
         n = len(flexion)
         length, arm_fe, arm_dev = np.empty(n), np.empty(n), np.empty(n)
         for k in range(n):
             self.pose(flexion[k], deviation[k])
-            length[k] = self.offset + self.data.ten_length[self.tendon]
+            length[k] = self.data.ten_length[self.tendon] - self.neutral_length
             row = tendon_jacobian(self.model, self.data)[self.tendon]
             arm_fe[k], arm_dev[k] = row[self.v_fe], row[self.v_dev]
         return length, arm_fe, arm_dev
@@ -210,6 +216,112 @@ def resample(stroke: Stroke, dt: float):
     return t, fe_i(t), dev_i(t), u, fe_i.derivative()(t), dev_i.derivative()(t)
 
 
+@dataclasses.dataclass(frozen=True)
+class Motion:
+    """One variant's kinematics on the simulation grid; independent of the muscle.
+
+    Arrays have shape (n,): time s, stimulation (processed EMG), flexion and deviation
+    rad, ``excursion`` (musculotendon length change from the neutral wrist, m), both
+    moment arms dL/dθ (m), the musculotendon rate (m/s).
+    """
+
+    variant: Variant
+    time: np.ndarray
+    stimulation: np.ndarray
+    flexion: np.ndarray
+    deviation: np.ndarray
+    excursion: np.ndarray
+    extension_arm: np.ndarray
+    deviation_arm: np.ndarray
+    mtu_velocity: np.ndarray
+    excursion_check_m: float
+    impact: float | None
+
+
+def prepare(
+    stroke: Stroke,
+    variants=tuple(Variant),
+    *,
+    dt: float = DEFAULT_DT,
+    kinematics: WristKinematics | None = None,
+) -> dict[Variant, Motion]:
+    """Resamples a stroke and computes each variant's path kinematics (no muscle)."""
+    kin = kinematics or WristKinematics()
+    t, fe, dev, u, fe_rate, dev_rate = resample(stroke, dt)
+    for name, angles in (("flexion", fe), ("deviation", dev)):
+        lo, hi = kin.range[name]
+        if angles.min() < lo or angles.max() > hi:
+            raise ValueError(
+                f"{name} leaves the model's range {math.degrees(lo):.0f}..{math.degrees(hi):.0f}"
+                f" deg ({math.degrees(angles.min()):.1f}..{math.degrees(angles.max()):.1f} deg)"
+            )
+    out = {}
+    for variant in variants:
+        variant = Variant(variant)
+        f, d = _held(variant, fe, dev)
+        f_rate = fe_rate if f is fe else np.zeros_like(fe_rate)
+        d_rate = dev_rate if d is dev else np.zeros_like(dev_rate)
+        excursion, arm_fe, arm_dev = kin.sweep(f, d)
+        r_theta = (
+            excursion[0]
+            + rc.ECRB_EXTENSION_MOMENT_ARM * (f - f[0])
+            + rc.ECRB_RADIAL_MOMENT_ARM * (d - d[0])
+        )
+        out[variant] = Motion(
+            variant=variant,
+            time=t,
+            stimulation=u,
+            flexion=f,
+            deviation=d,
+            excursion=excursion,
+            extension_arm=arm_fe,
+            deviation_arm=arm_dev,
+            mtu_velocity=arm_fe * f_rate + arm_dev * d_rate,
+            excursion_check_m=float(np.max(np.abs(excursion - r_theta))),
+            impact=stroke.impact,
+        )
+    return out
+
+
+def replay_prepared(
+    motions: dict[Variant, Motion], muscle: Musculotendon, *, relaxed_start: bool = False
+) -> dict[Variant, Replay]:
+    """Integrates the muscle along prepared kinematics.
+
+    The musculotendon length is the muscle's reference length (that of the neutral wrist,
+    its reference posture) plus the path's change from neutral, so a muscle with other
+    parameters is anchored the same way.
+    """
+    rest = muscle.reference_mtu_length()
+    out = {}
+    for variant, mo in motions.items():
+        length = rest + mo.excursion
+        tr = muscle.simulate(mo.time, mo.stimulation, length, relaxed_start=relaxed_start)
+        out[variant] = Replay(
+            variant=variant,
+            time=mo.time,
+            stimulation=mo.stimulation,
+            flexion=mo.flexion,
+            deviation=mo.deviation,
+            force=tr.force,
+            activation=tr.activation,
+            mtu_length=length,
+            tendon_length=tr.tendon_length,
+            fiber_length=tr.fiber_length,
+            cc_length=tr.cc_length,
+            secf_stretch=tr.secf_stretch,
+            extension_arm=mo.extension_arm,
+            deviation_arm=mo.deviation_arm,
+            rest_length=rest,
+            mtu_velocity=mo.mtu_velocity,
+            fl_position=muscle.force_length_position(tr.cc_length, length),
+            excursion_check_m=mo.excursion_check_m,
+            tendon_csa=muscle.params.tendon_csa,
+            impact=mo.impact,
+        )
+    return out
+
+
 def replay(
     stroke: Stroke,
     variants=tuple(Variant),
@@ -225,52 +337,8 @@ def replay(
     initial posture (no start-up transient), or at activation 0 with ``relaxed_start``.
     """
     muscle = muscle or Musculotendon(ecrb(), "methods")
-    kin = kinematics or WristKinematics(muscle)
-    t, fe, dev, u, fe_rate, dev_rate = resample(stroke, dt)
-    for name, angles in (("flexion", fe), ("deviation", dev)):
-        lo, hi = kin.range[name]
-        if angles.min() < lo or angles.max() > hi:
-            raise ValueError(
-                f"{name} leaves the model's range {math.degrees(lo):.0f}..{math.degrees(hi):.0f}"
-                f" deg ({math.degrees(angles.min()):.1f}..{math.degrees(angles.max()):.1f} deg)"
-            )
-    rest = kin.offset + kin.tendon_length(0.0, 0.0)
-    out = {}
-    for variant in variants:
-        variant = Variant(variant)
-        f, d = _held(variant, fe, dev)
-        f_rate = fe_rate if f is fe else np.zeros_like(fe_rate)
-        d_rate = dev_rate if d is dev else np.zeros_like(dev_rate)
-        length, arm_fe, arm_dev = kin.sweep(f, d)
-        r_theta = (
-            length[0]
-            + rc.ECRB_EXTENSION_MOMENT_ARM * (f - f[0])
-            + rc.ECRB_RADIAL_MOMENT_ARM * (d - d[0])
-        )
-        tr = muscle.simulate(t, u, length, relaxed_start=relaxed_start)
-        out[variant] = Replay(
-            variant=variant,
-            time=t,
-            stimulation=u,
-            flexion=f,
-            deviation=d,
-            force=tr.force,
-            activation=tr.activation,
-            mtu_length=length,
-            tendon_length=tr.tendon_length,
-            fiber_length=tr.fiber_length,
-            cc_length=tr.cc_length,
-            secf_stretch=tr.secf_stretch,
-            extension_arm=arm_fe,
-            deviation_arm=arm_dev,
-            rest_length=rest,
-            mtu_velocity=arm_fe * f_rate + arm_dev * d_rate,
-            fl_position=muscle.force_length_position(tr.cc_length, length),
-            excursion_check_m=float(np.max(np.abs(length - r_theta))),
-            tendon_csa=muscle.params.tendon_csa,
-            impact=stroke.impact,
-        )
-    return out
+    motions = prepare(stroke, variants, dt=dt, kinematics=kinematics)
+    return replay_prepared(motions, muscle, relaxed_start=relaxed_start)
 
 
 def columns(replays: dict[Variant, Replay]) -> dict[str, np.ndarray]:
@@ -351,7 +419,7 @@ def record(replays: dict[Variant, Replay], path, *, every: int = 4) -> None:
     from forearm_sim.recording import RunRecorder
 
     dyn = replays.get(Variant.DYNAMIC, next(iter(replays.values())))
-    kin = WristKinematics(Musculotendon(ecrb()))
+    kin = WristKinematics()
     rec = RunRecorder(path, kin.model)
     po = ecrb().max_isometric_force
     for k in range(0, len(dyn.time), every):

@@ -1,0 +1,635 @@
+"""Global sensitivity and parameter sweeps: SALib designs evaluated on Dask.
+
+A sweep is described by a **spec** (a small TOML or JSON file; the built-in ones ship in
+``forearm_sim/data/sweeps/``)::
+
+    name = "isometric-fpl"
+    experiment = "isometric"      # isometric | backhand | ishigami (SALib's test function)
+    method = "sobol"              # sobol (first-order and total indices) | morris
+    n = 256                       # SALib's N (Sobol: a power of two)
+    seed = 1
+    batch = 64                    # samples per Dask task
+    outcomes = ["peak_force_N", "time_to_peak_s"]
+    [options]                     # per experiment, e.g. group = "advanced" for backhand
+    [parameters]                  # name = { pct = 20 } or { bounds = [low, high] } (SI)
+    hill_b = { pct = 20 }
+
+Sampling and estimation are SALib's (Saltelli/Sobol' sequences and Sobol indices without
+second order; Morris trajectories with 4 levels), never written here. Samples are
+evaluated in batches on a Dask cluster — a ``LocalCluster`` of worker processes, or a
+running scheduler — and each finished batch is written at once to the sweep's store
+(``DIR/store/*.parquet``, keyed by sample index, each file written under a temporary
+name and renamed). A killed sweep, run again with the same spec and ``--out``, evaluates
+only the missing samples; because every sample is deterministic and the estimators are
+seeded, its indices are bitwise those of an uninterrupted run. A different spec refuses
+to use an existing store. A batch whose worker dies is run again by Dask on another
+worker; only that batch is lost.
+
+Outcomes per experiment (:data:`OUTCOMES`): the isometric contraction is appendix A's
+(:mod:`forearm_sim.experiments.sensitivity`), the backhand is a shipped stroke's dynamic
+replay. Parameters are changed with :func:`forearm_sim.variation.with_changes`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Mapping
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from forearm_sim import variation
+
+METHODS = ("sobol", "morris")
+EXPERIMENTS = ("isometric", "backhand", "ishigami")
+OUTCOMES = {
+    "isometric": ("peak_force_N", "peak_force_rel", "time_to_peak_s"),
+    "backhand": (
+        "peak_force_N",
+        "peak_force_time_rel_impact_s",
+        "max_tendon_stress_MPa",
+    ),
+    "ishigami": ("y",),
+}
+ISHIGAMI_PARAMETERS = ("x1", "x2", "x3")
+SOBOL_COLUMNS = ("outcome", "parameter", "S1", "S1_conf", "ST", "ST_conf")
+MORRIS_COLUMNS = ("outcome", "parameter", "mu_star", "mu_star_conf", "sigma")
+MORRIS_LEVELS = 4
+BUILTIN = ("isometric-fpl", "backhand-ecrb")
+
+
+class SpecError(ValueError):
+    """A sweep spec that cannot be run; the message names the file and the field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """A validated sweep spec (see the module docstring).
+
+    Attributes:
+        name: Spec name.
+        experiment: One of :data:`EXPERIMENTS`.
+        method: ``"sobol"`` or ``"morris"``.
+        n: SALib's N.
+        seed: Seed of the sampler and of the estimators' bootstrap.
+        batch: Samples per Dask task.
+        outcomes: Outcome names of the experiment.
+        parameters: Names, in order.
+        bounds: (low, high) per parameter, SI units.
+        options: Experiment options (muscle, group).
+        source: Where the spec came from.
+    """
+
+    name: str
+    experiment: str
+    method: str
+    n: int
+    seed: int
+    batch: int
+    outcomes: tuple[str, ...]
+    parameters: tuple[str, ...]
+    bounds: tuple[tuple[float, float], ...]
+    options: Mapping[str, str]
+    source: str = ""
+
+    def problem(self) -> dict:
+        """The SALib problem dict."""
+        return {
+            "num_vars": len(self.parameters),
+            "names": list(self.parameters),
+            "bounds": [list(b) for b in self.bounds],
+        }
+
+    def canonical(self) -> dict:
+        """Everything that determines the samples and their results (not the source)."""
+        d = dataclasses.asdict(self)
+        d.pop("source")
+        d["options"] = dict(sorted(self.options.items()))
+        return d
+
+    def fingerprint(self) -> str:
+        text = json.dumps(self.canonical(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+# --- Specs ------------------------------------------------------------------------------
+
+
+def load_spec(spec: str | Path) -> Spec:
+    """A spec from a file (``.toml`` or ``.json``) or a built-in name (:data:`BUILTIN`)."""
+    text_path = Path(str(spec))
+    if str(spec) in BUILTIN and not text_path.exists():
+        res = resources.files("forearm_sim.data") / "sweeps" / f"{spec}.toml"
+        return parse_spec(res.read_text(), source=f"built-in {spec}", fmt="toml")
+    if not text_path.is_file():
+        raise SpecError(f"{spec}: no such spec file and not a built-in spec ({', '.join(BUILTIN)})")
+    fmt = "json" if text_path.suffix.lower() == ".json" else "toml"
+    try:
+        text = text_path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{text_path}: cannot read the spec ({exc})") from None
+    return parse_spec(text, source=str(text_path), fmt=fmt)
+
+
+def parse_spec(text: str, *, source: str, fmt: str = "toml") -> Spec:
+    """Validates a spec's text; every error names ``source`` and the field."""
+    try:
+        if fmt == "json":
+            raw = json.loads(text)
+        else:
+            try:
+                import tomllib
+            except ModuleNotFoundError:  # Python 3.10
+                import tomli as tomllib
+
+            raw = tomllib.loads(text)
+    except Exception as exc:  # tomllib.TOMLDecodeError / json.JSONDecodeError
+        raise SpecError(f"{source}: not valid {fmt.upper()}: {exc}") from None
+    if not isinstance(raw, dict):
+        raise SpecError(f"{source}: a spec is a table of fields")
+
+    def err(field, what):
+        return SpecError(f"{source}: field {field!r}: {what}")
+
+    known = {"name", "description", "experiment", "method", "n", "seed", "batch", "outcomes",
+             "options", "parameters"}  # fmt: skip
+    for key in raw:
+        if key not in known:
+            raise err(key, f"unknown field; known: {', '.join(sorted(known))}")
+    for key in ("experiment", "method", "n", "parameters", "outcomes"):
+        if key not in raw:
+            raise err(key, "missing")
+    experiment = raw["experiment"]
+    if experiment not in EXPERIMENTS:
+        raise err("experiment", f"must be one of {', '.join(EXPERIMENTS)}, got {experiment!r}")
+    method = raw["method"]
+    if method not in METHODS:
+        raise err("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
+    n = raw["n"]
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 2):
+        raise err("n", f"must be a whole number >= 2, got {n!r}")
+    if method == "sobol" and n & (n - 1):
+        raise err("n", f"Sobol sampling needs a power of two, got {n} (try {1 << n.bit_length()})")
+    seed = raw.get("seed", 0)
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
+        raise err("seed", f"must be a whole number >= 0, got {seed!r}")
+    batch = raw.get("batch", 64)
+    if not (isinstance(batch, int) and not isinstance(batch, bool) and 1 <= batch <= 100_000):
+        raise err("batch", f"must be a whole number in 1..100000, got {batch!r}")
+    outcomes = raw["outcomes"]
+    if not (isinstance(outcomes, list) and outcomes and all(isinstance(o, str) for o in outcomes)):
+        raise err("outcomes", "must be a non-empty list of outcome names")
+    for o in outcomes:
+        if o not in OUTCOMES[experiment]:
+            raise err(
+                "outcomes",
+                f"unknown outcome {o!r} of {experiment}; choose from "
+                f"{', '.join(OUTCOMES[experiment])}",
+            )
+    if len(set(outcomes)) != len(outcomes):
+        raise err("outcomes", "lists an outcome twice")
+    options = raw.get("options", {})
+    if not isinstance(options, dict):
+        raise err("options", "must be a table")
+    allowed = {"isometric": {"muscle"}, "backhand": {"group"}, "ishigami": set()}[experiment]
+    for key in options:
+        if key not in allowed:
+            raise err(f"options.{key}", f"not an option of {experiment} ({sorted(allowed)})")
+    muscle_name = options.get("muscle", "fpl" if experiment == "isometric" else "ecrb")
+    if experiment == "isometric" and muscle_name not in ("fpl", "ecrb"):
+        raise err("options.muscle", f"must be fpl or ecrb, got {muscle_name!r}")
+    if experiment == "backhand" and options.get("group", "advanced") not in ("novice", "advanced"):
+        raise err("options.group", f"must be novice or advanced, got {options['group']!r}")
+    params = raw["parameters"]
+    if not (isinstance(params, dict) and params):
+        raise err(
+            "parameters", "must be a non-empty table of name = { pct = P } or { bounds = [lo, hi] }"
+        )
+    base = None if experiment == "ishigami" else _base_muscle(experiment, muscle_name)
+    names, bounds = [], []
+    for name, rng in params.items():
+        field = f"parameters.{name}"
+        valid = ISHIGAMI_PARAMETERS if experiment == "ishigami" else variation.PARAMETERS
+        if name not in valid:
+            raise err(field, f"unknown parameter; choose from {', '.join(valid)}")
+        if not isinstance(rng, dict) or set(rng) not in ({"pct"}, {"bounds"}):
+            raise err(field, "must be { pct = P } or { bounds = [low, high] }")
+        if "pct" in rng:
+            pct = rng["pct"]
+            if not (isinstance(pct, (int, float)) and math.isfinite(pct) and 0 < pct < 100):
+                raise err(field, f"pct must be in (0, 100), got {pct!r}")
+            if base is None:
+                raise err(field, "the test function takes bounds, not pct")
+            v = variation.base_value(base, name)
+            lo, hi = v * (1 - pct / 100), v * (1 + pct / 100)
+        else:
+            b = rng["bounds"]
+            if not (
+                isinstance(b, list)
+                and len(b) == 2
+                and all(isinstance(x, (int, float)) and math.isfinite(x) for x in b)
+            ):
+                raise err(field, f"bounds must be two finite numbers, got {b!r}")
+            lo, hi = float(b[0]), float(b[1])
+        if not lo < hi:
+            raise err(field, f"empty range: low {lo!r} must be below high {hi!r}")
+        if base is not None:
+            for end in (lo, hi):  # the muscle must be buildable at both ends
+                try:
+                    variation.with_changes(base, {name: end})
+                except ValueError as exc:
+                    raise err(field, f"range end {end!r} is impossible: {exc}") from None
+        names.append(name)
+        bounds.append((float(lo), float(hi)))
+    return Spec(
+        name=str(raw.get("name", Path(source).stem)),
+        experiment=experiment,
+        method=method,
+        n=n,
+        seed=seed,
+        batch=batch,
+        outcomes=tuple(outcomes),
+        parameters=tuple(names),
+        bounds=tuple(bounds),
+        options={k: str(v) for k, v in options.items()},
+        source=source,
+    )
+
+
+def override_n(spec: Spec, n: int) -> str:
+    """The spec as JSON text with another N (validated again by :func:`parse_spec`)."""
+    raw = {
+        "name": spec.name,
+        "experiment": spec.experiment,
+        "method": spec.method,
+        "n": n,
+        "seed": spec.seed,
+        "batch": spec.batch,
+        "outcomes": list(spec.outcomes),
+        "options": dict(spec.options),
+        "parameters": {p: {"bounds": list(b)} for p, b in zip(spec.parameters, spec.bounds)},
+    }
+    return json.dumps(raw)
+
+
+def samples(spec: Spec) -> np.ndarray:
+    """The SALib design, shape (n_samples, n_parameters), SI units."""
+    if spec.method == "sobol":
+        from SALib.sample import sobol
+
+        return sobol.sample(spec.problem(), spec.n, calc_second_order=False, seed=spec.seed)
+    from SALib.sample import morris
+
+    return morris.sample(spec.problem(), spec.n, num_levels=MORRIS_LEVELS, seed=spec.seed)
+
+
+# --- Evaluation (runs on the workers) ------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=4)
+def _base_muscle(experiment: str, muscle: str):
+    from forearm_sim.experiments import sensitivity
+    from forearm_sim.musculotendon import Musculotendon
+    from forearm_sim.scaling import ecrb
+
+    if experiment == "isometric" and muscle == "fpl":
+        return sensitivity.base_muscle()
+    return Musculotendon(ecrb(), "methods")
+
+
+@functools.lru_cache(maxsize=4)
+def _prepared_stroke(group: str):
+    """The stroke's dynamic kinematics, computed once per worker process."""
+    from forearm_sim.experiments import backhand as bh
+
+    return bh.prepare(bh.builtin_stroke(group), [bh.Variant.DYNAMIC])
+
+
+def _outcomes_isometric(spec: Spec, muscle) -> dict[str, float]:
+    from forearm_sim.experiments import sensitivity
+    from forearm_sim.experiments.muscle import isometric_contraction
+
+    t, u = sensitivity.base_stimulation()
+    s = isometric_contraction(t, u, muscle=muscle).summary()
+    return {
+        "peak_force_N": s["peak_force_N"],
+        "peak_force_rel": s["peak_force_N"]
+        / _base_muscle("isometric", spec.options.get("muscle", "fpl")).params.max_isometric_force,
+        "time_to_peak_s": s["time_to_peak_s"],
+    }
+
+
+def _outcomes_backhand(spec: Spec, muscle) -> dict[str, float]:
+    from forearm_sim.experiments import backhand as bh
+
+    replays = bh.replay_prepared(_prepared_stroke(spec.options.get("group", "advanced")), muscle)
+    return replays[bh.Variant.DYNAMIC].summary()
+
+
+def ishigami(x: np.ndarray, a: float = 7.0, b: float = 0.1) -> np.ndarray:
+    """Ishigami & Homma (1990) test function, shape (n, 3) -> (n,)."""
+    return np.sin(x[:, 0]) + a * np.sin(x[:, 1]) ** 2 + b * x[:, 2] ** 4 * np.sin(x[:, 0])
+
+
+def evaluate_batch(spec_json: str, start: int, x: np.ndarray) -> tuple[int, np.ndarray]:
+    """Evaluates samples ``start .. start + len(x)``; returns (start, Y of shape (m, k)).
+
+    Runs on a Dask worker; takes the spec as JSON so that it pickles the same everywhere.
+    """
+    spec = Spec(**{**json.loads(spec_json), "source": "worker"})
+    spec = dataclasses.replace(spec, bounds=tuple(map(tuple, spec.bounds)))
+    if spec.experiment == "ishigami":
+        return start, ishigami(np.asarray(x))[:, None]
+    base = _base_muscle(spec.experiment, spec.options.get("muscle", "ecrb"
+                        if spec.experiment == "backhand" else "fpl"))  # fmt: skip
+    run = _outcomes_isometric if spec.experiment == "isometric" else _outcomes_backhand
+    y = np.empty((len(x), len(spec.outcomes)))
+    for i, row in enumerate(np.asarray(x)):
+        muscle = variation.with_changes(base, dict(zip(spec.parameters, map(float, row))))
+        out = run(spec, muscle)
+        y[i] = [out[o] for o in spec.outcomes]
+    return start, y
+
+
+# --- The store ------------------------------------------------------------------------------
+
+
+class Store:
+    """Finished batches of one sweep: ``DIR/store/b<start>-<stop>.parquet`` + ``spec.json``."""
+
+    def __init__(self, out: Path, spec: Spec):
+        self.dir = Path(out) / "store"
+        self.spec = spec
+        marker = self.dir / "spec.json"
+        if marker.exists():
+            old = json.loads(marker.read_text())
+            if old.get("fingerprint") != spec.fingerprint():
+                differ = sorted(
+                    k
+                    for k, v in spec.canonical().items()
+                    if old.get("spec", {}).get(k) != _plain(v)
+                )
+                raise SpecError(
+                    f"{self.dir} holds results of a different sweep spec (fields that differ: "
+                    f"{', '.join(differ) or 'unknown'}); use another --out or remove it"
+                )
+        else:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            tmp = marker.with_suffix(".tmp")
+            tmp.write_text(
+                json.dumps({"fingerprint": spec.fingerprint(), "spec": _plain(spec.canonical())})
+            )
+            os.replace(tmp, marker)
+        for leftover in self.dir.glob("*.tmp"):
+            leftover.unlink()  # a batch being written when the last run was killed
+
+    def done(self) -> dict[int, np.ndarray]:
+        """Finished batches: start -> Y."""
+        import pyarrow.parquet as pq
+
+        out = {}
+        for f in sorted(self.dir.glob("b*.parquet")):
+            table = pq.read_table(f)
+            index = table.column("index").to_numpy()
+            y = np.column_stack([table.column(o).to_numpy() for o in self.spec.outcomes])
+            out[int(index[0])] = y
+        return out
+
+    def write(self, start: int, y: np.ndarray) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        cols = {"index": np.arange(start, start + len(y), dtype=np.int64)}
+        cols.update({o: y[:, j] for j, o in enumerate(self.spec.outcomes)})
+        path = self.dir / f"b{start:09d}-{start + len(y):09d}.parquet"
+        tmp = path.with_suffix(".tmp")
+        pq.write_table(pa.table(cols), tmp)
+        os.replace(tmp, path)
+
+
+def _plain(value):
+    return json.loads(json.dumps(value))
+
+
+# --- Running --------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepResult:
+    """A finished sweep.
+
+    Attributes:
+        spec: The spec.
+        x: Samples, shape (n_samples, n_parameters).
+        y: Outcomes, shape (n_samples, n_outcomes).
+        indices: One dict per outcome x parameter, keys :data:`SOBOL_COLUMNS` or
+            :data:`MORRIS_COLUMNS`.
+        evaluated: Samples evaluated by this run (the rest came from the store).
+        wall_time_s: Wall time of this run.
+    """
+
+    spec: Spec
+    x: np.ndarray
+    y: np.ndarray
+    indices: list[dict]
+    evaluated: int
+    wall_time_s: float
+
+    def summary(self) -> dict:
+        return {
+            "experiment": "sweep",
+            "spec": self.spec.name,
+            "spec_source": self.spec.source,
+            "method": self.spec.method,
+            "n": self.spec.n,
+            "samples": int(len(self.x)),
+            "evaluated_this_run": self.evaluated,
+            "batch": self.spec.batch,
+            "seed": self.spec.seed,
+            "parameters": {p: list(b) for p, b in zip(self.spec.parameters, self.spec.bounds)},
+            "outcomes": list(self.spec.outcomes),
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+def analyse(spec: Spec, x: np.ndarray, y: np.ndarray) -> list[dict]:
+    """SALib's estimators for every outcome; rows keyed as :data:`SOBOL_COLUMNS` or
+    :data:`MORRIS_COLUMNS`."""
+    rows = []
+    for j, outcome in enumerate(spec.outcomes):
+        yj = np.ascontiguousarray(y[:, j])
+        if spec.method == "sobol":
+            from SALib.analyze import sobol
+
+            r = sobol.analyze(spec.problem(), yj, calc_second_order=False, seed=spec.seed)
+            keys = ("S1", "S1_conf", "ST", "ST_conf")
+        else:
+            from SALib.analyze import morris
+
+            r = morris.analyze(spec.problem(), x, yj, num_levels=MORRIS_LEVELS, seed=spec.seed)
+            keys = ("mu_star", "mu_star_conf", "sigma")
+        for i, name in enumerate(spec.parameters):
+            rows.append({"outcome": outcome, "parameter": name,
+                         **{k: float(r[k][i]) for k in keys}})  # fmt: skip
+    return rows
+
+
+def run(
+    spec: Spec,
+    out: Path,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> SweepResult:
+    """Evaluates a spec's missing samples on Dask and analyses all of them.
+
+    Args:
+        spec: The sweep.
+        out: Sweep directory (its ``store/`` keeps finished batches across runs).
+        workers: Worker processes of the local cluster (ignored with ``scheduler``).
+        scheduler: Address of a running Dask scheduler, e.g. ``tcp://127.0.0.1:8786``.
+        progress: Called with (samples done, total) as batches finish.
+    """
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    start_time = time.perf_counter()
+    if scheduler is None and not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
+    x = samples(spec)
+    store = Store(out, spec)
+    done = store.done()
+    starts = range(0, len(x), spec.batch)
+    todo = [s for s in starts if s not in done]
+    total, finished = len(x), sum(len(y) for y in done.values())
+    if progress is not None:
+        progress(finished, total)
+    spec_json = json.dumps(spec.canonical())
+    evaluated = 0
+    if todo:
+        cluster = None
+        if scheduler is None:
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=40,
+            )
+        client = Client(cluster if cluster is not None else scheduler, timeout="20s")
+        try:
+            futures = [
+                client.submit(
+                    evaluate_batch,
+                    spec_json,
+                    s,
+                    x[s : s + spec.batch],
+                    key=f"forearm-sim-sweep-{spec.fingerprint()[:12]}-{s}",
+                    retries=2,
+                    pure=False,
+                )
+                for s in todo
+            ]
+            for future in as_completed(futures):
+                s, y = future.result()
+                if not np.all(np.isfinite(y)):
+                    raise RuntimeError(f"sweep {spec.name}: samples {s}.. gave non-finite outcomes")
+                store.write(s, y)
+                done[s] = y
+                evaluated += len(y)
+                finished += len(y)
+                if progress is not None:
+                    progress(finished, total)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    y = np.concatenate([done[s] for s in starts])
+    return SweepResult(
+        spec=spec,
+        x=x,
+        y=y,
+        indices=analyse(spec, x, y),
+        evaluated=evaluated,
+        wall_time_s=time.perf_counter() - start_time,
+    )
+
+
+# --- Output ---------------------------------------------------------------------------------
+
+
+def write(result: SweepResult, out: Path) -> None:
+    """``DIR/indices.csv``, ``DIR/samples.csv``, figures, ``DIR/report.md`` and, last,
+    ``DIR/summary.json`` (the store stays for resuming)."""
+    from forearm_sim import figures
+    from forearm_sim.output import write_json
+
+    out = Path(out)
+    columns = SOBOL_COLUMNS if result.spec.method == "sobol" else MORRIS_COLUMNS
+    _write_rows(out / "indices.csv", columns, result.indices)
+    header = ["index", *result.spec.parameters, *result.spec.outcomes]
+    data = np.column_stack([np.arange(len(result.x)), result.x, result.y])
+    _atomic_text(
+        out / "samples.csv",
+        ",".join(header) + "\n" + "\n".join(",".join(f"{v:.10g}" for v in row) for row in data),
+    )
+    for outcome in result.spec.outcomes:
+        path = out / f"{result.spec.method}_{outcome}.png"
+        if result.spec.method == "sobol":
+            figures.sobol_indices(result.indices, outcome, path)
+        else:
+            figures.morris_screening(result.indices, outcome, path)
+    _atomic_text(out / "report.md", "\n".join(report_lines(result)) + "\n")
+    tmp = out / "summary.json.tmp"
+    write_json(tmp, result.summary())
+    os.replace(tmp, out / "summary.json")
+
+
+def report_lines(result: SweepResult) -> list[str]:
+    """A markdown section with the indices, most influential first."""
+    spec = result.spec
+    lines = [
+        f"## Sweep `{spec.name}` ({spec.method}, N = {spec.n}, {len(result.x)} samples)",
+        "",
+        f"Experiment {spec.experiment} {dict(spec.options) or ''}; parameters varied "
+        f"uniformly over their ranges; SALib estimators, seed {spec.seed}; "
+        f"{result.wall_time_s:.1f} s wall time for {result.evaluated} new samples.",
+        "",
+    ]
+    key = "ST" if spec.method == "sobol" else "mu_star"
+    cols = SOBOL_COLUMNS if spec.method == "sobol" else MORRIS_COLUMNS
+    for outcome in spec.outcomes:
+        rows = sorted((r for r in result.indices if r["outcome"] == outcome), key=lambda r: -r[key])
+        lines += [f"**{outcome}**", "", "| " + " | ".join(cols[1:]) + " |",
+                  "|" + "---|" * (len(cols) - 1)]  # fmt: skip
+        for r in rows:
+            lines.append(
+                "| " + " | ".join([r["parameter"]] + [f"{r[c]:.3g}" for c in cols[2:]]) + " |"
+            )
+        lines.append("")
+    return lines
+
+
+def _write_rows(path: Path, columns, rows) -> None:
+    text = (
+        ",".join(columns)
+        + "\n"
+        + "\n".join(
+            ",".join(str(r[c]) if isinstance(r[c], str) else f"{r[c]:.10g}" for c in columns)
+            for r in rows
+        )
+    )
+    _atomic_text(path, text)
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(text if text.endswith("\n") else text + "\n")
+    os.replace(tmp, path)

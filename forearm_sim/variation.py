@@ -1,0 +1,115 @@
+"""Changing a muscle's parameters by name: the one way sweeps and sensitivity runs do it.
+
+:func:`with_changes` returns a new :class:`~forearm_sim.musculotendon.Musculotendon` with
+named parameters changed, absolutely or relatively, and validated again. It changes
+exactly the named parameters — a perturbation, not a re-scaling (the scaling rule of
+:mod:`forearm_sim.scaling` builds a *new* muscle from morphometry and is not applied
+here). What follows from the fields follows by itself, because it is computed from them
+and stored nowhere:
+
+* Vmax = b Po / a and the SECf stiffness at activation 1;
+* the length anchoring: the reference musculotendon length
+  (:func:`forearm_sim.musculotendon.reference_mtu_length`: CC at Lo carrying Po at the
+  reference posture) moves with Po, Lo, the SECf stiffness and the tendon, and so does
+  the kinematic F-L reference (1.01 Lo there). Models attach a muscle so that the
+  reference posture has this length, so a changed SECf stiffness changes the absolute
+  musculotendon length, never where the CC sits at the reference posture;
+* changing Po does **not** change Hill's a (a/Po changes), nor the tendon slack length.
+
+Names (:data:`PARAMETERS`): the musculotendon fields that enter the model, the activation
+dynamics (``tau_rise``, ``tau_fall``, ``delay``) and ``k_secf``, a factor (1 = unchanged)
+on both SECf terms (passive and activation-dependent), the thesis's "muscle fibre
+stiffness" of appendix A.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+
+from forearm_sim.musculotendon import Musculotendon
+
+# Musculotendon fields that enter the simulation (morphometry-only fields such as pcsa,
+# specific tension and pennation do not, so varying them would show nothing).
+MUSCLE_FIELDS = (
+    "max_isometric_force",
+    "optimal_fiber_length",
+    "hill_a",
+    "hill_b",
+    "eccentric_saturation",
+    "secf_stiffness_passive",
+    "secf_stiffness_gain",
+    "secf_activation_exponent",
+    "tendon_slack_length",
+    "tendon_csa",
+    "tendon_line_modulus",
+    "fl_width_short",
+    "fl_width_long",
+    "fl_reference_length",
+)
+ACTIVATION_FIELDS = ("tau_rise", "tau_fall", "delay")
+K_SECF = "k_secf"
+PARAMETERS = (*MUSCLE_FIELDS, *ACTIVATION_FIELDS, K_SECF)
+
+
+def base_value(muscle: Musculotendon, name: str) -> float:
+    """The current value of a named parameter (SI units; ``k_secf`` is 1)."""
+    _check_name(name)
+    if name == K_SECF:
+        return 1.0
+    if name in ACTIVATION_FIELDS:
+        return float(getattr(muscle.activation, name))
+    return float(getattr(muscle.params, name))
+
+
+def with_changes(
+    muscle: Musculotendon, changes: Mapping[str, float], *, relative: bool = False
+) -> Musculotendon:
+    """A copy of ``muscle`` with named parameters changed.
+
+    Args:
+        muscle: The muscle to start from.
+        changes: Parameter name -> new value (SI units), or with ``relative`` the
+            fractional change (0.1 = +10 %).
+        relative: Whether the values are fractional changes.
+
+    Returns:
+        A new musculotendon; ``muscle`` is unchanged.
+
+    Raises:
+        ValueError: An unknown name, a non-finite value or an impossible result (the
+            message names the parameter).
+    """
+    muscle_changes, activation_changes = {}, {}
+    k_scale = 1.0
+    for name, value in changes.items():
+        _check_name(name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value)):
+            raise ValueError(f"parameter {name}: the change must be a finite number, got {value!r}")
+        new = base_value(muscle, name) * (1.0 + value) if relative else float(value)
+        if name == K_SECF:
+            if not new > 0:
+                raise ValueError(f"parameter k_secf must be > 0, got {new!r}")
+            k_scale = new
+        elif name in ACTIVATION_FIELDS:
+            activation_changes[name] = new
+        else:
+            muscle_changes[name] = new
+    if k_scale != 1.0:
+        for field in ("secf_stiffness_passive", "secf_stiffness_gain"):
+            muscle_changes[field] = (
+                muscle_changes.get(field, getattr(muscle.params, field)) * k_scale
+            )
+    params = muscle.params.replace(**muscle_changes) if muscle_changes else muscle.params
+    activation = (
+        dataclasses.replace(muscle.activation, **activation_changes, name="custom")
+        if activation_changes
+        else muscle.activation
+    )
+    return Musculotendon(params, activation)
+
+
+def _check_name(name: str) -> None:
+    if name not in PARAMETERS:
+        raise ValueError(f"unknown parameter {name!r}; choose from {', '.join(PARAMETERS)}")

@@ -1,0 +1,201 @@
+"""Global sensitivity and sweeps: SALib through our machinery, on real Dask clusters."""
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from forearm_sim import sweeps
+from forearm_sim.cli import main
+
+# Ishigami & Homma (1990), a = 7, b = 0.1: analytical first-order and total indices.
+ISHIGAMI_S1 = (0.3139, 0.4424, 0.0)
+ISHIGAMI_ST = (0.5576, 0.4424, 0.2437)
+
+
+def ishigami_spec(n=1024, batch=512):
+    text = json.dumps(
+        {
+            "name": "ishigami",
+            "experiment": "ishigami",
+            "method": "sobol",
+            "n": n,
+            "seed": 7,
+            "batch": batch,
+            "outcomes": ["y"],
+            "parameters": {x: {"bounds": [-np.pi, np.pi]} for x in ("x1", "x2", "x3")},
+        }
+    )
+    return sweeps.parse_spec(text, source="ishigami.json", fmt="json")
+
+
+def test_sobol_recovers_ishigami_indices_on_a_local_cluster(tmp_path):
+    result = sweeps.run(ishigami_spec(), tmp_path, workers=2)
+    assert result.evaluated == len(result.x) == 1024 * 5
+    for row, s1, st in zip(result.indices, ISHIGAMI_S1, ISHIGAMI_ST):
+        assert abs(row["S1"] - s1) <= row["S1_conf"], row
+        assert abs(row["ST"] - st) <= row["ST_conf"], row
+    # Y is the test function at the samples, in sample order.
+    np.testing.assert_array_equal(result.y[:, 0], sweeps.ishigami(result.x))
+
+
+def test_a_second_run_evaluates_nothing_and_gives_the_same_indices(tmp_path):
+    spec = ishigami_spec(n=256, batch=128)
+    first = sweeps.run(spec, tmp_path, workers=1)
+    again = sweeps.run(spec, tmp_path, workers=1)
+    assert again.evaluated == 0
+    assert again.indices == first.indices
+
+
+def test_a_changed_spec_refuses_the_old_store(tmp_path):
+    sweeps.run(ishigami_spec(n=256, batch=640), tmp_path, workers=1)
+    with pytest.raises(sweeps.SpecError, match=r"different sweep spec \(fields that differ: n\)"):
+        sweeps.run(ishigami_spec(n=512, batch=640), tmp_path, workers=1)
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _dask_cli():
+    exe = shutil.which("dask") or str(Path(sys.executable).with_name("dask"))
+    assert Path(exe).exists(), "the dask CLI ships with dask[distributed]"
+    return exe
+
+
+def test_sweep_through_a_running_scheduler_and_worker(tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = _dask_cli()
+    scheduler = subprocess.Popen(
+        [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
+    )  # fmt: skip
+    worker = subprocess.Popen(
+        [dask, "worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        spec = tmp_path / "small.toml"
+        spec.write_text(
+            'experiment = "isometric"\nmethod = "morris"\nn = 4\nseed = 3\nbatch = 8\n'
+            'outcomes = ["peak_force_N"]\n[parameters]\nhill_b = { pct = 20 }\n'
+            "tau_rise = { pct = 20 }\n"
+        )
+        out = tmp_path / "sw"
+        proc = run_cli("sweep", str(spec), "--out", str(out), "--scheduler", address)
+        assert proc.returncode == 0, proc.stderr
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["method"] == "morris" and summary["samples"] == 4 * 3
+        lines = (out / "indices.csv").read_text().splitlines()
+        assert lines[0] == "outcome,parameter,mu_star,mu_star_conf,sigma"
+        assert len(lines) == 3
+        assert "sweep: 12/12 samples" in proc.stderr  # plain progress lines off a terminal
+    finally:
+        for p in (worker, scheduler):
+            p.terminate()
+        for p in (worker, scheduler):
+            p.wait(timeout=30)
+
+
+def _spec_file(tmp_path, **fields):
+    base = {
+        "experiment": "isometric", "method": "sobol", "n": 64, "seed": 11, "batch": 8,
+        "outcomes": ["peak_force_N", "time_to_peak_s"],
+        "parameters": {"hill_a": {"pct": 20}, "hill_b": {"pct": 20}, "tau_rise": {"pct": 20}},
+    }  # fmt: skip
+    base.update(fields)
+    path = tmp_path / "spec.json"
+    path.write_text(json.dumps(base))
+    return path
+
+
+def test_a_killed_sweep_resumes_to_the_same_indices(tmp_path):
+    spec = _spec_file(tmp_path)
+    whole = tmp_path / "whole"
+    assert run_cli("sweep", str(spec), "--out", str(whole), "--workers", "1").returncode == 0
+    part = tmp_path / "part"
+    cmd = [sys.executable, "-m", "forearm_sim.cli", "sweep", str(spec), "--out", str(part),
+           "--workers", "1"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # fmt: skip
+    batches = 64 * 5 // 8
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        n = len(list((part / "store").glob("b*.parquet"))) if (part / "store").exists() else 0
+        if n >= 3:
+            break
+        time.sleep(0.005)
+    os.killpg(proc.pid, signal.SIGKILL)  # the CLI, its cluster and its workers
+    proc.wait()
+    done = len(list((part / "store").glob("b*.parquet")))
+    assert 3 <= done < batches, f"{done} batches when killed: not an interrupted run"
+    assert not (part / "summary.json").exists()
+    res = run_cli("sweep", str(spec), "--out", str(part), "--workers", "1")
+    assert res.returncode == 0, res.stderr
+    assert f"{(batches - done) * 8} evaluated now" in res.stdout
+    assert (part / "indices.csv").read_bytes() == (whole / "indices.csv").read_bytes()
+    assert (part / "samples.csv").read_bytes() == (whole / "samples.csv").read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"parameters": {"hill_c": {"pct": 10}}}, "'parameters.hill_c': unknown parameter"),
+        ({"parameters": {"hill_b": {"bounds": [0.3, 0.3]}}}, "'parameters.hill_b': empty range"),
+        ({"parameters": {"hill_b": {"bounds": [-0.1, 0.3]}}}, "range end -0.1 is impossible"),
+        ({"n": 100}, "field 'n': Sobol sampling needs a power of two, got 100 (try 128)"),
+        ({"outcomes": ["peak_torque"]}, "field 'outcomes': unknown outcome 'peak_torque'"),
+        ({"method": "fast"}, "field 'method': must be one of sobol, morris"),
+        ({"batch": 0}, "field 'batch': must be a whole number"),
+        ({"parameters": {}}, "field 'parameters': must be a non-empty table"),
+        ({"colour": "red"}, "field 'colour': unknown field"),
+    ],
+)  # fmt: skip
+def test_bad_specs_exit_2_naming_the_field(tmp_path, capsys, fields, message):
+    spec = _spec_file(tmp_path, **fields)
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert str(spec) in err
+    assert not (tmp_path / "out").exists()  # refused before any output
+
+
+def test_unreadable_spec_and_unknown_builtin_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("n = = 3\n")
+    proc = run_cli("sweep", str(bad), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2 and "not valid TOML" in proc.stderr
+    assert main(["sweep", "isometric-xyz", "--out", str(tmp_path / "o")]) == 2
+
+
+@pytest.mark.parametrize("name", sweeps.BUILTIN)
+def test_builtin_specs_load_with_every_parameter(name):
+    spec = sweeps.load_spec(name)
+    assert spec.method == "sobol"
+    assert set(spec.parameters) == set(sweeps.variation.PARAMETERS) - {"k_secf"}
+    base = sweeps._base_muscle(spec.experiment, "fpl" if name == "isometric-fpl" else "ecrb")
+    for p, (lo, hi) in zip(spec.parameters, spec.bounds):
+        v = sweeps.variation.base_value(base, p)
+        np.testing.assert_allclose([lo, hi], [0.8 * v, 1.2 * v])
+
+
+def test_backhand_outcomes_of_the_base_muscle_match_the_replay():
+    # The sweep's backhand evaluation is the replay: at the base parameters it gives the
+    # calibrated 89.9 N of the advanced stroke.
+    spec = sweeps.load_spec("backhand-ecrb")
+    base = sweeps._base_muscle("backhand", "ecrb")
+    x = np.array([[sweeps.variation.base_value(base, p) for p in spec.parameters]])
+    _, y = sweeps.evaluate_batch(json.dumps(spec.canonical()), 0, x)
+    assert y[0, spec.outcomes.index("peak_force_N")] == pytest.approx(89.9, rel=1e-3)
