@@ -155,9 +155,57 @@ def machine() -> dict:
     }
 
 
+def sweep_figures(repeats: int = 50) -> dict:
+    """One muscle-only isometric run (appendix A's 1 s contraction), one 2 s backhand
+    replay on prepared kinematics (what a sweep sample costs), and the sweep's rate on a
+    warm local cluster of 1 and 2 worker processes."""
+    from forearm_sim import sweeps
+    from forearm_sim.experiments import backhand as bh
+    from forearm_sim.experiments import sensitivity as sa
+    from forearm_sim.experiments.muscle import isometric_contraction
+    from forearm_sim.scaling import ecrb
+
+    t, u = sa.base_stimulation()
+    m = sa.base_muscle()
+    isometric_contraction(t, u, muscle=m)
+    iso = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        isometric_contraction(t, u, muscle=m)
+        iso.append((time.perf_counter() - t0) * 1e3)
+    tk = np.arange(0.0, 2.0 + 1e-9, 1 / 143)
+    stroke = bh.Stroke(
+        kin_time=tk,
+        flexion=np.radians(-20 + 25 * np.sin(2 * np.pi * tk)),
+        deviation=np.radians(5 + 15 * np.sin(np.pi * tk)),
+        emg_time=tk,
+        emg=0.3 + 0.2 * np.sin(3 * tk),
+        impact=1.0,
+    )
+    motions = bh.prepare(stroke, [bh.Variant.DYNAMIC])
+    ecrb_muscle = Musculotendon(ecrb(), "methods")
+    bh.replay_prepared(motions, ecrb_muscle)
+    replay = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        bh.replay_prepared(motions, ecrb_muscle)
+        replay.append((time.perf_counter() - t0) * 1e3)
+    spec = sweeps.load_spec("isometric-fpl")
+    rate1 = sweeps.throughput(spec, workers=1)
+    rate2 = sweeps.throughput(spec, workers=2)
+    return {
+        "isometric_run_ms": float(np.median(iso)),
+        "backhand_run_ms": float(np.median(replay)),
+        "sweep_samples_per_s_1w": rate1,
+        "sweep_samples_per_s_2w": rate2,
+        "sweep_efficiency_2w": rate2 / (2.0 * rate1),
+    }
+
+
 def run() -> dict:
     result = muscle_step_us()
     result.update(mujoco_coupling())
     result.update(replay_ms_per_stroke())
+    result.update(sweep_figures())
     result["machine"] = machine()
     return result

@@ -311,7 +311,7 @@ def equilibrium_kernel(p, l_mtu, a):
     return length, STATUS_NO_CONVERGENCE
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # whole trajectories: threads may run them side by side
 def simulate_kernel(p, time, u, l_mtu, a0, l0, out):
     """Runs :func:`step_kernel` over a trajectory; ``out`` has shape (n, 8).
 

@@ -633,3 +633,34 @@ def _atomic_text(path: Path, text: str) -> None:
     tmp = Path(str(path) + ".tmp")
     tmp.write_text(text if text.endswith("\n") else text + "\n")
     os.replace(tmp, path)
+
+
+# --- Throughput (for ``forearm-sim bench``) -------------------------------------------------
+
+
+def throughput(spec: Spec, *, workers: int, samples_count: int = 1024) -> float:
+    """Samples per second of a warm local cluster on a spec's design (its first samples).
+
+    The cluster is started and every worker has compiled and cached its inputs (one small
+    batch each) before the clock starts, so the figure is the steady rate a long sweep
+    runs at.
+    """
+    from dask.distributed import Client, LocalCluster, wait
+
+    x = samples(spec)[:samples_count]
+    spec_json = json.dumps(spec.canonical())
+    with LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        silence_logs=40,
+    ) as cluster, Client(cluster) as client:  # fmt: skip
+        addresses = list(client.scheduler_info()["workers"])
+        wait([client.submit(evaluate_batch, spec_json, 0, x[:4], workers=[a], pure=False)
+              for a in addresses])  # fmt: skip
+        t0 = time.perf_counter()
+        futures = [
+            client.submit(evaluate_batch, spec_json, s, x[s : s + spec.batch], pure=False)
+            for s in range(0, len(x), spec.batch)
+        ]
+        wait(futures)
+        elapsed = time.perf_counter() - t0
+    return len(x) / elapsed
