@@ -250,9 +250,14 @@ def _cmd_bench(args) -> int:
     result = bench.run()
     if args.json:
         print(json.dumps(result, indent=2))
-    else:
-        for key, value in result.items():
-            print(f"{key}: {value}")
+        return 0
+    machine = result.pop("machine", {})
+    width = max(len(k) for k in result)
+    print(f"{'figure':{width}s}  value")
+    for key, value in result.items():
+        text = f"{value:.4g}" if isinstance(value, float) else str(value)
+        print(f"{key:{width}s}  {text}")
+    print("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items() if v))
     return 0
 
 
@@ -286,11 +291,21 @@ def _emg_max(args):
     return io.mvc_from_file(args.mvc_emg) if args.mvc_emg else args.emg_max
 
 
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("forearm-sim")
+    except metadata.PackageNotFoundError:  # a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="forearm-sim",
         description="Hill-type forearm muscle simulator after Riek (1996).",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("info", help="print every muscle parameter with unit and provenance")
     p.add_argument("--muscle", choices=["fpl", "ecrb"], help="one muscle (default: all)")

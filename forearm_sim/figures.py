@@ -33,16 +33,36 @@ def force_length(curves, path: Path) -> None:
     _save(fig, path)
 
 
-def force_velocity(curves, path: Path) -> None:
-    """Fig. 2.3: F-V at activations 0.18, 0.54, 0.90 (shortening velocity positive)."""
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    for act, (v, f) in curves.fv_force.items():
-        ax.plot(v, f, label=f"activation {act:.2f}")
+def _fv_axes(ax, title: str) -> None:
     ax.axvline(0, color="k", lw=0.5)
+    ax.axhline(0, color="k", lw=0.5)
     ax.set(
-        xlabel="Shortening velocity (m/s)", ylabel="Force (N)", title="Fig. 2.3 FPL force-velocity"
+        xlabel="CC shortening velocity (m/s; lengthening < 0)",
+        ylabel="CC force (N)",
+        title=title,
     )
     ax.legend(fontsize=7)
+
+
+def force_velocity(curves, path: Path) -> None:
+    """Fig. 2.3: FPL F-V at activations 0.18, 0.54, 0.90, concentric and eccentric, with
+    each curve's unloaded shortening velocity b Po_eff / a marked."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for i, (act, (v, f)) in enumerate(curves.fv_force.items()):
+        ax.plot(v, f, color=f"C{i}", label=f"activation {act:.2f}")
+        ax.plot(v[-1], 0.0, "|", color=f"C{i}", ms=10)
+    ax.plot([], [], "k|", ms=10, label="unloaded speed b·act·Po/a")
+    _fv_axes(ax, "Fig. 2.3 FPL force-velocity")
+    _save(fig, path)
+
+
+def fv_ecrb_fpl(curves, path: Path) -> None:
+    """Fig. 3.5: F-V of ECRB scaled from FPL at full activation, Vmax marked."""
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for i, (name, (v, f)) in enumerate((("FPL", curves.fv_fpl), ("ECRB (scaled)", curves.fv_ecrb))):
+        ax.plot(v, f, color=f"C{i}", label=f"{name}, Vmax {v[-1]:.3f} m/s")
+        ax.plot(v[-1], 0.0, "|", color=f"C{i}", ms=10)
+    _fv_axes(ax, "Fig. 3.5 ECRB vs FPL force-velocity (activation 1)")
     _save(fig, path)
 
 
@@ -68,26 +88,11 @@ def secf_stiffness(curves, path: Path) -> None:
     _save(fig, path)
 
 
-def fv_ecrb_fpl(curves, path: Path) -> None:
-    """Fig. 3.5: F-V of ECRB scaled from FPL, full activation."""
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    ax.plot(*curves.fv_fpl, label="FPL")
-    ax.plot(*curves.fv_ecrb, label="ECRB (scaled)")
-    ax.axvline(0, color="k", lw=0.5)
-    ax.set(
-        xlabel="Shortening velocity (m/s)",
-        ylabel="Force (N)",
-        title="Fig. 3.5 ECRB vs FPL force-velocity",
-    )
-    ax.legend(fontsize=7)
-    _save(fig, path)
-
-
 def torque_angle(result, path: Path) -> None:
     """The model's MVC torque-angle curve of the thumb."""
     fig, ax = plt.subplots(figsize=(5, 3.6))
-    ax.plot(np.degrees(result.angle), result.torque)
-    ax.axvline(np.degrees(0.52), ls=":", color="k", label="0.52 rad")
+    ax.plot(np.degrees(result.angle), result.torque, label="model, activation 1")
+    ax.axvline(np.degrees(0.52), ls=":", color="k", label="rest angle 29.8° (0.52 rad)")
     ax.set(xlabel="IP flexion (deg)", ylabel="MVC torque (N m)", title="FPL MVC torque-angle")
     ax.legend(fontsize=7)
     _save(fig, path)
@@ -97,13 +102,15 @@ def contraction(columns, muscle: str, title: str, path: Path) -> None:
     """Figs. 3.6/3.7 from a MuJoCo run: force with stimulation and activation."""
     t = columns["time_s"]
     fig, ax = plt.subplots(figsize=(5, 3.6))
-    ax.plot(t, columns[f"{muscle}_force_N"], label="force (N)")
+    (force,) = ax.plot(t, columns[f"{muscle}_force_N"], label="force")
     ax2 = ax.twinx()
-    ax2.plot(t, columns[f"{muscle}_stimulation"], "k:", label="stimulation (delayed)")
-    ax2.plot(t, columns[f"{muscle}_activation"], "g--", label="activation")
+    (stim,) = ax2.plot(t, columns[f"{muscle}_stimulation"], "k:", label="stimulation (delayed)")
+    (act,) = ax2.plot(t, columns[f"{muscle}_activation"], "g--", label="activation")
     ax2.set_ylim(0, 1.05)
+    ax2.set_ylabel("Stimulation, activation (0-1)")
     ax.set(xlabel="Time (s)", ylabel="Force (N)", title=title)
-    ax2.legend(fontsize=7, loc="upper right")
+    ax.set_ylim(0, None)
+    ax.legend(handles=[force, stim, act], fontsize=7, loc="upper right")
     _save(fig, path)
 
 
@@ -168,7 +175,9 @@ def quick_stretch(results, path: Path) -> None:
         label = f"{s['muscle'].upper()} {s['amplitude_deg']:g}° in {s['duration_ms']:g} ms"
         axes[0].plot(c["time_s"], c[f"{joint}_motor_torque_Nm"], label=label)
         axes[1].plot(c["time_s"], np.degrees(c[f"{joint}_angle_rad"]))
-    axes[0].set(ylabel="Motor torque (N m)", title="Fig. 3.16 quick stretches")
+    ecrb_only = all(r.summary["muscle"] == "ecrb" for r in results)
+    title = "Fig. 3.16 ECRB quick stretches" if ecrb_only else "Torque-motor stretches"
+    axes[0].set(ylabel="Motor torque (N m)", title=title)
     axes[1].set(ylabel="Angle (deg)", xlabel="Time (s)")
     axes[0].legend(fontsize=7)
     _save(fig, path)
@@ -239,15 +248,17 @@ def stimulation_torques(result, path: Path) -> None:
     ax.plot(c["time_s"], c["flexion_constraint_torque_Nm"], label="extension torque")
     ax.plot(c["time_s"], c["deviation_constraint_torque_Nm"], label="radial-deviation torque")
     ax2 = ax.twinx()
-    ax2.plot(c["time_s"], c["ecrb_stimulation"], "k:", label="processed train")
+    (train,) = ax2.plot(c["time_s"], c["ecrb_stimulation"], "k:", label="processed train")
     ax2.set_ylim(0, 1.05)
+    ax2.set_ylabel("Stimulation (0-1)")
     ax.set(xlabel="Time (s)", ylabel="Torque (N m)", title="Fig. 3.15 ECRB stimulation")
-    ax.legend(fontsize=7, loc="upper left")
+    handles = ax.get_legend_handles_labels()[0] + [train]
+    ax.legend(handles=handles, fontsize=7, loc="upper left")
     _save(fig, path)
 
 
-def backhand_inputs(strokes: dict, path: Path) -> None:
-    """Fig. 4.1: stimulation, flexion-extension and radial-ulnar deviation per group."""
+def backhand_inputs(strokes: dict, path: Path, *, title: str = "Fig. 4.1 backhand inputs") -> None:
+    """Fig. 4.1: stimulation, flexion-extension and radial-ulnar deviation per stroke."""
     fig, axes = plt.subplots(3, 1, figsize=(5, 6.5), sharex=True)
     for name, r in strokes.items():
         axes[0].plot(r.time, r.stimulation, label=name)
@@ -256,26 +267,28 @@ def backhand_inputs(strokes: dict, path: Path) -> None:
     for ax in axes:
         if r.impact is not None:
             ax.axvline(r.impact, color="k", ls=":", lw=0.8)
-    axes[0].set(ylabel="Stimulation", title="Fig. 4.1 backhand inputs (reconstructed)")
+    axes[0].set(ylabel="Stimulation (0-1)", title=title)
     axes[1].set(ylabel="Flexion (+) (deg)")
     axes[2].set(ylabel="Ulnar dev. (+) (deg)", xlabel="Time (s)")
     axes[0].legend(fontsize=7)
     _save(fig, path)
 
 
-def backhand_force(replays: dict, path: Path) -> None:
-    """Fig. 4.2: predicted ECRB force per group (dynamic)."""
+def backhand_force(replays: dict, path: Path, *, title: str = "Fig. 4.2 ECRB force") -> None:
+    """Fig. 4.2: predicted ECRB force per stroke (dynamic)."""
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for name, r in replays.items():
         ax.plot(r.time, r.force, label=name)
         if r.impact is not None:
             ax.axvline(r.impact, color="k", ls=":", lw=0.8)
-    ax.set(xlabel="Time (s)", ylabel="ECRB force (N)", title="Fig. 4.2 ECRB force")
+    ax.set(xlabel="Time (s)", ylabel="ECRB force (N)", title=title)
     ax.legend(fontsize=7)
     _save(fig, path)
 
 
-def backhand_length_change(replays: dict, path: Path) -> None:
+def backhand_length_change(
+    replays: dict, path: Path, *, title: str = "Fig. 4.3 ECRB length change"
+) -> None:
     """Fig. 4.3: musculotendon length change from rest, impact marked."""
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for name, r in replays.items():
@@ -286,7 +299,7 @@ def backhand_length_change(replays: dict, path: Path) -> None:
     ax.set(
         xlabel="Time (s)",
         ylabel="Length change from rest (mm)",
-        title="Fig. 4.3 ECRB length change (impact dotted)",
+        title=f"{title} (impact dotted)",
     )
     ax.legend(fontsize=7)
     _save(fig, path)

@@ -14,13 +14,19 @@ Entity paths:
   under ``series/<name>``.
 
 All on the ``sim_time`` timeline (seconds). The default blueprint puts the 3D view beside
-two time-series panels (joints, muscles). The file is written as ``run.rrd.partial`` and
-renamed to ``run.rrd`` only when complete.
+one time-series panel per unit (N, m, rad, rad/s, ..., and dimensionless), so no panel
+mixes units. The file is written as ``run.rrd.partial`` and renamed to ``run.rrd`` only
+when complete.
+
+Each run gets its own recording id, ``forearm_sim-<model name>-<random UUID>``: rerun
+merges what shares an id, so two runs opened together (or joined with ``rerun rrd
+merge``) must never share one; the model name tells them apart in the viewer.
 """
 
 from __future__ import annotations
 
 import os
+import uuid
 from pathlib import Path
 
 import mujoco
@@ -34,6 +40,24 @@ HIDDEN_GEOM_GROUPS = (3, 4, 5)
 def _xyzw(wxyz) -> np.ndarray:
     q = np.asarray(wxyz, dtype=float)
     return q[..., [1, 2, 3, 0]]
+
+
+# Scalar name endings -> unit (longest first); anything else is dimensionless.
+UNITS = (
+    ("_rad_s2", "rad/s²"),
+    ("_rad_s", "rad/s"),
+    ("_m_per_s", "m/s"),
+    ("_Nm", "N m"),
+    ("_rad", "rad"),
+    ("_Pa", "Pa"),
+    ("_N", "N"),
+    ("_m", "m"),
+)
+
+
+def unit_of(key: str) -> str:
+    """The unit a scalar's entity path ends in (``"1"`` when dimensionless)."""
+    return next((unit for end, unit in UNITS if key.endswith(end)), "1")
 
 
 def _body_name(model, i):
@@ -60,6 +84,8 @@ class RunRecorder:
         self.strips: list[tuple[float, str, np.ndarray, float]] = []
         self._last_strip = -np.inf
         self._strip_period = 1.0 / max_tendon_rate
+        model_name = bytes(model.names).split(b"\0", 1)[0].decode() or "model"
+        self.recording_id = f"forearm_sim-{model_name}-{uuid.uuid4()}"
 
     def add(
         self,
@@ -123,16 +149,20 @@ class RunRecorder:
 
     def close(self) -> Path:
         """Writes the file (``.partial`` first, renamed when complete); returns its path."""
-        rec = rr.RecordingStream("forearm_sim", recording_id=f"{self.path.parent.name}")
+        rec = rr.RecordingStream("forearm_sim", recording_id=self.recording_id)
         if self.partial.exists():
             self.partial.unlink()
+        by_unit: dict[str, list[str]] = {}
+        for key in self.scalars:
+            by_unit.setdefault(unit_of(key), []).append(f"+ /{key}")
+        panels = [
+            rrb.TimeSeriesView(origin="/", contents=contents, name=f"[{unit}]")
+            for unit, contents in by_unit.items()
+        ]
         blueprint = rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Spatial3DView(origin="world", name="model"),
-                rrb.Vertical(
-                    rrb.TimeSeriesView(origin="joints", name="joints"),
-                    rrb.TimeSeriesView(origin="muscles", name="muscles"),
-                ),
+                rrb.Vertical(*panels) if panels else rrb.TextDocumentView(origin="/"),
                 column_shares=[3, 2],
             ),
             collapse_panels=True,

@@ -271,11 +271,22 @@ def backhand(
             bh.record(replays, d / "run.rrd")
         name = group or stroke.source
         first = next(iter(replays.values()))
-        figures.backhand_inputs({name: first}, d / "fig4_1_inputs.png")
-        figures.backhand_force(
-            {name: replays.get(bh.Variant.DYNAMIC, first)}, d / "fig4_2_force.png"
+        # Thesis figure numbers only for the thesis's (reconstructed) strokes.
+        fig = "Fig. 4.{} " if group is not None else ""
+        what = f"({name}, reconstructed)" if group is not None else f"({name})"
+        figures.backhand_inputs(
+            {name: first}, d / "fig4_1_inputs.png", title=f"{fig.format(1)}backhand inputs {what}"
         )
-        figures.backhand_length_change({name: first}, d / "fig4_3_length_change.png")
+        figures.backhand_force(
+            {name: replays.get(bh.Variant.DYNAMIC, first)},
+            d / "fig4_2_force.png",
+            title=f"{fig.format(2)}ECRB force {what}",
+        )
+        figures.backhand_length_change(
+            {name: first},
+            d / "fig4_3_length_change.png",
+            title=f"{fig.format(3)}ECRB length change {what}",
+        )
         figures.backhand_variants(
             replays, f"ECRB force by variant ({name})", d / "fig4_4_variants.png"
         )
@@ -476,7 +487,8 @@ def reproduce(
             _row(
                 f"isometric {shape.upper()}: peak force / Po per peak stimulation",
                 f"{s['peak_force_rel'] / peak_u:.3f} (peak {s['peak_force_N']:.1f} N at u "
-                f"{peak_u:.2f}, time to peak {s['time_to_peak_s']:.3f} s)",
+                f"{peak_u:.2f}; 10-90 % rise {s['rise_time_10_90_s']:.3f} s, 99 % of peak "
+                f"at {s['time_to_99pct_peak_s']:.3f} s)",
                 f"model slope {thesis_slope} (figs. 3.8 / 3.10, the thesis's EMG)",
                 COMPARISON,
                 "synthetic raised-cosine stimulation held at its peak (EMG not published); "

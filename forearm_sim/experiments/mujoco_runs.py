@@ -17,6 +17,7 @@ from scipy import optimize
 from forearm_sim import curves, signals, thesis
 from forearm_sim import models as mjcf
 from forearm_sim import reconstruction as rc
+from forearm_sim.experiments.muscle import rise_times
 from forearm_sim.musculotendon import Musculotendon
 from forearm_sim.recording import RunRecorder
 from forearm_sim.simulation import Rig, run, stimulation_schedule
@@ -101,7 +102,7 @@ def isometric(
         "muscle": muscle,
         "peak_force_N": float(force[i]),
         "peak_force_rel": float(force[i] / po),
-        "time_to_peak_s": float(cols["time_s"][i]),
+        **rise_times(cols["time_s"], force),
         "peak_torque_Nm": float(torque.max()),
         "moment_arm_m": arm,
         "joint_angle_rad": angle,

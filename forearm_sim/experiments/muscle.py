@@ -25,6 +25,28 @@ def fpl_mtu_length(muscle: Musculotendon, ip_angle):
     )
 
 
+def rise_times(time, force) -> dict[str, float]:
+    """Rise metrics of a contraction, from its start to its peak.
+
+    ``time_to_peak_s`` is the time of the largest sample, which on a plateau is wherever
+    the last rounding lifted it; ``time_to_99pct_peak_s`` (first reaching 99 % of the
+    peak) and ``rise_time_10_90_s`` (from first reaching 10 % to first reaching 90 % of
+    the peak) say when the force got there.
+    """
+    time, force = np.asarray(time), np.asarray(force)
+    i = int(np.argmax(force))
+    peak = float(force[i])
+
+    def first(level):
+        return float(time[int(np.argmax(force[: i + 1] >= level * peak))])
+
+    return {
+        "time_to_peak_s": float(time[i]),
+        "time_to_99pct_peak_s": first(0.99),
+        "rise_time_10_90_s": first(0.9) - first(0.1),
+    }
+
+
 @dataclasses.dataclass(frozen=True)
 class TorqueAngle:
     """Static MVC (activation 1) torque-angle curve of the thumb.
@@ -75,7 +97,7 @@ class IsometricResult:
             "muscle": tr.params.name,
             "peak_force_N": float(tr.force[i]),
             "peak_force_rel": float(tr.force[i] / tr.params.max_isometric_force),
-            "time_to_peak_s": float(tr.time[i]),
+            **rise_times(tr.time, tr.force),
             "peak_torque_Nm": float(tr.force[i] * self.moment_arm),
             "peak_stimulation": float(tr.stimulation.max()),
             "peak_activation": float(tr.activation.max()),
@@ -156,17 +178,20 @@ def element_curves(fpl_params: MuscleParameters, ecrb_params: MuscleParameters) 
     fl = np.array([curves.force_length(v, p.fl_width_short, p.fl_width_long)[0] for v in x])
 
     def fv(params, act):
+        """(shortening velocity m/s, force N) from half the unloaded speed lengthening
+        (eccentric, negative) to the unloaded speed b Po_eff / a (force 0)."""
         po = act * params.max_isometric_force
-        force = np.linspace(0.0, 0.999 * params.eccentric_saturation * po, 400)
-        vel = np.array(
+        v_max = params.hill_b * po / params.hill_a
+        vel = np.linspace(-0.5 * v_max, v_max, 400)
+        force = np.array(
             [
-                -curves.velocity_from_force(
-                    f, po, params.hill_a, params.hill_b, params.eccentric_saturation
-                )
-                for f in force
+                curves.force_velocity(
+                    -v, po, params.hill_a, params.hill_b, params.eccentric_saturation
+                )[0]
+                for v in vel
             ]
         )
-        return vel, force
+        return vel, np.maximum(force, 0.0)
 
     fv_force = {a: fv(p, a) for a in (0.18, 0.54, 0.90)}
     fine = np.linspace(1.0, p.max_isometric_force, 200)

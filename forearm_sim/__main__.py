@@ -1,0 +1,7 @@
+"""``python -m forearm_sim`` runs the ``forearm-sim`` command."""
+
+import sys
+
+from forearm_sim.cli import main
+
+sys.exit(main())
