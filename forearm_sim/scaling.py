@@ -160,6 +160,9 @@ def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
     )
     notes = dict(params.notes)
     notes.update(
+        max_isometric_force=Note(
+            "N", Provenance.STATED, "ch.3 §3.2: 199.4 N (the source; PCSA follows from it)"
+        ),
         pcsa=Note("m^2", Provenance.DERIVED, "stated Po 199.4 N / specific tension 51.4 N/cm^2"),
         optimal_fiber_length=Note("m", Provenance.STATED, "ch.3 table 3.1: 7.86 cm"),
         tendon_csa=Note("m^2", Provenance.RECONSTRUCTED, "reconstruction 7: 11.5 mm^2"),

@@ -206,3 +206,12 @@ def test_stiffness_rows_put_fig_2_6_and_the_law_beside_the_recovered_kf():
         )
         assert (r["static_window_start_ms"], r["static_window_end_ms"]) == (1.0, 3.0)
         assert set(stiffness.COLUMNS) <= set(r)
+
+
+def test_ecrb_provenance_is_not_circular():
+    # Po is the stated source; PCSA is derived from it (not the other way round too).
+    notes = ecrb().info()
+    assert notes["max_isometric_force"]["provenance"] == "stated"
+    assert "199.4" in notes["max_isometric_force"]["source"]
+    assert notes["pcsa"]["provenance"] == "derived"
+    assert "Po" in notes["pcsa"]["source"]
