@@ -92,3 +92,37 @@ def write_experiment(
             fig(d)
         write_json(d / "summary.json", summary)
     return Path(out)
+
+
+def write_sto(path: Path, columns: dict[str, np.ndarray], *, name: str) -> None:
+    """An OpenSim storage file (version 1) of a time series, for OpenSim's
+    ``TimeSeriesTable`` / ``STOFileAdapter``.
+
+    The ``time_s`` column becomes OpenSim's ``time`` column; the other labels keep their
+    SI-unit names; angles stay in radians, so the header says ``inDegrees=no``.
+
+    Args:
+        path: File to write (``.sto``).
+        columns: Series, each shape (n,), including ``time_s``.
+        name: The header's first line (the run's name).
+    """
+    if "time_s" not in columns:
+        raise ValueError("an .sto time series needs a time_s column")
+    labels = [n for n in columns if n != "time_s"]
+    data = np.column_stack(
+        [np.asarray(columns["time_s"], dtype=float)]
+        + [np.asarray(columns[n], dtype=float) for n in labels]
+    )
+    if not np.all(np.isfinite(data)):
+        raise ValueError("refusing to write non-finite samples to a time series")
+    header = [
+        name.replace("\n", " "),
+        "version=1",
+        f"nRows={data.shape[0]}",
+        f"nColumns={data.shape[1]}",
+        "inDegrees=no",
+        "endheader",
+        "\t".join(["time", *labels]),
+    ]
+    body = "\n".join("\t".join(f"{v:.10g}" for v in row) for row in data)
+    Path(path).write_text("\n".join(header) + "\n" + body + "\n")
