@@ -225,7 +225,7 @@ def _sweep_progress():
     """tqdm on a terminal; plain lines every 10 % otherwise (logs, CI)."""
     from tqdm import tqdm
 
-    state = {"bar": None, "last": -1}
+    state = {"bar": None, "last": -1, "start": time.perf_counter(), "first": None}
 
     def update(done: int, total: int) -> None:
         if sys.stderr.isatty():
@@ -236,10 +236,15 @@ def _sweep_progress():
             if done == total:
                 state["bar"].close()
             return
+        if state["first"] is None:
+            state["first"] = done  # samples already in the store
         decile = 10 * done // total
         if decile != state["last"]:
             state["last"] = decile
-            print(f"sweep: {done}/{total} samples", file=sys.stderr, flush=True)
+            rate = (done - state["first"]) / max(time.perf_counter() - state["start"], 1e-9)
+            print(
+                f"sweep: {done}/{total} samples ({rate:.0f} samples/s)", file=sys.stderr, flush=True
+            )
 
     return update
 

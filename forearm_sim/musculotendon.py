@@ -84,13 +84,18 @@ _LENGTH_TOL = 1e-15  # m
 
 
 def reference_mtu_length(params: MuscleParameters) -> float:
-    """Musculotendon length at which the CC is at Lo carrying Po (activation 1), m.
+    """Musculotendon length at the reference posture, m.
 
-    This anchors absolute lengths (digest: "anchoring"): L_cc = Lo, SECf stretched by
-    Po / k_f(1), tendon at its length under Po. A model's reference posture (FPL: 0.52 rad
-    of IP flexion; ECRB: the neutral wrist) is where the musculotendon has this length;
-    on the kinematic F-L axis the muscle length there is ``fl_reference_length`` x Lo.
+    ``params.mtu_reference_length`` where it is set (a muscle changed by
+    :func:`forearm_sim.variation.with_changes` keeps its body's geometry); otherwise the
+    anchoring (digest: "anchoring"): the length at which the CC is at Lo carrying Po
+    (activation 1) — L_cc = Lo, SECf stretched by Po / k_f(1), tendon at its length under
+    Po. A model's reference posture (FPL: 0.52 rad of IP flexion; ECRB: the neutral
+    wrist) is where the musculotendon has this length; on the kinematic F-L axis the
+    muscle length there is ``fl_reference_length`` x Lo.
     """
+    if params.mtu_reference_length is not None:
+        return float(params.mtu_reference_length)
     po = params.max_isometric_force
     strain = curves.tendon_strain(
         po / params.tendon_csa, int(params.tendon_model), params.tendon_line_modulus
@@ -138,6 +143,12 @@ def fl_argument(length, l_mtu, p):
     if p[FL_AXIS] == FL_AXIS_KINEMATIC:
         return p[FL_X_REF] + (l_mtu - p[L_MTU_REF]) / p[LO], 0.0
     return length / p[LO], 1.0 / p[LO]
+
+
+@njit(cache=True)
+def _fl_positions(cc, mtu, p, out):
+    for i in range(cc.shape[0]):
+        out[i] = fl_argument(cc[i], mtu[i], p)[0]
 
 
 @njit(cache=True)
@@ -468,9 +479,9 @@ class Musculotendon:
     def force_length_position(self, cc_length, mtu_length) -> np.ndarray:
         """L/Lo where F-L is read (kinematic or CC length), at each sample; shape (n,)."""
         cc, mtu = np.broadcast_arrays(np.asarray(cc_length, float), np.asarray(mtu_length, float))
-        return np.array(
-            [fl_argument(c, m, self.packed)[0] for c, m in zip(cc.ravel(), mtu.ravel())]
-        )
+        out = np.empty(cc.size)
+        _fl_positions(cc.ravel(), mtu.ravel(), self.packed, out)
+        return out
 
     def steady_force(self, mtu_length: float, activation: float) -> float:
         """Isometric steady-state force at a musculotendon length and activation, N."""

@@ -171,6 +171,10 @@ class MuscleParameters:
         fl_reference_length: With the kinematic axis, L_k / Lo at the reference posture
             (the musculotendon length :func:`forearm_sim.musculotendon.reference_mtu_length`),
             dimensionless: 1.01, the thesis's resting length (ch.2 §3.2).
+        mtu_reference_length: Musculotendon length at the reference posture, m — geometry,
+            not muscle. ``None`` (the built-in muscles): anchored, i.e. the length at which
+            the CC is at Lo carrying Po. :func:`forearm_sim.variation.with_changes` fixes it
+            at the original muscle's value, so a changed muscle sits in the same body.
         notes: Unit, provenance and source of each numeric field.
     """
 
@@ -194,6 +198,7 @@ class MuscleParameters:
     fl_width_long: float
     force_length_axis: ForceLengthAxis = ForceLengthAxis.KINEMATIC
     fl_reference_length: float = thesis.FPL_RESTING_LENGTH_RATIO
+    mtu_reference_length: float | None = None
     notes: Mapping[str, Note] = dataclasses.field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
@@ -205,6 +210,8 @@ class MuscleParameters:
                 "force_length_axis",
                 "pennation_angle",
             ):
+                continue
+            if field.name == "mtu_reference_length" and self.mtu_reference_length is None:
                 continue
             _check_positive(field.name, getattr(self, field.name))
         if not math.isfinite(self.pennation_angle) or not 0 <= self.pennation_angle < math.pi / 2:
@@ -255,6 +262,8 @@ class MuscleParameters:
                 value = TendonModel(value).name.lower()
             if name == "force_length_axis":
                 value = ForceLengthAxis(value).name.lower()
+            if name == "mtu_reference_length" and value is None:
+                value = "anchored"
             out[name] = {
                 "value": value if isinstance(value, str) else float(value),
                 "unit": note.unit if note else "",

@@ -12,7 +12,7 @@ from forearm_sim.experiments import mujoco_runs as X
 from forearm_sim.experiments import muscle as mx
 from forearm_sim.musculotendon import Musculotendon, reference_mtu_length
 from forearm_sim.output import run_output, write_csv, write_experiment, write_json
-from forearm_sim.parameters import fpl
+from forearm_sim.parameters import ForceLengthAxis, fpl
 from forearm_sim.scaling import ecrb
 
 # How our number relates to the thesis's (the report's "agreement" column).
@@ -38,19 +38,27 @@ def _run(out: Path, run, quick: bool, figs=()):
 
 def _stiffness_section(table: list[dict]) -> list[str]:
     """The report's per-condition fibre-stiffness table (stretches) and what it shows."""
+    from forearm_sim.experiments.mujoco_runs import LATE_WINDOW
+
     stretches = [r for r in table if r["direction"] == "stretch"]
     window = (stretches[0]["static_window_start_ms"], stretches[0]["static_window_end_ms"])
+    late_ms = f"{LATE_WINDOW[0] * 1e3:g}-{LATE_WINDOW[1] * 1e3:g} ms"
+    settle = max(r["motor_settle_ms"] for r in table)
+    holds = " / ".join(f"{a:.3f}" for a in sorted({r["activation"] for r in stretches}))
+    fl_slope = max(abs(r["fl_slope_N_per_mm"]) for r in stretches)
     lines = [
         "## Fibre stiffness (fig. 2.6): the model's recovered kf beside the thesis's",
         "",
         "Per condition (stretches), kf = kt·kT/(kt − kT) recovered from the model's static "
         f"stiffness kT read {window[0]:g}-{window[1]:g} ms after the ramp (the model's motor "
-        "transient is over within 0.5 ms), at the ramp's end and 10-20 ms after it; beside "
-        "it the thesis's fig. 2.6 line at the same force and the model's SECf law (fig. 2.9) "
-        "at the hold activation. Agreement: **prediction** (nothing fitted to fig. 2.6). "
+        f"settles within {settle:.2f} ms of the ramp's end in every trial; this window was "
+        f"chosen in this change, session 1 read {late_ms}), at the ramp's end and "
+        f"{late_ms} after it; beside it the thesis's fig. 2.6 line at the same force and the "
+        "model's SECf law (fig. 2.9) at the hold activation. Agreement: **prediction** "
+        "(nothing fitted to fig. 2.6; the read window is the model's settling, not a fit). "
         "All trials, releases too, are in `stiffness_protocol/stiffness.csv`.",
         "",
-        "| hold (N m) | activation | rotation | kf static (N/mm) | kf ramp end | kf 10-20 ms "
+        f"| hold (N m) | activation | rotation | kf static (N/mm) | kf ramp end | kf {late_ms} "
         "| thesis fig. 2.6 | model SECf law | CC share of stretch (static) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -88,12 +96,14 @@ def _stiffness_section(table: list[dict]) -> list[str]:
         "above its isometric value and the eccentric F-V branch lets the CC lengthen, so "
         "part of the imposed length change is not in the springs and the recovered kf is "
         "below the SECf law — more the later it is read and the larger the rotation (the "
-        f"CC's share of the stretch is {min(late):.0%}-{max(late):.0%} 10-20 ms after the "
+        f"CC's share of the stretch is {min(late):.0%}-{max(late):.0%} {late_ms} after the "
         "ramp, where session 1 read it, which put kf "
         f"{min(ratio):.1f}-{max(ratio):.1f}x below the law). That part was the model's to "
         "close: the static stiffness is now read after the model's own transient. (2) *The "
-        "hold activation* follows the stated 0.18 / 0.54 / 0.90, so the SECf law is "
-        "evaluated where the thesis was. (3) *What remains* is the thesis's own: its fig. "
+        f"hold activation* is now {holds} (stated 0.18 / 0.54 / 0.90), so the SECf law is "
+        "evaluated where the thesis was; on the kinematic axis F-L also answers the stretch "
+        f"at once, by at most {fl_slope:.2f} N/mm (its slope near 1.01 Lo), which the "
+        "recovered kf includes. (3) *What remains* is the thesis's own: its fig. "
         "2.6 lines rise above its fig. 2.9 SECf law at small rotations and high forces "
         f"(e.g. {above['thesis_fig2_6_secf_stiffness_N_per_mm']:.1f} against "
         f"{above['secf_stiffness_N_per_mm']:.1f} N/mm at {above['initial_force_N']:.0f} N, "
@@ -346,11 +356,18 @@ def reproduce(
         ],
     )
     ref = Musculotendon(p_fpl)
-    rest = float(ref.force_length_position(0.0, ref.reference_mtu_length())[0])
-    holds = [
-        X.activation_for_torque(ref, ref.reference_mtu_length(), t, thesis.FPL_IP_MOMENT_ARM)
-        for t in (0.25, 0.75, 1.25)
-    ]
+    l_ref = ref.reference_mtu_length()
+    relaxed = ref.equilibrium(l_ref, 0.0).cc_length
+    rest = float(ref.force_length_position(relaxed, l_ref)[0])
+
+    def holds(m):
+        return [
+            X.activation_for_torque(m, l_ref, t, thesis.FPL_IP_MOMENT_ARM)
+            for t in (0.25, 0.75, 1.25)
+        ]
+
+    cc_ref = Musculotendon(fpl(force_length_axis=ForceLengthAxis.CC))
+    fl_rest = ref.force_length_factor(relaxed, l_ref)
     rows += [
         _row(
             "F-L axis in force",
@@ -364,15 +381,15 @@ def reproduce(
             f"{rest:.3f}",
             "1.01",
             BY_CONSTRUCTION,
-            "stated, an input of the kinematic axis",
+            "stated, an input of the kinematic axis (relaxed muscle at the reference posture)",
         ),
         _row(
             "activation holding 0.25 / 0.75 / 1.25 N m at 0.52 rad",
-            " / ".join(f"{a:.3f}" for a in holds),
+            " / ".join(f"{a:.3f}" for a in holds(ref)),
             "0.18 / 0.54 / 0.90",
             BY_CONSTRUCTION,
-            "follows from the kinematic reading (FL(1.01) = 0.9985); cc axis: 0.238 / 0.581 "
-            "/ 0.904",
+            f"follows from the kinematic reading (FL at rest = {fl_rest:.4f}); cc axis: "
+            + " / ".join(f"{a:.3f}" for a in holds(cc_ref)),
         ),
         _row(
             "FPL Vmax = b·Po/a (m/s)",

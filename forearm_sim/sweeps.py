@@ -48,9 +48,17 @@ import numpy as np
 from forearm_sim import variation
 
 METHODS = ("sobol", "morris")
+MAX_N = 2**16  # SALib's N; a Sobol design has N (D + 2) samples
+DEFAULT_MUSCLE = {"isometric": "fpl", "backhand": "ecrb"}
 EXPERIMENTS = ("isometric", "backhand", "ishigami")
 OUTCOMES = {
-    "isometric": ("peak_force_N", "peak_force_rel", "time_to_peak_s"),
+    "isometric": (
+        "peak_force_N",
+        "peak_force_rel",
+        "time_to_peak_s",
+        "time_to_99pct_peak_s",
+        "rise_time_10_90_s",
+    ),
     "backhand": (
         "peak_force_N",
         "peak_force_time_rel_impact_s",
@@ -107,15 +115,30 @@ class Spec:
             "bounds": [list(b) for b in self.bounds],
         }
 
+    @property
+    def muscle(self) -> str | None:
+        """The muscle the experiment varies (``None`` for the test function)."""
+        return self.options.get("muscle", DEFAULT_MUSCLE.get(self.experiment))
+
     def canonical(self) -> dict:
-        """Everything that determines the samples and their results (not the source)."""
+        """Everything in the spec that determines the samples and results (not the source)."""
         d = dataclasses.asdict(self)
         d.pop("source")
         d["options"] = dict(sorted(self.options.items()))
         return d
 
     def fingerprint(self) -> str:
-        text = json.dumps(self.canonical(), sort_keys=True)
+        """The spec, the package version and the base muscle's packed parameters: results
+        of another model (an upgrade, a new reconstruction) never mix into a store."""
+        from forearm_sim import __version__
+
+        model = ""
+        if self.muscle is not None:
+            packed = _base_muscle(self.experiment, self.muscle).packed
+            model = hashlib.sha256(packed.tobytes()).hexdigest()
+        text = json.dumps(
+            {"spec": self.canonical(), "version": __version__, "model": model}, sort_keys=True
+        )
         return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -173,13 +196,13 @@ def parse_spec(text: str, *, source: str, fmt: str = "toml") -> Spec:
     if method not in METHODS:
         raise err("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
     n = raw["n"]
-    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 2):
-        raise err("n", f"must be a whole number >= 2, got {n!r}")
+    if not (isinstance(n, int) and not isinstance(n, bool) and 2 <= n <= MAX_N):
+        raise err("n", f"must be a whole number in 2..{MAX_N}, got {n!r}")
     if method == "sobol" and n & (n - 1):
         raise err("n", f"Sobol sampling needs a power of two, got {n} (try {1 << n.bit_length()})")
     seed = raw.get("seed", 0)
-    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
-        raise err("seed", f"must be a whole number >= 0, got {seed!r}")
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed < 2**32):
+        raise err("seed", f"must be a whole number in 0..2**32-1, got {seed!r}")
     batch = raw.get("batch", 64)
     if not (isinstance(batch, int) and not isinstance(batch, bool) and 1 <= batch <= 100_000):
         raise err("batch", f"must be a whole number in 1..100000, got {batch!r}")
@@ -202,7 +225,7 @@ def parse_spec(text: str, *, source: str, fmt: str = "toml") -> Spec:
     for key in options:
         if key not in allowed:
             raise err(f"options.{key}", f"not an option of {experiment} ({sorted(allowed)})")
-    muscle_name = options.get("muscle", "fpl" if experiment == "isometric" else "ecrb")
+    muscle_name = options.get("muscle", DEFAULT_MUSCLE.get(experiment))
     if experiment == "isometric" and muscle_name not in ("fpl", "ecrb"):
         raise err("options.muscle", f"must be fpl or ecrb, got {muscle_name!r}")
     if experiment == "backhand" and options.get("group", "advanced") not in ("novice", "advanced"):
@@ -223,7 +246,7 @@ def parse_spec(text: str, *, source: str, fmt: str = "toml") -> Spec:
             raise err(field, "must be { pct = P } or { bounds = [low, high] }")
         if "pct" in rng:
             pct = rng["pct"]
-            if not (isinstance(pct, (int, float)) and math.isfinite(pct) and 0 < pct < 100):
+            if not (_is_number(pct) and 0 < pct < 100):
                 raise err(field, f"pct must be in (0, 100), got {pct!r}")
             if base is None:
                 raise err(field, "the test function takes bounds, not pct")
@@ -231,11 +254,7 @@ def parse_spec(text: str, *, source: str, fmt: str = "toml") -> Spec:
             lo, hi = v * (1 - pct / 100), v * (1 + pct / 100)
         else:
             b = rng["bounds"]
-            if not (
-                isinstance(b, list)
-                and len(b) == 2
-                and all(isinstance(x, (int, float)) and math.isfinite(x) for x in b)
-            ):
+            if not (isinstance(b, list) and len(b) == 2 and all(_is_number(x) for x in b)):
                 raise err(field, f"bounds must be two finite numbers, got {b!r}")
             lo, hi = float(b[0]), float(b[1])
         if not lo < hi:
@@ -277,6 +296,10 @@ def override_n(spec: Spec, n: int) -> str:
         "parameters": {p: {"bounds": list(b)} for p, b in zip(spec.parameters, spec.bounds)},
     }
     return json.dumps(raw)
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def samples(spec: Spec) -> np.ndarray:
@@ -321,8 +344,8 @@ def _outcomes_isometric(spec: Spec, muscle) -> dict[str, float]:
     return {
         "peak_force_N": s["peak_force_N"],
         "peak_force_rel": s["peak_force_N"]
-        / _base_muscle("isometric", spec.options.get("muscle", "fpl")).params.max_isometric_force,
-        "time_to_peak_s": s["time_to_peak_s"],
+        / _base_muscle("isometric", spec.muscle).params.max_isometric_force,
+        **{k: s[k] for k in ("time_to_peak_s", "time_to_99pct_peak_s", "rise_time_10_90_s")},
     }
 
 
@@ -347,8 +370,7 @@ def evaluate_batch(spec_json: str, start: int, x: np.ndarray) -> tuple[int, np.n
     spec = dataclasses.replace(spec, bounds=tuple(map(tuple, spec.bounds)))
     if spec.experiment == "ishigami":
         return start, ishigami(np.asarray(x))[:, None]
-    base = _base_muscle(spec.experiment, spec.options.get("muscle", "ecrb"
-                        if spec.experiment == "backhand" else "fpl"))  # fmt: skip
+    base = _base_muscle(spec.experiment, spec.muscle)
     run = _outcomes_isometric if spec.experiment == "isometric" else _outcomes_backhand
     y = np.empty((len(x), len(spec.outcomes)))
     for i, row in enumerate(np.asarray(x)):
@@ -362,11 +384,26 @@ def evaluate_batch(spec_json: str, start: int, x: np.ndarray) -> tuple[int, np.n
 
 
 class Store:
-    """Finished batches of one sweep: ``DIR/store/b<start>-<stop>.parquet`` + ``spec.json``."""
+    """Finished batches of one sweep: ``DIR/store/b<start>-<stop>.parquet`` + ``spec.json``.
+
+    One runner at a time: the store is locked (``store/.lock``, an exclusive ``flock``)
+    while it is open; a second sweep on the same directory is refused.
+    """
 
     def __init__(self, out: Path, spec: Spec):
+        import fcntl
+
         self.dir = Path(out) / "store"
         self.spec = spec
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self._lock = open(self.dir / ".lock", "w")  # held until close()
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._lock.close()
+            raise SpecError(
+                f"{self.dir} is in use by another sweep; wait for it or use another --out"
+            ) from None
         marker = self.dir / "spec.json"
         if marker.exists():
             old = json.loads(marker.read_text())
@@ -381,7 +418,6 @@ class Store:
                     f"{', '.join(differ) or 'unknown'}); use another --out or remove it"
                 )
         else:
-            self.dir.mkdir(parents=True, exist_ok=True)
             tmp = marker.with_suffix(".tmp")
             tmp.write_text(
                 json.dumps({"fingerprint": spec.fingerprint(), "spec": _plain(spec.canonical())})
@@ -409,9 +445,12 @@ class Store:
         cols = {"index": np.arange(start, start + len(y), dtype=np.int64)}
         cols.update({o: y[:, j] for j, o in enumerate(self.spec.outcomes)})
         path = self.dir / f"b{start:09d}-{start + len(y):09d}.parquet"
-        tmp = path.with_suffix(".tmp")
+        tmp = path.with_suffix(".tmp")  # the lock makes this name ours alone
         pq.write_table(pa.table(cols), tmp)
         os.replace(tmp, path)
+
+    def close(self) -> None:
+        self._lock.close()
 
 
 def _plain(value):
@@ -498,13 +537,21 @@ def run(
         scheduler: Address of a running Dask scheduler, e.g. ``tcp://127.0.0.1:8786``.
         progress: Called with (samples done, total) as batches finish.
     """
-    from dask.distributed import Client, LocalCluster, as_completed
 
     start_time = time.perf_counter()
     if scheduler is None and not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
     x = samples(spec)
     store = Store(out, spec)
+    try:
+        return _run(spec, store, x, workers, scheduler, progress, start_time)
+    finally:
+        store.close()
+
+
+def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResult:
+    from dask.distributed import Client, LocalCluster, as_completed
+
     done = store.done()
     starts = range(0, len(x), spec.batch)
     todo = [s for s in starts if s not in done]
@@ -525,6 +572,10 @@ def run(
             )
         client = Client(cluster if cluster is not None else scheduler, timeout="20s")
         try:
+            try:
+                client.wait_for_workers(1, timeout=60)
+            except TimeoutError:
+                raise RuntimeError(f"no Dask worker joined {scheduler} within 60 s") from None
             futures = [
                 client.submit(
                     evaluate_batch,
@@ -532,8 +583,7 @@ def run(
                     s,
                     x[s : s + spec.batch],
                     key=f"forearm-sim-sweep-{spec.fingerprint()[:12]}-{s}",
-                    retries=2,
-                    pure=False,
+                    pure=False,  # a dead worker's batch is rescheduled by the scheduler
                 )
                 for s in todo
             ]

@@ -8,13 +8,14 @@ here). What follows from the fields follows by itself, because it is computed fr
 and stored nowhere:
 
 * Vmax = b Po / a and the SECf stiffness at activation 1;
-* the length anchoring: the reference musculotendon length
-  (:func:`forearm_sim.musculotendon.reference_mtu_length`: CC at Lo carrying Po at the
-  reference posture) moves with Po, Lo, the SECf stiffness and the tendon, and so does
-  the kinematic F-L reference (1.01 Lo there). Models attach a muscle so that the
-  reference posture has this length, so a changed SECf stiffness changes the absolute
-  musculotendon length, never where the CC sits at the reference posture;
 * changing Po does **not** change Hill's a (a/Po changes), nor the tendon slack length.
+
+The body's geometry stays: the musculotendon length at the reference posture
+(``mtu_reference_length``, e.g. ECRB's 0.296 m at the neutral wrist) is fixed at the
+original muscle's value, so a changed tendon slack length, Lo or SECf stiffness moves the
+CC within the same path — as in a musculoskeletal model whose bones do not change — and
+the kinematic F-L axis keeps 1.01 Lo at the reference posture. (The built-in muscles are
+*anchored* instead: their reference length is where the CC is at Lo carrying Po.)
 
 Names (:data:`PARAMETERS`): the musculotendon fields that enter the model, the activation
 dynamics (``tau_rise``, ``tau_fall``, ``delay``) and ``k_secf``, a factor (1 = unchanged)
@@ -101,7 +102,9 @@ def with_changes(
             muscle_changes[field] = (
                 muscle_changes.get(field, getattr(muscle.params, field)) * k_scale
             )
-    params = muscle.params.replace(**muscle_changes) if muscle_changes else muscle.params
+    # Freeze the geometry before changing the muscle (see the module docstring).
+    muscle_changes.setdefault("mtu_reference_length", muscle.reference_mtu_length())
+    params = muscle.params.replace(**muscle_changes)
     activation = (
         dataclasses.replace(muscle.activation, **activation_changes, name="custom")
         if activation_changes

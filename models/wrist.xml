@@ -12,9 +12,10 @@
   <option timestep="0.0005" integrator="implicitfast" gravity="0 0 0"
           actuatorgroupdisable="3"/>
   <default>
-    <!-- Joint ranges are hard stops: time constant 1 ms (2 steps at the 0.5 ms default,
-         MuJoCo's safe minimum) and impedance near 1. MuJoCo's default (20 ms, 0.9-0.95)
-         let a maximal FPL contraction run 12-15 deg past the thumb's 100 deg limit. -->
+    <!-- Joint ranges are hard stops: time constant 1 ms (2 steps at the 0.5 ms default
+         step; MuJoCo raises it to 2 steps at longer steps) and impedance near 1. With
+         MuJoCo's default (20 ms, 0.9-0.95) a maximal contraction ran 12-15 deg past the
+         thumb's 100 deg limit. -->
     <joint solreflimit="0.001 1" solimplimit="0.99 0.999 0.001"/>
     <geom contype="0" conaffinity="0" rgba="0.85 0.8 0.7 1"/>
     <site size="0.0015" rgba="0.8 0.2 0.2 1"/>

@@ -133,8 +133,18 @@ def test_rise_times_of_a_plateau():
     f = np.clip(t / 1.0, 0, 1) * 100 + 1e-9 * t  # ramp to a plateau still creeping up
     r = mx.rise_times(t, f)
     assert r["time_to_peak_s"] == pytest.approx(2.0)  # the misleading one
-    assert r["time_to_99pct_peak_s"] == pytest.approx(0.99, abs=1.5e-3)  # 1 ms grid
-    assert r["rise_time_10_90_s"] == pytest.approx(0.8, abs=2e-3)
+    assert r["time_to_99pct_peak_s"] == pytest.approx(0.99, abs=1e-6)  # interpolated
+    assert r["rise_time_10_90_s"] == pytest.approx(0.8, abs=1e-6)
+
+
+def test_rise_times_count_from_a_steady_start():
+    # A run that starts in a steady state at 40 N and rises to 100 N: levels are of the
+    # rise, so 10 % is 46 N, not 10 N (which the first sample already exceeds).
+    t = np.linspace(0, 1, 1001)
+    f = 40 + 60 * np.clip((t - 0.2) / 0.5, 0, 1)
+    r = mx.rise_times(t, f)
+    assert r["rise_time_10_90_s"] == pytest.approx(0.4, abs=1e-6)
+    assert r["time_to_99pct_peak_s"] == pytest.approx(0.695, abs=1e-6)
 
 
 def test_every_recording_has_its_own_id_and_panels_do_not_mix_units(tmp_path):

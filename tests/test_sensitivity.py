@@ -11,6 +11,7 @@ from forearm_sim import reconstruction, variation
 from forearm_sim.experiments import sensitivity as sa
 from forearm_sim.musculotendon import Musculotendon
 from forearm_sim.parameters import fpl
+from forearm_sim.scaling import ecrb
 
 
 @pytest.fixture(scope="module")
@@ -106,14 +107,26 @@ def test_k_secf_scales_both_secf_terms_and_nothing_else():
     assert all(getattr(k.params, f) == getattr(m.params, f) for f in same)
 
 
-def test_changing_po_keeps_hill_a_and_moves_the_reference_length():
+def test_changing_po_keeps_hill_a_and_the_geometry():
     m = Musculotendon(fpl())
     c = variation.with_changes(m, {"max_isometric_force": 200.0})
     assert c.params.hill_a == m.params.hill_a
     assert c.params.max_shortening_velocity != m.params.max_shortening_velocity
-    # The anchoring follows: CC at Lo carrying the new Po at the reference posture.
-    assert c.reference_mtu_length() > m.reference_mtu_length()
-    assert_allclose(c.steady_force(c.reference_mtu_length(), 1.0), 200.0 * 0.99855, rtol=1e-4)
+    # The body does not change: same musculotendon length at the reference posture, where
+    # the kinematic F-L axis still reads 1.01 Lo.
+    assert c.reference_mtu_length() == m.reference_mtu_length()
+    fl = m.force_length_factor(0.0, m.reference_mtu_length())
+    assert_allclose(c.steady_force(c.reference_mtu_length(), 1.0), 200.0 * fl, rtol=1e-9)
+
+
+def test_a_longer_tendon_moves_the_cc_within_the_same_path():
+    m = Musculotendon(ecrb(), "methods")
+    longer = variation.with_changes(m, {"tendon_slack_length": 0.1}, relative=True)
+    assert longer.reference_mtu_length() == m.reference_mtu_length() == pytest.approx(0.296)
+    L = m.reference_mtu_length()
+    cc, cc_long = m.equilibrium(L, 0.5).cc_length, longer.equilibrium(L, 0.5).cc_length
+    # 10 % more tendon (19.8 mm) comes out of the CC (less the tendon's extra stretch).
+    assert_allclose(cc - cc_long, 0.1 * m.params.tendon_slack_length, rtol=0.05)
 
 
 @pytest.mark.parametrize(

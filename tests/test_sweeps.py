@@ -161,6 +161,9 @@ def test_a_killed_sweep_resumes_to_the_same_indices(tmp_path):
         ({"batch": 0}, "field 'batch': must be a whole number"),
         ({"parameters": {}}, "field 'parameters': must be a non-empty table"),
         ({"colour": "red"}, "field 'colour': unknown field"),
+        ({"parameters": {"hill_b": {"pct": True}}}, "pct must be in (0, 100), got True"),
+        ({"seed": 2**40}, "field 'seed': must be a whole number in 0..2**32-1"),
+        ({"n": 2**20}, "field 'n': must be a whole number in 2..65536"),
     ],
 )  # fmt: skip
 def test_bad_specs_exit_2_naming_the_field(tmp_path, capsys, fields, message):
@@ -184,7 +187,11 @@ def test_unreadable_spec_and_unknown_builtin_exit_2(tmp_path):
 def test_builtin_specs_load_with_every_parameter(name):
     spec = sweeps.load_spec(name)
     assert spec.method == "sobol"
-    assert set(spec.parameters) == set(sweeps.variation.PARAMETERS) - {"k_secf"}
+    # Every parameter but k_secf (its two terms are swept) and the stated 1.01 Lo.
+    assert set(spec.parameters) == set(sweeps.variation.PARAMETERS) - {
+        "k_secf",
+        "fl_reference_length",
+    }
     base = sweeps._base_muscle(spec.experiment, "fpl" if name == "isometric-fpl" else "ecrb")
     for p, (lo, hi) in zip(spec.parameters, spec.bounds):
         v = sweeps.variation.base_value(base, p)
@@ -199,3 +206,71 @@ def test_backhand_outcomes_of_the_base_muscle_match_the_replay():
     x = np.array([[sweeps.variation.base_value(base, p) for p in spec.parameters]])
     _, y = sweeps.evaluate_batch(json.dumps(spec.canonical()), 0, x)
     assert y[0, spec.outcomes.index("peak_force_N")] == pytest.approx(89.9, rel=1e-3)
+
+
+def test_a_second_runner_on_the_same_store_is_refused(tmp_path):
+    spec = ishigami_spec(n=256, batch=640)
+    first = sweeps.Store(tmp_path, spec)
+    try:
+        with pytest.raises(sweeps.SpecError, match="in use by another sweep"):
+            sweeps.Store(tmp_path, spec)
+    finally:
+        first.close()
+    sweeps.Store(tmp_path, spec).close()  # free again once the first is closed
+
+
+def test_the_store_is_keyed_on_the_model_too(tmp_path, monkeypatch):
+    # An upgrade that changes the model (here: FPL's packed parameters) must not resume
+    # an old store, even with the same spec.
+    spec = sweeps.parse_spec(_spec_file(tmp_path).read_text(), source="s.json", fmt="json")
+    before = spec.fingerprint()
+    base = sweeps._base_muscle("isometric", "fpl")
+    changed = sweeps.variation.with_changes(base, {"hill_a": 150.0})
+    monkeypatch.setattr(sweeps, "_base_muscle", lambda e, m: changed)
+    assert spec.fingerprint() != before
+
+
+def test_a_dead_workers_batch_is_rescheduled(tmp_path):
+    """Two workers on a running scheduler; one is killed mid-sweep; the sweep completes on
+    the other with the same indices as a local run."""
+    spec = _spec_file(tmp_path, batch=4)
+    whole = tmp_path / "whole"
+    assert run_cli("sweep", str(spec), "--out", str(whole), "--workers", "1").returncode == 0
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = _dask_cli()
+    procs = [
+        subprocess.Popen(
+            [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
+        )
+    ]  # fmt: skip
+    for _ in range(2):
+        procs.append(
+            subprocess.Popen(
+                [dask, "worker", address, "--nworkers", "1", "--nthreads", "1",
+                 "--no-dashboard", "--no-nanny"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
+                start_new_session=True,
+            )
+        )  # fmt: skip
+    out = tmp_path / "part"
+    try:
+        cmd = [sys.executable, "-m", "forearm_sim.cli", "sweep", str(spec), "--out", str(out),
+               "--scheduler", address]  # fmt: skip
+        sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            store = out / "store"
+            if store.exists() and len(list(store.glob("b*.parquet"))) >= 3:
+                break
+            time.sleep(0.005)
+        os.killpg(procs[1].pid, signal.SIGKILL)  # one worker dies, its batch with it
+        stdout, stderr = sweep.communicate(timeout=300)
+        assert sweep.returncode == 0, stderr
+        assert (out / "indices.csv").read_bytes() == (whole / "indices.csv").read_bytes()
+    finally:
+        for p in procs[2:] + procs[:1]:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)

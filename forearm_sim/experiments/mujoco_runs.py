@@ -19,6 +19,7 @@ from forearm_sim import models as mjcf
 from forearm_sim import reconstruction as rc
 from forearm_sim.experiments.muscle import rise_times
 from forearm_sim.musculotendon import Musculotendon
+from forearm_sim.parameters import ForceLengthAxis
 from forearm_sim.recording import RunRecorder
 from forearm_sim.simulation import Rig, run, stimulation_schedule
 
@@ -265,6 +266,17 @@ def activation_for_torque(muscle: Musculotendon, l_mtu: float, torque: float, ar
     return float(optimize.brentq(excess, 1e-9, 1.0, xtol=1e-12))
 
 
+def _fl_slope(muscle: Musculotendon, activation: float, l_mtu: float) -> float:
+    """How fast the isometric force capacity act FL Po changes with the musculotendon
+    length on the kinematic F-L axis, N/m (0 on the cc axis: there F-L follows the CC)."""
+    p = muscle.params
+    if p.force_length_axis is not ForceLengthAxis.KINEMATIC:
+        return 0.0
+    x = float(muscle.force_length_position(0.0, l_mtu)[0])
+    dfl = curves.force_length(x, p.fl_width_short, p.fl_width_long)[1]
+    return activation * p.max_isometric_force * dfl / p.optimal_fiber_length
+
+
 def series_stiffness(muscle: Musculotendon, force: float, activation: float):
     """(k_series, k_tendon, k_fibre) of the model at a force and activation, N/m."""
     p = muscle.params
@@ -378,6 +390,11 @@ def stretch(
         return change(f"{muscle}_cc_length_m", window) / change(f"{muscle}_mtu_length_m", window)
 
     window = STATIC_WINDOW[muscle]
+    # The motor's settling: from the ramp's end until the joint's speed stays below 2 %
+    # of the ramp's (the static window must start after it).
+    speed = np.abs(cols[f"{joint}_velocity_rad_s"])
+    moving = np.flatnonzero((t >= SETTLE + ramp) & (speed > 0.02 * amp / ramp))
+    settle = float(t[moving[-1]] - (SETTLE + ramp)) if moving.size else 0.0
     d_theta = change(f"{joint}_angle_rad", window)
     d_total = change(f"{joint}_motor_torque_Nm", window)
     force = cols[f"{muscle}_force_N"]
@@ -394,6 +411,7 @@ def stretch(
         "initial_force_N": float(f0),
         "angle_change_rad": float(d_theta),
         "static_window_ms": [window[0] * 1e3, window[1] * 1e3],
+        "motor_settle_ms": settle * 1e3,
         "static_stiffness_Nm_per_rad": float(abs(d_total / d_theta)),
         "static_stiffness_N_per_mm": muscle_stiffness(window) / 1e3,
         "ramp_end_stiffness_N_per_mm": muscle_stiffness(None) / 1e3,
@@ -406,6 +424,7 @@ def stretch(
         "model_series_stiffness_Nm_per_rad": float(k_series * arm**2),
         "tendon_stiffness_N_per_mm": float(k_t / 1e3),
         "secf_stiffness_N_per_mm": float(k_f / 1e3),
+        "fl_slope_N_per_mm": _fl_slope(h.muscle, activation, l0) / 1e3,
         "dt_s": dt,
     }
     if muscle == "ecrb":

@@ -30,15 +30,22 @@ def rise_times(time, force) -> dict[str, float]:
 
     ``time_to_peak_s`` is the time of the largest sample, which on a plateau is wherever
     the last rounding lifted it; ``time_to_99pct_peak_s`` (first reaching 99 % of the
-    peak) and ``rise_time_10_90_s`` (from first reaching 10 % to first reaching 90 % of
-    the peak) say when the force got there.
+    rise) and ``rise_time_10_90_s`` (from first reaching 10 % to first reaching 90 % of
+    the rise) say when the force got there. Levels are fractions of the rise from the
+    first sample's force to the peak (runs start in a steady state that need not be
+    zero); crossings are interpolated linearly between samples.
     """
-    time, force = np.asarray(time), np.asarray(force)
+    time, force = np.asarray(time, dtype=float), np.asarray(force, dtype=float)
     i = int(np.argmax(force))
-    peak = float(force[i])
+    f0, peak = float(force[0]), float(force[i])
 
     def first(level):
-        return float(time[int(np.argmax(force[: i + 1] >= level * peak))])
+        target = f0 + level * (peak - f0)
+        k = int(np.argmax(force[: i + 1] >= target))
+        if k == 0:
+            return float(time[0])
+        f_a, f_b = force[k - 1], force[k]
+        return float(time[k - 1] + (time[k] - time[k - 1]) * (target - f_a) / (f_b - f_a))
 
     return {
         "time_to_peak_s": float(time[i]),

@@ -58,6 +58,7 @@ class Row:
     peak_force_rel: float
     peak_change_pct: float
     used: dict = dataclasses.field(repr=False)
+    muscle: str = dataclasses.field(repr=False)
     time: np.ndarray = dataclasses.field(repr=False)
     force: np.ndarray = dataclasses.field(repr=False)
 
@@ -114,6 +115,7 @@ def one_at_a_time(
             peak_force_rel=peak,
             peak_change_pct=100.0 * (peak / base_peak - 1.0),
             used=used,
+            muscle=muscle.params.name,
             time=tr.time,
             force=tr.force,
         )
@@ -146,12 +148,10 @@ def summary(rows: list[Row]) -> dict:
     base = rows[0]
     out = {
         "experiment": "sensitivity_one_at_a_time",
-        "muscle": "fpl",
+        "muscle": rows[0].muscle,
         "base_peak_force_rel": base.peak_force_rel,
         "thesis_base_peak_force_rel": reconstruction.APPENDIX_A_BASE_PEAK,
-        "parameters": sorted({r.parameter for r in rows[1:]}, key=PARAMETERS.index)
-        if all(r.parameter in PARAMETERS for r in rows[1:])
-        else sorted({r.parameter for r in rows[1:]}),
+        "parameters": list(dict.fromkeys(r.parameter for r in rows[1:])),
         "changes_pct": sorted({abs(r.change_pct) for r in rows[1:]}),
         "base_parameters": base.used,
     }
