@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import mujoco
 import numpy as np
@@ -32,24 +32,36 @@ class Rig:
 
     @classmethod
     def thumb(
-        cls, *, load: str = "none", activation: str = "isometric", timestep: float | None = None
+        cls,
+        *,
+        load: str = "none",
+        activation: str = "isometric",
+        timestep: float | None = None,
+        changes: Mapping[str, float] | None = None,
     ) -> Rig:
+        """The thumb with FPL; ``changes``: parameter name -> value (SI, see
+        :func:`forearm_sim.variation.with_changes`)."""
         model = mjcf.load_thumb(load=load)
         if timestep:
             model.opt.timestep = timestep
-        hs = coupling.attach(
-            model, {"fpl": Musculotendon(fpl(), activation)}, reference_qpos=THUMB_REFERENCE
-        )
+        muscle = _changed(Musculotendon(fpl(), activation), changes)
+        hs = coupling.attach(model, {"fpl": muscle}, reference_qpos=THUMB_REFERENCE)
         return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
 
     @classmethod
-    def wrist(cls, *, activation: str = "isometric", timestep: float | None = None) -> Rig:
+    def wrist(
+        cls,
+        *,
+        activation: str = "isometric",
+        timestep: float | None = None,
+        changes: Mapping[str, float] | None = None,
+    ) -> Rig:
+        """The wrist with ECRB; ``changes`` as for :meth:`thumb`."""
         model = mjcf.load_wrist()
         if timestep:
             model.opt.timestep = timestep
-        hs = coupling.attach(
-            model, {"ecrb": Musculotendon(ecrb(), activation)}, reference_qpos=WRIST_REFERENCE
-        )
+        muscle = _changed(Musculotendon(ecrb(), activation), changes)
+        hs = coupling.attach(model, {"ecrb": muscle}, reference_qpos=WRIST_REFERENCE)
         return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
 
     def close(self) -> None:
@@ -102,6 +114,14 @@ class Rig:
             if m.actuator(i).name.endswith("_motor"):
                 out[f"{m.actuator(i).name}_torque_Nm"] = float(d.actuator_force[i])
         return out
+
+
+def _changed(muscle: Musculotendon, changes: Mapping[str, float] | None) -> Musculotendon:
+    if not changes:
+        return muscle
+    from forearm_sim.variation import with_changes
+
+    return with_changes(muscle, changes)
 
 
 def stimulation_schedule(time, stimulation, delay: float) -> Callable[[float], float]:

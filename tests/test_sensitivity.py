@@ -153,3 +153,19 @@ def test_appendix_a_stimulation_is_a_single_smooth_bump():
     rising = np.diff(u[: int(np.argmax(u))])
     assert np.all(rising >= -1e-12)  # one peak
     assert u[0] < 1e-3 and u[-1] < 1e-3
+
+
+def test_changed_parameters_reach_the_mujoco_experiments():
+    from forearm_sim.experiments import mujoco_runs as X
+
+    t = np.arange(0.0, 0.3, 1e-3)
+    u = np.full_like(t, 0.4)
+    base = X.isometric(t, u).summary["peak_force_N"]
+    more = X.isometric(t, u, changes={"max_isometric_force": 2 * 161.3}).summary["peak_force_N"]
+    assert_allclose(more, 2 * base, rtol=2e-4)  # steady start: u FL Po (lock slightly soft)
+    # The hold activation for a torque halves when Po doubles.
+    s = X.stretch(muscle="fpl", amplitude_deg=3, duration_ms=9, torque_nm=0.75,
+                  changes={"max_isometric_force": 2 * 161.3}).summary  # fmt: skip
+    assert_allclose(s["activation"], 0.5414 / 2, rtol=2e-3)
+    with pytest.raises(ValueError, match="unknown parameter 'po'"):
+        X.inertia("small", changes={"po": 1.0})

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -70,9 +71,13 @@ def isometric(
     rrd: Path | None = None,
     timestep: float = 5e-4,
     relaxed_start: bool = False,
+    changes: Mapping[str, float] | None = None,
 ) -> Result:
     """Isometric contraction: FPL with the IP joint locked at 0.52 rad (the optimal
     angle), or ECRB with the wrist locked at neutral.
+
+    ``changes`` (here and in the other experiments): muscle parameter name -> value, SI
+    (:func:`forearm_sim.variation.with_changes`).
 
     Args:
         time, stimulation: The stimulation trace (processed, in [0, 1]); the
@@ -81,7 +86,7 @@ def isometric(
             state of its first (delayed) stimulation sample.
     """
     _check_muscle(muscle)
-    rig, joint, arm = _rig(muscle, timestep=timestep)
+    rig, joint, arm = _rig(muscle, timestep=timestep, changes=changes)
     try:
         angle = thesis.FPL_OPTIMAL_ANGLE if muscle == "fpl" else 0.0
         h = rig.muscles[muscle]
@@ -135,6 +140,7 @@ def inertia(
     time=None,
     stimulation=None,
     relaxed_start: bool = False,
+    changes: Mapping[str, float] | None = None,
 ) -> Result:
     """Maximal FPL flexion from full extension against the load bar (Ismall/Imed/Ilarge).
 
@@ -156,7 +162,7 @@ def inertia(
         raise ValueError(f"unknown load {load!r}; choose one of {', '.join(LOAD_NAMES)}")
     if time is None:
         time, stimulation = maximal_stimulation(duration)
-    rig = Rig.thumb(load=load, activation="methods", timestep=timestep)
+    rig = Rig.thumb(load=load, activation="methods", timestep=timestep, changes=changes)
     try:
         h = rig.muscles["fpl"]
         u = stimulation_schedule(time, stimulation, h.muscle.activation.delay)
@@ -298,6 +304,7 @@ def stretch(
     activation: float | None = None,
     direction: str = "stretch",
     rrd: Path | None = None,
+    changes: Mapping[str, float] | None = None,
 ) -> Result:
     """An isovelocity rotation by the torque motor from an isometric hold.
 
@@ -321,7 +328,7 @@ def stretch(
     if (torque_nm is None) == (activation is None):
         raise ValueError("give exactly one of --torque-Nm or --activation")
     dt = STRETCH_TIMESTEP[muscle]
-    rig, joint, arm = _rig(muscle, timestep=dt)
+    rig, joint, arm = _rig(muscle, timestep=dt, changes=changes)
     try:
         h = rig.muscles[muscle]
         theta0 = HOLD_ANGLE[muscle]
@@ -456,7 +463,11 @@ def pulse_train(
 
 
 def stimulate(
-    *, rrd: Path | None = None, timestep: float = 5e-4, relaxed_start: bool = False
+    *,
+    rrd: Path | None = None,
+    timestep: float = 5e-4,
+    relaxed_start: bool = False,
+    changes: Mapping[str, float] | None = None,
 ) -> Result:
     """ECRB driven by its processed stimulation train, wrist locked at neutral.
 
@@ -477,6 +488,7 @@ def stimulate(
         rrd=rrd,
         timestep=timestep,
         relaxed_start=relaxed_start,
+        changes=changes,
     )
     cols = result.columns
     ext = cols["flexion_constraint_torque_Nm"]
