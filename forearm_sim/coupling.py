@@ -1,75 +1,169 @@
-"""The Hill muscle inside MuJoCo, applied every step through ``mjcb_control``.
+"""The Hill muscle inside MuJoCo: native callbacks that read the muscle from the model.
 
-Each muscle ``<name>`` is a tendon with four actuators on it (see ``models/README.md``):
+A model carries its muscles (see ``models/README.md``). Per muscle ``<name>`` it has a
+tendon ``<name>``, a custom numeric ``forearm_sim:<name>`` holding the packed parameters
+(:func:`forearm_sim.musculotendon.pack`) and the length offset, and four actuators on the
+tendon:
 
-* ``<name>`` — a tendon motor carrying the force: ``ctrl = -F``, so the force shows in
-  ``actuator_force`` and the sensors;
+* ``<name>`` — the force: ``biastype="user"``, ``dyntype="user"`` and
+  ``gaintype="affine"`` with ``gainprm="0 0 1"`` (a gain on the tendon velocity times its
+  ``act``). Its ``act`` follows ``-k dt`` (k the series stiffness, N/m, at the step's
+  start state) and its bias cancels that gain: the force is -F at the current velocity
+  v, and ``implicitfast``/``implicit`` integrate it as
+  ``-F - k dt (v' - v)`` at the step's new velocity v' — the muscle's stiffness is
+  treated implicitly, which keeps 2 ms steps stable on the 7.5e-7 kg m^2 phalanx;
 * ``<name>_stimulation`` — no force; its ``ctrl`` is the neural stimulation u in [0, 1]
   (already past the electromechanical delay);
-* ``<name>_activation`` and ``<name>_cc_length`` — integrators with no force whose
-  ``act`` holds the muscle state (activation, CC length, m).
+* ``<name>_activation`` and ``<name>_cc_length`` — ``dyntype="user"``, no force; their
+  ``act`` is the muscle state (activation, CC length in m).
 
-One global control callback, installed by :func:`hill_callbacks`, serves every attached
-model in the process (looked up by the model it is called with; other models are passed
-to whatever callback was installed before). Per step and muscle it runs one compiled
-kernel that
+The ids that tie these together are written into the activation actuator's ``dynprm``
+(:func:`attach` fixes them from the names), with a tag of the muscle's name that the
+numeric repeats, so a copy of a model is its own description: ``copy.copy``, pickling,
+dm_control's ``Physics.copy`` with or without ``share_model``, ``mj_saveLastXML`` and a
+reload, and a recompiled :class:`mujoco.MjSpec` (from such XML) all carry their muscles
+and their state, and step exactly as the original.
 
-1. writes the motor's ``ctrl = -F``, the series force at the current state and tendon
-   length, and
-2. takes the implicit muscle step over ``opt.timestep`` to the tendon length predicted at
-   the step's end (L + dt dL/dt) with the current stimulation, and writes its increments
-   divided by dt as the integrators' ``ctrl``, so MuJoCo's Euler update of ``act`` lands
-   exactly on the implicit step.
+MuJoCo computes ``act_dot`` of user dynamics with ``mjcb_act_dyn`` and user bias forces
+with ``mjcb_act_bias``, both inside ``mj_fwdActuation`` (so in ``mj_step2``, after any
+new stimulation). This module installs two numba ``@cfunc`` callbacks there at import
+(when no other is installed): they run natively, without the GIL, and read everything
+from the raw ``mjModel``/``mjData`` — no Python registry is involved in stepping. For
+the activation actuator, one compiled kernel per step
 
-Because the state lives in ``act``, only MuJoCo's integration advances it: ``mj_forward``,
-``physics.forward()``, dm_control's resets and extra callback calls never integrate it
-twice, and ``get_state``/``set_state``, copies and checkpoints restore it. With RK4,
-MuJoCo combines the four stages' secant slopes; use Euler or implicitfast (the models'
-default) for the exact implicit step.
+1. re-initialises a state that a reset zeroed (activation 0, CC length at passive
+   equilibrium at the current posture),
+2. (with the force actuator's own call) moves the velocity gain towards ``-k dt``;
+   the bias callback then gives the force -F at the current state, length and velocity,
+3. takes the implicit muscle step over ``opt.timestep`` to the tendon length predicted at
+   the step's end (L + dt dL/dt) and returns its increments divided by dt as the rates,
+   so MuJoCo's Euler update of ``act`` lands exactly on the implicit step.
 
-New stimulation and the first substep: ``mj_step`` calls the callback after the user has
-set ``ctrl``, so the step uses the new stimulation. dm_control's ``legacy_step=True``
-calls it at the end of ``mj_step1``, before the agent's new action is written;
-:class:`forearm_sim.tasks.common.MusclePhysics` therefore calls :func:`refresh` before each
-step, so the first substep sees the new stimulation in either mode. Anyone driving
-``mj_step1``/``mj_step2`` by hand should do the same.
+Without these callbacks (a process that never imported forearm-sim, or one that replaced
+them) the muscle is inert: its rates and force are zero (MuJoCo's rule for user
+callbacks that are not set), except that the force's velocity gain keeps its last
+value ``-k dt`` (a damper of k dt, N s/m, state like the rest); every forearm-sim run
+loop checks that the callbacks are installed.
 
-The muscle sees its musculotendon length as the model reference length plus the change
+A native callback cannot raise. A failing muscle (stimulation outside [0, 1], impossible
+state, step that did not converge, a model whose ids or parameter layout do not match,
+RK4) is inert for that step, its code is left in the ``ctrl`` of its activation actuator
+and MuJoCo's ``mjWARN_BADCTRL`` counter is raised (``lastinfo`` = that actuator);
+:func:`check` turns it into an exception that names the muscle, time and cause (the run
+loop and the tasks call it after every step).
+RK4 is refused: it would combine four secant slopes of the implicit step.
+
+The muscle sees its musculotendon length as the model's reference length plus the change
 of the MuJoCo tendon length from the reference posture (the centroid path includes the
-belly's aponeurosis, which the lumped model has not).
+belly's aponeurosis, which the lumped model has not); the numeric stores that offset.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import weakref
+import zlib
 
 import mujoco
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import carray, cfunc, njit, types
+from numba.core.extending import intrinsic
 
-from forearm_sim import curves
+from forearm_sim import _native, curves
 from forearm_sim.errors import MuscleStateError
 from forearm_sim.musculotendon import (
     KF0,
     KF1,
     KFE,
     N_OUT,
+    N_PARAMS,
     OUT_ACT,
     OUT_LCC,
     OUT_STATUS,
     STATUS_OK,
     MuscleState,
     Musculotendon,
+    equilibrium_kernel,
     series_force,
     step_kernel,
 )
 
 STIMULATION_MESSAGE = "stimulation of {name} must be finite and within [0, 1], got {value!r}"
+RK4_MESSAGE = (
+    "the Hill muscle cannot be integrated with RK4 (it would combine four secant slopes of "
+    "its implicit step); use implicitfast (the models' default), implicit or Euler"
+)
+NUMERIC_PREFIX = "forearm_sim:"
 
-# Columns of the per-model index table read by the kernel.
-I_TENDON, I_FORCE, I_STIM, I_RATE_A, I_RATE_L, I_ACT_A, I_ACT_L = range(7)
-ACT_OK, ACT_BAD_STIMULATION, ACT_BAD_STATE, ACT_STEP_FAILED = range(4)
+# Marks in dynprm[0]/biasprm[0] of the actuators the callbacks serve, and their roles.
+MARK = 19960314.0
+ROLE_FORCE, ROLE_ACTIVATION, ROLE_CC, ROLE_DELAY = 1.0, 2.0, 3.0, 4.0
+# dynprm of the activation actuator: mark, role, then the ids of the muscle's parts.
+P_MARK, P_ROLE, P_NUMERIC, P_FORCE, P_STIM, P_CC, P_TAG = range(7)
+# Layout of the custom numeric: N_PARAMS, tag, then the packed parameters and the length
+# offset (m), each float64 as four 16-bit integers (low first). MuJoCo's XML writers
+# (mj_saveLastXML, MjSpec.to_xml) keep 6 significant digits and zero tiny values but
+# write integers exactly, so these survive any save and reload bit for bit.
+H_NPARAMS, H_TAG, H_PARAMS = 0, 1, 2
+CHUNKS = 4
+NUMERIC_SIZE = H_PARAMS + CHUNKS * (N_PARAMS + 1)
+NDYN = 10  # mjNDYN
+NBIAS = 10  # mjNBIAS
+
+# Status codes left in the ctrl of the activation actuator.
+ACT_OK, ACT_BAD_STIMULATION, ACT_BAD_STATE, ACT_STEP_FAILED = 0, 1, 2, 3
+ACT_RESET_FAILED, ACT_BAD_LAYOUT, ACT_RK4, ACT_NO_PARAMETERS = 4, 5, 6, 7
+_CODE_TEXT = {
+    ACT_BAD_STATE: "has an impossible state",
+    ACT_STEP_FAILED: "step failed",
+    ACT_RESET_FAILED: "was zeroed by a reset and has no equilibrium at this posture",
+    ACT_BAD_LAYOUT: (
+        "does not match its model (ids, tag or parameter layout differ; the parameter "
+        f"vector has {N_PARAMS} entries in this forearm-sim): call coupling.attach or "
+        "regenerate the model"
+    ),
+    ACT_NO_PARAMETERS: "has no parameters yet: call coupling.attach",
+}
+_RK4 = int(mujoco.mjtIntegrator.mjINT_RK4)
+_BADCTRL = int(mujoco.mjtWarning.mjWARN_BADCTRL)
+
+
+def tag(name: str) -> float:
+    """The number that ties a muscle's numeric to its actuators (31 bits of the name's
+    CRC-32: an integer, so XML keeps it exactly)."""
+    return float(zlib.crc32(name.encode()) & 0x7FFFFFFF)
+
+
+def encode(values) -> np.ndarray:
+    """float64 values as 16-bit integer chunks, low first, shape (4 n,)."""
+    bits = np.ascontiguousarray(values, dtype=np.float64).view(np.uint64)
+    return (
+        np.stack([(bits >> np.uint64(16 * c)) & np.uint64(0xFFFF) for c in range(CHUNKS)], axis=-1)
+        .ravel()
+        .astype(np.float64)
+    )
+
+
+def decode(chunks) -> np.ndarray:
+    """Inverse of :func:`encode`."""
+    c = np.asarray(chunks, dtype=np.float64).reshape(-1, CHUNKS).astype(np.uint64)
+    bits = sum(c[:, k] << np.uint64(16 * k) for k in range(CHUNKS))
+    return np.ascontiguousarray(bits, dtype=np.uint64).view(np.float64)
+
+
+@njit(cache=True)
+def _decode(ndata, adr):
+    """The packed parameters and length offset at numeric address ``adr``, (N_PARAMS + 1,)."""
+    out = np.empty(N_PARAMS + 1)
+    bits = out.view(np.int64)
+    for j in range(N_PARAMS + 1):
+        b = 0
+        for c in range(CHUNKS):
+            b |= np.int64(ndata[adr + H_PARAMS + CHUNKS * j + c]) << np.int64(16 * c)
+        bits[j] = b
+    return out
 
 
 @njit(cache=True)
@@ -80,60 +174,384 @@ def force_kernel(p, a, l_cc, l_mtu):
 
 
 @njit(cache=True)
-def control_kernel(packed, index, offset, act, ctrl, ten_length, ten_velocity, dt, out):
-    """For every muscle of a model: ctrl = -F and the implicit step's rates.
+def _fail(i, code, ids, ctrl):
+    for j in ids:
+        if 0 <= j < ctrl.shape[0]:
+            ctrl[j] = 0.0
+    ctrl[i] = code
+    return 0.0, code
 
-    A just-reset muscle (state all zero) is inert (zero force, zero rates) until
-    :func:`initialize`.
+
+@njit(cache=True)
+def _muscle(i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act):
+    """Checks the parts of the muscle whose activation actuator is ``i``.
 
     Returns:
-        (k, code): the first failing muscle and its ACT_* code, or (-1, ACT_OK).
+        (code, force id, stimulation id, CC id, numeric address, tendon id, act addresses
+        of activation, CC length and velocity gain); code is an ACT_* status.
     """
-    for k in range(index.shape[0]):
-        a, l_cc = act[index[k, I_ACT_A]], act[index[k, I_ACT_L]]
-        if a == 0.0 and l_cc == 0.0:
-            ctrl[index[k, I_FORCE]] = 0.0
-            ctrl[index[k, I_RATE_A]] = 0.0
-            ctrl[index[k, I_RATE_L]] = 0.0
-            continue
-        if not (l_cc > 0.0 and 0.0 <= a <= 1.0):
-            return k, ACT_BAD_STATE
-        t = index[k, I_TENDON]
-        l_mtu = offset[k] + ten_length[t]
-        ctrl[index[k, I_FORCE]] = -force_kernel(packed[k], a, l_cc, l_mtu)
-        u = ctrl[index[k, I_STIM]]
-        if not (0.0 <= u <= 1.0):
-            return k, ACT_BAD_STIMULATION
-        step_kernel(packed[k], a, l_cc, u, l_mtu + dt * ten_velocity[t], dt, out)
-        if out[OUT_STATUS] != STATUS_OK:
-            return k, ACT_STEP_FAILED
-        ctrl[index[k, I_RATE_A]] = (out[OUT_ACT] - a) / dt
-        ctrl[index[k, I_RATE_L]] = (out[OUT_LCC] - l_cc) / dt
-    return -1, ACT_OK
+    base = i * NDYN
+    nu = dynprm.shape[0] // NDYN
+    fid = int(dynprm[base + P_FORCE])
+    sid = int(dynprm[base + P_STIM])
+    cid = int(dynprm[base + P_CC])
+    nid = int(dynprm[base + P_NUMERIC])
+    bad = (ACT_BAD_LAYOUT, fid, sid, cid, 0, 0, 0, 0, 0)
+    if not (
+        dynprm[base + P_MARK] == MARK
+        and dynprm[base + P_ROLE] == ROLE_ACTIVATION
+        and 0 <= fid < nu
+        and 0 <= sid < nu
+        and 0 <= cid < nu
+        and 0 <= nid < nadr.shape[0]
+        and dynprm[cid * NDYN + P_MARK] == MARK
+        and dynprm[cid * NDYN + P_ROLE] == ROLE_CC
+        and biasprm[fid * NBIAS] == MARK
+        and biasprm[fid * NBIAS + 1] == ROLE_FORCE
+        and biasprm[fid * NBIAS + 2] == i
+        and dynprm[fid * NDYN + P_MARK] == MARK
+        and dynprm[fid * NDYN + P_ROLE] == ROLE_FORCE
+        and dynprm[fid * NDYN + 2] == i
+    ):
+        return bad
+    adr = nadr[nid]
+    if nsize[nid] != NUMERIC_SIZE or not (0 <= adr and adr + NUMERIC_SIZE <= ndata.shape[0]):
+        return bad
+    if ndata[adr + H_NPARAMS] == 0.0:
+        return (ACT_NO_PARAMETERS, fid, sid, cid, 0, 0, 0, 0, 0)
+    if ndata[adr + H_NPARAMS] != N_PARAMS or ndata[adr + H_TAG] != dynprm[base + P_TAG]:
+        return bad
+    t = trnid[2 * i]
+    ia, ic, iv = actadr[i], actadr[cid], actadr[fid]
+    if not (
+        0 <= t
+        and trnid[2 * fid] == t
+        and 0 <= ia < act.shape[0]
+        and 0 <= ic < act.shape[0]
+        and 0 <= iv < act.shape[0]
+    ):
+        return bad
+    return (ACT_OK, fid, sid, cid, adr, t, ia, ic, iv)
+
+
+@njit(cache=True)
+def _gain_rate(i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act, ten_length, dt):
+    """act_dot of a force actuator: its act (the velocity gain) goes to -k dt over the step,
+    k the series stiffness at the current state (N/m); 0 for a zeroed state."""
+    j = int(dynprm[i * NDYN + 2])
+    if not (0 <= j < dynprm.shape[0] // NDYN):
+        return 0.0
+    code, fid, sid, cid, adr, t, ia, ic, iv = _muscle(
+        j, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act
+    )
+    if code != ACT_OK or fid != i or t >= ten_length.shape[0]:
+        return 0.0
+    values = _decode(ndata, adr)
+    p = values[:N_PARAMS]
+    l_mtu = values[N_PARAMS] + ten_length[t]
+    a, l_cc = act[ia], act[ic]
+    k = 0.0
+    if l_cc > 0.0 and 0.0 <= a <= 1.0:
+        kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
+        k = series_force(l_mtu - l_cc, kf, p)[1]
+    return (-k * dt - act[iv]) / dt
+
+
+@njit(cache=True)
+def hill_rate(
+    i,
+    dynprm,
+    biasprm,
+    nadr,
+    nsize,
+    ndata,
+    trnid,
+    actadr,
+    act,
+    ctrl,
+    ten_length,
+    ten_velocity,
+    dt,
+    integrator,
+):
+    """act_dot of user-dynamics actuator ``i``: what the native callback computes.
+
+    For an activation actuator, steps its muscle (see the module docstring): writes the
+    CC rate into the ``ctrl`` of the CC-length actuator and the status into its own.
+
+    Returns:
+        (rate, status): act_dot and an ACT_* code.
+    """
+    base = i * NDYN
+    if dynprm[base + P_MARK] != MARK:
+        return 0.0, ACT_OK
+    role = dynprm[base + P_ROLE]
+    if role == ROLE_CC:
+        return ctrl[i], ACT_OK
+    if role == ROLE_FORCE:
+        return _gain_rate(
+            i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act, ten_length, dt
+        ), ACT_OK
+    if role != ROLE_ACTIVATION:
+        return 0.0, ACT_OK
+    code, fid, sid, cid, adr, t, ia, ic, iv = _muscle(
+        i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act
+    )
+    ids = (cid,)
+    if code != ACT_OK or t >= ten_length.shape[0]:
+        return _fail(i, code if code != ACT_OK else ACT_BAD_LAYOUT, ids, ctrl)
+    if integrator == _RK4:
+        return _fail(i, ACT_RK4, ids, ctrl)
+    values = _decode(ndata, adr)
+    p = values[:N_PARAMS]
+    l_mtu = values[N_PARAMS] + ten_length[t]
+    a, l_cc = act[ia], act[ic]
+    if a == 0.0 and l_cc == 0.0:
+        # Zeroed by mj_resetData or MuJoCo's auto-reset: start from rest at this posture.
+        l0, status = equilibrium_kernel(p, l_mtu, 0.0)
+        if status != STATUS_OK:
+            return _fail(i, ACT_RESET_FAILED, ids, ctrl)
+        act[ic] = l0
+        l_cc = l0
+    if not (l_cc > 0.0 and 0.0 <= a <= 1.0):
+        return _fail(i, ACT_BAD_STATE, ids, ctrl)
+    u = ctrl[sid]
+    if not (0.0 <= u <= 1.0):
+        return _fail(i, ACT_BAD_STIMULATION, ids, ctrl)
+    out = np.empty(N_OUT)
+    step_kernel(p, a, l_cc, u, l_mtu + dt * ten_velocity[t], dt, out)
+    if out[OUT_STATUS] != STATUS_OK:
+        return _fail(i, ACT_STEP_FAILED, ids, ctrl)
+    ctrl[cid] = (out[OUT_LCC] - l_cc) / dt
+    ctrl[i] = ACT_OK
+    return (out[OUT_ACT] - a) / dt, ACT_OK
+
+
+@njit(cache=True)
+def hill_bias(
+    i,
+    dynprm,
+    biasprm,
+    nadr,
+    nsize,
+    ndata,
+    trnid,
+    actadr,
+    act,
+    ctrl,
+    ten_length,
+    ten_velocity,
+    dt,
+):
+    """Bias of user-bias actuator ``i``: for a muscle's force actuator -F - c v, with c
+    its velocity gain (its act), so that the force is -F at the current velocity v while
+    implicitfast/implicit see the derivative c = -k dt: the step feels
+    -F - k dt (v' - v) at its new velocity v'."""
+    if not (biasprm[i * NBIAS] == MARK and biasprm[i * NBIAS + 1] == ROLE_FORCE):
+        return 0.0
+    j = int(biasprm[i * NBIAS + 2])
+    if not (0 <= j < ctrl.shape[0]):
+        return 0.0
+    code, fid, sid, cid, adr, t, ia, ic, iv = _muscle(
+        j, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act
+    )
+    if code != ACT_OK or fid != i or t >= ten_length.shape[0]:
+        return 0.0
+    gain = act[iv] * ten_velocity[t]  # MuJoCo's gain term for this actuator
+    if ctrl[j] != ACT_OK:
+        return -gain  # the muscle failed in this step (its code is in ctrl[j]): no force
+    values = _decode(ndata, adr)
+    p = values[:N_PARAMS]
+    l_mtu = values[N_PARAMS] + ten_length[t]
+    a, l_cc = act[ia], act[ic]
+    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
+    return -series_force(l_mtu - l_cc, kf, p)[0] - gain
+
+
+# --- native callbacks -------------------------------------------------------------------
+
+_OFF = _native.find_offsets()
+_M_NU, _M_NA, _M_NTENDON = _OFF["m.nu"], _OFF["m.na"], _OFF["m.ntendon"]
+_M_NNUMERIC, _M_NNUMERICDATA = _OFF["m.nnumeric"], _OFF["m.nnumericdata"]
+_M_NADR, _M_NSIZE, _M_NDATA = _OFF["m.numeric_adr"], _OFF["m.numeric_size"], _OFF["m.numeric_data"]
+_M_TRNID, _M_ACTADR = _OFF["m.actuator_trnid"], _OFF["m.actuator_actadr"]
+_M_DYNPRM, _M_BIASPRM = _OFF["m.actuator_dynprm"], _OFF["m.actuator_biasprm"]
+_M_TIMESTEP, _M_INTEGRATOR = _OFF["m.opt.timestep"], _OFF["m.opt.integrator"]
+_D_ACT, _D_CTRL = _OFF["d.act"], _OFF["d.ctrl"]
+_D_TEN_LENGTH, _D_TEN_VELOCITY = _OFF["d.ten_length"], _OFF["d.ten_velocity"]
+
+_D_WARNING = _OFF["d.warning"]
+
+
+@intrinsic
+def _address(typingctx, ptr):
+    def codegen(context, builder, signature, args):
+        return builder.ptrtoint(args[0], ir.IntType(64))
+
+    return types.int64(types.voidptr), codegen
+
+
+def _pointer_intrinsic(dtype):
+    @intrinsic
+    def cast(typingctx, address):
+        sig = types.CPointer(dtype)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(sig.return_type))
+
+        return sig, codegen
+
+    return cast
+
+
+_f64p = _pointer_intrinsic(types.float64)
+_i64p = _pointer_intrinsic(types.int64)
+_i32p = _pointer_intrinsic(types.int32)
+
+
+@njit(inline="always")
+def _f64(base, offset, n):
+    return carray(_f64p(_i64p(base + offset)[0]), (n,))
+
+
+@njit(inline="always")
+def _i32(base, offset, n):
+    return carray(_i32p(_i64p(base + offset)[0]), (n,))
+
+
+_SIGNATURE = types.float64(types.voidptr, types.voidptr, types.int32)
+
+
+@cfunc(_SIGNATURE, nopython=True, cache=True)
+def _act_dyn(m, d, i):
+    mb, db = _address(m), _address(d)
+    nu = _i64p(mb + _M_NU)[0]
+    na = _i64p(mb + _M_NA)[0]
+    ntendon = _i64p(mb + _M_NTENDON)[0]
+    nnum = _i64p(mb + _M_NNUMERIC)[0]
+    dynprm = _f64(mb, _M_DYNPRM, nu * NDYN)
+    if dynprm[i * NDYN + P_MARK] != MARK:
+        return 0.0
+    rate, status = hill_rate(
+        i,
+        dynprm,
+        _f64(mb, _M_BIASPRM, nu * NBIAS),
+        _i32(mb, _M_NADR, nnum),
+        _i32(mb, _M_NSIZE, nnum),
+        _f64(mb, _M_NDATA, _i64p(mb + _M_NNUMERICDATA)[0]),
+        _i32(mb, _M_TRNID, 2 * nu),
+        _i32(mb, _M_ACTADR, nu),
+        _f64(db, _D_ACT, na),
+        _f64(db, _D_CTRL, nu),
+        _f64(db, _D_TEN_LENGTH, ntendon),
+        _f64(db, _D_TEN_VELOCITY, ntendon),
+        _f64p(mb + _M_TIMESTEP)[0],
+        _i32p(mb + _M_INTEGRATOR)[0],
+    )
+    if status != ACT_OK and status != ACT_NO_PARAMETERS:
+        # As mj_warning(d, mjWARN_BADCTRL, i) without the print: mjWarningStat is
+        # {int lastinfo, int number}.
+        w = _i32p(db + _D_WARNING + 8 * _BADCTRL)
+        w[0] = i
+        w[1] += 1
+    return rate
+
+
+@cfunc(_SIGNATURE, nopython=True, cache=True)
+def _act_bias(m, d, i):
+    mb, db = _address(m), _address(d)
+    nu = _i64p(mb + _M_NU)[0]
+    biasprm = _f64(mb, _M_BIASPRM, nu * NBIAS)
+    if biasprm[i * NBIAS] != MARK:
+        return 0.0
+    nnum = _i64p(mb + _M_NNUMERIC)[0]
+    ntendon = _i64p(mb + _M_NTENDON)[0]
+    return hill_bias(
+        i,
+        _f64(mb, _M_DYNPRM, nu * NDYN),
+        biasprm,
+        _i32(mb, _M_NADR, nnum),
+        _i32(mb, _M_NSIZE, nnum),
+        _f64(mb, _M_NDATA, _i64p(mb + _M_NNUMERICDATA)[0]),
+        _i32(mb, _M_TRNID, 2 * nu),
+        _i32(mb, _M_ACTADR, nu),
+        _f64(db, _D_ACT, _i64p(mb + _M_NA)[0]),
+        _f64(db, _D_CTRL, nu),
+        _f64(db, _D_TEN_LENGTH, ntendon),
+        _f64(db, _D_TEN_VELOCITY, ntendon),
+        _f64p(mb + _M_TIMESTEP)[0],
+    )
+
+
+def install_callbacks() -> None:
+    """Installs the native callbacks as ``mjcb_act_dyn`` and ``mjcb_act_bias``.
+
+    Raises:
+        RuntimeError: another callback is installed in either slot.
+    """
+    for name, ours in (("act_dyn", _act_dyn.ctypes), ("act_bias", _act_bias.ctypes)):
+        current = getattr(mujoco, f"get_mjcb_{name}")()
+        if current is not None and current is not ours:
+            raise RuntimeError(
+                f"forearm-sim's Hill muscles need mujoco's mjcb_{name}, but another callback "
+                f"is installed there ({current!r}); without it the muscles are inert"
+            )
+        getattr(mujoco, f"set_mjcb_{name}")(ours)
+
+
+def callbacks_installed() -> bool:
+    return (
+        mujoco.get_mjcb_act_dyn() is _act_dyn.ctypes
+        and mujoco.get_mjcb_act_bias() is _act_bias.ctypes
+    )
+
+
+with contextlib.suppress(RuntimeError):  # hill_callbacks() and the run loops say why
+    install_callbacks()
+
+
+@contextlib.contextmanager
+def hill_callbacks():
+    """Makes sure the native callbacks are installed for the block (they stay installed).
+
+    Kept for code written when the callback had to be installed around each run; the
+    callbacks are installed at import and any ``mj_step`` anywhere steps the muscles.
+
+    Raises:
+        RuntimeError: another ``mjcb_act_dyn``/``mjcb_act_bias`` is installed.
+    """
+    install_callbacks()
+    yield
+
+
+# --- the Python view of a model's muscles -----------------------------------------------
 
 
 @dataclasses.dataclass
 class HillActuator:
-    """One Hill muscle attached to a compiled model.
+    """One Hill muscle of a compiled model.
 
     Attributes:
         name: Muscle name (the tendon's name).
-        muscle: The musculotendon model.
+        muscle: The musculotendon, if it was attached in this process (else None: the
+            model came from elsewhere; its packed parameters are in ``packed``).
         tendon_id: Id of the tendon.
-        force_id, state_id: Ids of the force motor and of the stimulation actuator.
-        rate_ids: Ids of the activation and CC-length integrators.
+        force_id, state_id: Ids of the force actuator and of the stimulation actuator.
+        rate_ids: Ids of the activation and CC-length actuators.
         act_adr: Addresses of activation and CC length in ``act``.
         length_offset: Muscle length minus MuJoCo tendon length, m.
+        packed: Packed parameters, shape (N_PARAMS,).
     """
 
     name: str
-    muscle: Musculotendon
+    muscle: Musculotendon | None
     tendon_id: int
     force_id: int
     state_id: int
     rate_ids: tuple[int, int]
     act_adr: tuple[int, int]
     length_offset: float
+    packed: np.ndarray = dataclasses.field(repr=False)
 
     def mtu_length(self, data: mujoco.MjData) -> float:
         """The muscle's musculotendon length at the data's posture, m."""
@@ -143,187 +561,376 @@ class HillActuator:
         return MuscleState(float(data.act[self.act_adr[0]]), float(data.act[self.act_adr[1]]))
 
     def force(self, data: mujoco.MjData) -> float:
-        """Series force at the data's state, N (0 for a just-reset, inert muscle)."""
+        """Series force at the data's state, N (0 for a zeroed state not yet stepped)."""
         s = self.state(data)
         if s.activation == 0.0 and s.cc_length == 0.0:
             return 0.0
-        return force_kernel(self.muscle.packed, s.activation, s.cc_length, self.mtu_length(data))
+        return force_kernel(self.packed, s.activation, s.cc_length, self.mtu_length(data))
 
 
-@dataclasses.dataclass
-class _ModelEntry:
-    """The muscles of one model, packed for the kernel."""
-
-    muscles: list[HillActuator]
-    packed: np.ndarray  # (k, 16)
-    index: np.ndarray  # (k, 7) int, columns I_*
-    offset: np.ndarray  # (k,) m
-    out: np.ndarray  # step output scratch
-
-    @classmethod
-    def of(cls, muscles):
-        rows = [[h.tendon_id, h.force_id, h.state_id, *h.rate_ids, *h.act_adr] for h in muscles]
-        return cls(
-            muscles,
-            np.array([h.muscle.packed for h in muscles]),
-            np.array(rows, dtype=np.int64),
-            np.array([h.length_offset for h in muscles]),
-            np.zeros(N_OUT),
-        )
+_KNOWN_MUSCLES: dict[bytes, Musculotendon] = {}  # packed bytes -> the attached muscle
 
 
-class _Dispatcher:
-    """The process-wide control callback; attached models keyed by address."""
-
-    def __init__(self):
-        self.models: dict[int, _ModelEntry] = {}
-        self.depth = 0
-        self.previous = None
-
-    def control(self, model, data):
-        e = self.models.get(model._address)
-        if e is None:
-            if self.previous is not None:
-                self.previous(model, data)
-            return
-        k, code = control_kernel(
-            e.packed,
-            e.index,
-            e.offset,
-            data.act,
-            data.ctrl,
-            data.ten_length,
-            data.ten_velocity,
-            model.opt.timestep,
-            e.out,
-        )
-        if k >= 0:
-            raise _error(code, e.muscles[k], model, data)
-
-
-def _error(code, h, model, data):
-    u = float(data.ctrl[h.state_id])
-    if code == ACT_BAD_STIMULATION:
-        return ValueError(STIMULATION_MESSAGE.format(name=h.name, value=u))
-    s = h.state(data)
-    what = "has an impossible state" if code == ACT_BAD_STATE else "step failed"
-    return MuscleStateError(
-        f"muscle {h.name} {what} at t={data.time!r} s: activation={s.activation!r}, "
-        f"cc_length={s.cc_length!r} m, stimulation={u!r}, mtu_length={h.mtu_length(data)!r} m, "
-        f"dt={model.opt.timestep!r} s"
-    )
-
-
-_DISPATCHER = _Dispatcher()
-
-
-@contextlib.contextmanager
-def hill_callbacks():
-    """Installs the dispatcher's control callback for the block, restoring the previous.
-
-    Nested blocks share one installation. Exceptions raised in the callback (a
-    :class:`MuscleStateError`, or ValueError for a bad stimulation) reach the caller of
-    ``mj_step``/``mj_forward`` with their traceback.
-    """
-    d = _DISPATCHER
-    if d.depth == 0:
-        d.previous = mujoco.get_mjcb_control()
-        mujoco.set_mjcb_control(d.control)
-    d.depth += 1
-    try:
-        yield d
-    finally:
-        d.depth -= 1
-        if d.depth == 0:
-            mujoco.set_mjcb_control(d.previous)
-            d.previous = None
-
-
-def refresh(model: mujoco.MjModel, data: mujoco.MjData) -> None:
-    """Recomputes force and rates from the current state and ctrl (as the callback does)."""
-    _DISPATCHER.control(model, data)
-
-
-def _actuator(model, name, *, dyntype=None):
+def _actuator(model, name, *, dyntype=None, biastype=None):
     try:
         i = model.actuator(name).id
     except KeyError:
         raise ValueError(f"model has no actuator {name!r}") from None
     if dyntype is not None and model.actuator_dyntype[i] != dyntype:
         raise ValueError(f"actuator {name!r} must have dyntype {dyntype.name}")
+    if biastype is not None and model.actuator_biastype[i] != biastype:
+        raise ValueError(f"actuator {name!r} must have biastype {biastype.name}")
     return i
 
 
-def attach(
-    model: mujoco.MjModel, muscles: dict[str, Musculotendon], *, reference_qpos: dict[str, float]
-) -> list[HillActuator]:
-    """Attaches Hill muscles to a compiled model (to the tendons of the same names).
+def _numeric(model, name):
+    key = NUMERIC_PREFIX + name
+    try:
+        nid = model.numeric(key).id
+    except KeyError:
+        raise ValueError(
+            f"model has no custom numeric {key!r}: build it with coupling.add_muscle or "
+            "regenerate it (scripts/generate_models.py)"
+        ) from None
+    size = int(model.numeric_size[nid])
+    if size != NUMERIC_SIZE:
+        raise ValueError(
+            f"custom numeric {key!r} has size {size}, expected {NUMERIC_SIZE} "
+            f"({N_PARAMS} parameters in this forearm-sim, header and length offset): "
+            "regenerate the model"
+        )
+    return nid, int(model.numeric_adr[nid])
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """Ids of one muscle's parts, found by name."""
+
+    name: str
+    numeric_id: int
+    numeric_adr: int
+    tendon_id: int
+    force_id: int
+    state_id: int
+    activation_id: int
+    cc_id: int
+
+    @classmethod
+    def of(cls, model, name):
+        nid, adr = _numeric(model, name)
+        try:
+            tid = model.tendon(name).id
+        except KeyError:
+            raise ValueError(f"model has no tendon {name!r}") from None
+        user_dyn, user_bias = mujoco.mjtDyn.mjDYN_USER, mujoco.mjtBias.mjBIAS_USER
+        layout = cls(
+            name=name,
+            numeric_id=nid,
+            numeric_adr=adr,
+            tendon_id=tid,
+            force_id=_actuator(model, name, dyntype=user_dyn, biastype=user_bias),
+            state_id=_actuator(model, f"{name}_stimulation"),
+            activation_id=_actuator(model, f"{name}_activation", dyntype=user_dyn),
+            cc_id=_actuator(model, f"{name}_cc_length", dyntype=user_dyn),
+        )
+        if model.nu != model.nactuator:
+            raise ValueError(f"model has {model.nu} controls for {model.nactuator} actuators")
+        if not layout.activation_id < layout.cc_id:
+            raise ValueError(f"actuator {name}_activation must come before {name}_cc_length")
+        if model.actuator_gaintype[layout.force_id] != mujoco.mjtGain.mjGAIN_AFFINE:
+            raise ValueError(f"actuator {name!r} must have gaintype affine (gainprm 0 0 1)")
+        for i in (layout.force_id, layout.activation_id, layout.cc_id):
+            if model.actuator_trnid[i, 0] != tid:
+                raise ValueError(f"actuator {model.actuator(i).name!r} must act on tendon {name!r}")
+        return layout
+
+    def dynprm(self):
+        row = np.zeros(NDYN)
+        row[[P_MARK, P_ROLE, P_NUMERIC, P_FORCE, P_STIM, P_CC, P_TAG]] = [
+            MARK,
+            ROLE_ACTIVATION,
+            self.numeric_id,
+            self.force_id,
+            self.state_id,
+            self.cc_id,
+            tag(self.name),
+        ]
+        return row
+
+    def write_ids(self, model):
+        """Writes the marks and ids the native callback reads into the model."""
+        model.actuator_dynprm[self.activation_id] = self.dynprm()
+        model.actuator_dynprm[self.cc_id, :2] = [MARK, ROLE_CC]
+        model.actuator_biasprm[self.force_id, :3] = [MARK, ROLE_FORCE, self.activation_id]
+        model.actuator_dynprm[self.force_id, :3] = [MARK, ROLE_FORCE, self.activation_id]
+
+    def ids_match(self, model) -> bool:
+        return bool(
+            np.array_equal(model.actuator_dynprm[self.activation_id], self.dynprm())
+            and np.array_equal(model.actuator_dynprm[self.cc_id, :2], [MARK, ROLE_CC])
+            and np.array_equal(
+                model.actuator_biasprm[self.force_id, :3],
+                [MARK, ROLE_FORCE, self.activation_id],
+            )
+            and np.array_equal(
+                model.actuator_dynprm[self.force_id, :3],
+                [MARK, ROLE_FORCE, self.activation_id],
+            )
+        )
+
+    def actuator(self, model) -> HillActuator:
+        data = model.numeric_data[self.numeric_adr : self.numeric_adr + NUMERIC_SIZE]
+        values = decode(data[H_PARAMS:])
+        packed = values[:N_PARAMS].copy()
+        return HillActuator(
+            name=self.name,
+            muscle=_KNOWN_MUSCLES.get(packed.tobytes()),
+            tendon_id=self.tendon_id,
+            force_id=self.force_id,
+            state_id=self.state_id,
+            rate_ids=(self.activation_id, self.cc_id),
+            act_adr=(
+                int(model.actuator_actadr[self.activation_id]),
+                int(model.actuator_actadr[self.cc_id]),
+            ),
+            length_offset=float(values[N_PARAMS]),
+            packed=packed,
+        )
+
+
+def muscle_names(model: mujoco.MjModel) -> list[str]:
+    """Names of the muscles a model carries (its ``forearm_sim:<name>`` numerics)."""
+    names = (model.numeric(i).name for i in range(model.nnumeric))
+    return [n[len(NUMERIC_PREFIX) :] for n in names if n.startswith(NUMERIC_PREFIX)]
+
+
+@dataclasses.dataclass
+class _Entry:
+    ref: weakref.ref
+    sizes: tuple
+    muscles: list[HillActuator]
+
+
+def _sizes(model):
+    return (model.nu, model.na, model.ntendon, model.nnumeric, model.nnumericdata)
+
+
+class _Registry:
+    """Python views of models' muscles, keyed by address; models held by weak reference.
+
+    A lookup checks that the address still belongs to the same live model with the same
+    sizes; a collected model is forgotten. Stepping never needs this registry.
+    """
+
+    def __init__(self):
+        self._entries: dict[int, _Entry] = {}
+
+    def __len__(self):
+        return len(self._entries)
+
+    def lookup(self, model) -> list[HillActuator]:
+        addr = model._address
+        e = self._entries.get(addr)
+        if e is not None and e.ref() is model and e.sizes == _sizes(model):
+            return e.muscles
+        muscles = []
+        for name in muscle_names(model):
+            layout = _Layout.of(model, name)
+            if not layout.ids_match(model):
+                raise MuscleStateError(
+                    f"muscle {name} {_CODE_TEXT[ACT_BAD_LAYOUT]} (model {model_name(model)!r})"
+                )
+            muscles.append(layout.actuator(model))
+
+        def forget(ref, addr=addr):
+            current = self._entries.get(addr)
+            if current is not None and current.ref is ref:
+                del self._entries[addr]
+
+        self._entries[addr] = _Entry(weakref.ref(model, forget), _sizes(model), muscles)
+        return muscles
+
+    def forget(self, model) -> None:
+        e = self._entries.get(model._address)
+        if e is not None and e.ref() is model:
+            del self._entries[model._address]
+
+
+_REGISTRY = _Registry()
+
+
+def model_name(model: mujoco.MjModel) -> str:
+    return model.names[: model.names.index(b"\0")].decode() if model.names else ""
+
+
+def muscle_numeric(
+    model: mujoco.MjModel, name: str, muscle: Musculotendon, *, reference_qpos: dict[str, float]
+) -> np.ndarray:
+    """The numeric a model stores for a muscle, shape (NUMERIC_SIZE,).
 
     Args:
-        model: A model with, per muscle ``name``, a tendon ``name`` carrying a motor
-            ``name``, an actuator ``name_stimulation`` and integrators ``name_activation``
-            and ``name_cc_length`` (see ``models/thumb_ip.xml``).
-        muscles: Tendon name -> musculotendon.
         reference_qpos: Joint name -> angle (rad) of the reference posture, where the
             muscle's length is its ``reference_mtu_length()``; other joints at 0.
-
-    Returns:
-        The attached actuators (registered with the dispatcher until :func:`detach`).
     """
     scratch = mujoco.MjData(model)
     for joint, value in reference_qpos.items():
         scratch.qpos[model.joint(joint).qposadr[0]] = value
     mujoco.mj_kinematics(model, scratch)
     mujoco.mj_tendon(model, scratch)
-    attached = []
-    integrator = mujoco.mjtDyn.mjDYN_INTEGRATOR
+    tid = model.tendon(name).id
+    offset = muscle.reference_mtu_length() - float(scratch.ten_length[tid])
+    return np.concatenate([[N_PARAMS, tag(name)], encode(np.append(muscle.packed, offset))])
+
+
+def attach(
+    model: mujoco.MjModel, muscles: dict[str, Musculotendon], *, reference_qpos: dict[str, float]
+) -> list[HillActuator]:
+    """Writes Hill muscles into a compiled model (to the tendons of the same names).
+
+    The parameters, length offset and ids go into the model itself, so copies of it
+    carry them. Models from ``models/`` already carry their default muscles; attach
+    replaces them (e.g. with another activation preset).
+
+    Args:
+        model: A model with, per muscle ``name``, the numeric and actuators listed in the
+            module docstring (``models/thumb_ip.xml``, or :func:`add_muscle`).
+        muscles: Tendon name -> musculotendon.
+        reference_qpos: Joint name -> angle (rad) of the reference posture.
+
+    Returns:
+        The attached actuators.
+
+    Raises:
+        ValueError: a part is missing or of the wrong type, or the integrator is RK4.
+    """
+    if model.opt.integrator == _RK4:
+        raise ValueError(RK4_MESSAGE)
     for name, muscle in muscles.items():
-        try:
-            tid = model.tendon(name).id
-        except KeyError:
-            raise ValueError(f"model has no tendon {name!r}") from None
-        rates = (
-            _actuator(model, f"{name}_activation", dyntype=integrator),
-            _actuator(model, f"{name}_cc_length", dyntype=integrator),
+        layout = _Layout.of(model, name)
+        model.numeric_data[layout.numeric_adr : layout.numeric_adr + NUMERIC_SIZE] = muscle_numeric(
+            model, name, muscle, reference_qpos=reference_qpos
         )
-        attached.append(
-            HillActuator(
-                name=name,
-                muscle=muscle,
-                tendon_id=tid,
-                force_id=_actuator(model, name),
-                state_id=_actuator(model, f"{name}_stimulation"),
-                rate_ids=rates,
-                act_adr=tuple(int(model.actuator_actadr[i]) for i in rates),
-                length_offset=muscle.reference_mtu_length() - float(scratch.ten_length[tid]),
-            )
-        )
-    _DISPATCHER.models[model._address] = _ModelEntry.of(attached)
-    return attached
+        layout.write_ids(model)
+        _KNOWN_MUSCLES[muscle.packed.tobytes()] = muscle
+    _REGISTRY.forget(model)
+    return [h for h in muscles_of(model) if h.name in muscles]
+
+
+def add_muscle(spec: mujoco.MjSpec, name: str, *, tendon: str | None = None) -> None:
+    """Adds a Hill muscle's numeric and actuators to a spec, on tendon ``tendon``
+    (default ``name``); after compiling, :func:`attach` gives it parameters."""
+    numeric = spec.add_numeric()
+    numeric.name = NUMERIC_PREFIX + name
+    numeric.data = np.zeros(NUMERIC_SIZE)
+    trn = mujoco.mjtTrn.mjTRN_TENDON
+    user_dyn, user_bias = mujoco.mjtDyn.mjDYN_USER, mujoco.mjtBias.mjBIAS_USER
+    for suffix, kw in (
+        (
+            "",
+            dict(
+                gaintype=mujoco.mjtGain.mjGAIN_AFFINE,
+                gainprm=[0, 0, 1] + [0] * 7,
+                dyntype=user_dyn,
+                dynprm=[MARK, ROLE_FORCE] + [0] * 8,
+                biastype=user_bias,
+                biasprm=[MARK, ROLE_FORCE] + [0] * 8,
+            ),
+        ),
+        ("_stimulation", dict(ctrlrange=[0, 1], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE)),
+        ("_activation", dict(dyntype=user_dyn, dynprm=[MARK, ROLE_ACTIVATION] + [0] * 8)),
+        ("_cc_length", dict(dyntype=user_dyn, dynprm=[MARK, ROLE_CC] + [0] * 8)),
+    ):
+        a = spec.add_actuator()
+        a.name = name + suffix
+        a.target = tendon or name
+        a.trntype = trn
+        a.gainprm = kw.pop("gainprm", [0] * 10)
+        for key, value in kw.items():
+            setattr(a, key, value)
 
 
 def detach(model: mujoco.MjModel) -> None:
-    """Removes a model's muscles from the dispatcher."""
-    _DISPATCHER.models.pop(model._address, None)
+    """Forgets the Python view of a model's muscles (the model keeps its muscles)."""
+    _REGISTRY.forget(model)
 
 
 def muscles_of(model: mujoco.MjModel) -> list[HillActuator]:
-    """The muscles attached to a model (empty if none)."""
-    entry = _DISPATCHER.models.get(model._address)
-    return entry.muscles if entry is not None else []
+    """The muscles a model carries (empty if none).
+
+    Raises:
+        MuscleStateError: the model's muscle ids do not match their names.
+    """
+    return _REGISTRY.lookup(model)
+
+
+def muscle(model: mujoco.MjModel, name: str) -> HillActuator:
+    """One muscle of a model by name.
+
+    Raises:
+        KeyError: the model has no such muscle (the message lists those it has).
+    """
+    for h in muscles_of(model):
+        if h.name == name:
+            return h
+    have = ", ".join(h.name for h in muscles_of(model)) or "none"
+    raise KeyError(f"model {model_name(model)!r} has no Hill muscle {name!r} (it has: {have})")
+
+
+def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Raises if a muscle failed in the last step (the native callback left a code).
+
+    Raises:
+        ValueError: a stimulation outside [0, 1] (or non-finite), or RK4 selected.
+        MuscleStateError: any other failure; the message names muscle, time and cause.
+        RuntimeError: the native callbacks are not installed (the muscles were inert).
+    """
+    if not callbacks_installed():
+        install_callbacks()  # raises if another callback holds the slot
+        raise RuntimeError(
+            "forearm-sim's native callbacks were not installed during the step (the muscles "
+            f"of model {model_name(model)!r} were inert); they are now"
+        )
+    for h in muscles_of(model):
+        code = int(data.ctrl[h.rate_ids[0]])
+        if code != ACT_OK:
+            raise _error(code, h, model, data)
+
+
+def _error(code, h, model, data):
+    u = float(data.ctrl[h.state_id])
+    if code == ACT_BAD_STIMULATION:
+        return ValueError(STIMULATION_MESSAGE.format(name=h.name, value=u))
+    if code == ACT_RK4:
+        return ValueError(RK4_MESSAGE)
+    s = h.state(data)
+    what = _CODE_TEXT.get(code, f"failed with code {code}")
+    return MuscleStateError(
+        f"muscle {h.name} {what} in the step ending at t={data.time!r} s: "
+        f"activation={s.activation!r}, cc_length={s.cc_length!r} m, stimulation={u!r}, "
+        f"mtu_length={h.mtu_length(data)!r} m, dt={model.opt.timestep!r} s"
+    )
 
 
 def initialize(model: mujoco.MjModel, data: mujoco.MjData, *, activation: float = 0.0) -> None:
-    """Sets every attached muscle to static equilibrium at the data's posture.
+    """Sets every muscle to static equilibrium at the data's posture.
 
-    Call after ``mj_resetData`` or after setting ``qpos``; then ``mj_forward``.
+    Call after ``mj_resetData`` or after setting ``qpos``; then ``mj_forward``. (A state
+    left zero by a reset is re-initialised at activation 0 by the step itself.)
     """
     mujoco.mj_kinematics(model, data)
     mujoco.mj_tendon(model, data)
     for h in muscles_of(model):
-        s = h.muscle.equilibrium(h.mtu_length(data), activation)
-        data.act[h.act_adr[0]] = s.activation
-        data.act[h.act_adr[1]] = s.cc_length
+        l_cc, status = equilibrium_kernel(h.packed, h.mtu_length(data), float(activation))
+        if status != STATUS_OK:
+            raise ValueError(
+                f"no equilibrium for muscle {h.name} at mtu_length={h.mtu_length(data)!r} m, "
+                f"activation={activation!r}"
+            )
+        data.act[h.act_adr[0]] = activation
+        data.act[h.act_adr[1]] = l_cc
+        kf = curves.secf_stiffness(activation, h.packed[KF0], h.packed[KF1], h.packed[KFE])
+        k = series_force(h.mtu_length(data) - l_cc, kf, h.packed)[1]
+        data.act[model.actuator_actadr[h.force_id]] = -k * model.opt.timestep
 
 
 @dataclasses.dataclass(frozen=True)
@@ -345,26 +952,28 @@ class MuscleReading:
 
 def read(h: HillActuator, data: mujoco.MjData) -> MuscleReading:
     """Force, activation and element lengths of a muscle at the current state."""
-    p = h.muscle.params
+    from forearm_sim.musculotendon import L_SLACK
+
+    p = h.packed
     s = h.state(data)
     l_mtu = h.mtu_length(data)
-    kf = curves.secf_stiffness(
-        s.activation, p.secf_stiffness_passive, p.secf_stiffness_gain, p.secf_activation_exponent
-    )
-    f, _, xf, lt = series_force(l_mtu - s.cc_length, kf, h.muscle.packed)
+    kf = curves.secf_stiffness(s.activation, p[KF0], p[KF1], p[KFE])
+    f, _, xf, lt = series_force(l_mtu - s.cc_length, kf, p)
+    if s.activation == 0.0 and s.cc_length == 0.0:
+        f, xf, lt = 0.0, 0.0, l_mtu
     return MuscleReading(
         force=float(f),
         activation=s.activation,
         cc_length=s.cc_length,
         secf_stretch=float(xf),
         tendon_length=float(lt),
-        tendon_strain=float(lt / p.tendon_slack_length - 1.0),
+        tendon_strain=float(lt / p[L_SLACK] - 1.0),
         mtu_length=float(l_mtu),
     )
 
 
 def joint_torques(model: mujoco.MjModel, data: mujoco.MjData, h: HillActuator) -> np.ndarray:
-    """Joint torques of one muscle, -F x dL/dq (N m), shape (nv,)."""
+    """Joint torques of one muscle's force, -F x dL/dq (N m), shape (nv,)."""
     from forearm_sim.models import tendon_jacobian
 
     return -h.force(data) * tendon_jacobian(model, data)[h.tendon_id]

@@ -26,3 +26,9 @@ class InputFileError(ValueError):
         self.path = path
         self.line = line
         self.column = column
+
+
+class MujocoWarningError(RuntimeError):
+    """MuJoCo raised a warning during a run (instability, bad qacc, ...): the state cannot
+    be trusted (MuJoCo may have reset it). The message names the model, time and warning.
+    """

@@ -146,6 +146,18 @@ THUMB_RANGE_DEG = (-10.0, 100.0)
 
 def thumb_xml(fpl: CentroidSet, source: str) -> str:
     """MJCF of the thumb IP joint with FPL (see ``models/README.md``)."""
+    from forearm_sim.musculotendon import Musculotendon
+    from forearm_sim.parameters import fpl as fpl_parameters
+    from forearm_sim.simulation import THUMB_REFERENCE
+
+    return _fill_muscles(
+        _thumb_xml(fpl, source),
+        {"fpl": Musculotendon(fpl_parameters(), "methods")},
+        THUMB_REFERENCE,
+    )
+
+
+def _thumb_xml(fpl: CentroidSet, source: str) -> str:
     cap = THUMB_CAPSTAN
     sites, names = _centroid_sites(fpl, "fpl", before_x=-cap.approach - 0.002)
     inertia_com = thesis.DISTAL_PHALANX_INERTIA - rc.DISTAL_PHALANX_MASS * rc.DISTAL_PHALANX_COM**2
@@ -169,6 +181,8 @@ def thumb_xml(fpl: CentroidSet, source: str) -> str:
     <numeric name="optimal_angle" data="{thesis.FPL_OPTIMAL_ANGLE:g}"/>
     <numeric name="load_bar_radius" data="{thesis.LOAD_BAR_RADIUS:g}"/>
     <numeric name="distal_phalanx_inertia" data="{thesis.DISTAL_PHALANX_INERTIA:g}"/>
+    <!-- FPL's packed parameters (forearm_sim.musculotendon.pack) and length offset. -->
+{_muscle_numeric("fpl")}
   </custom>
 
   <worldbody>
@@ -227,15 +241,14 @@ def thumb_xml(fpl: CentroidSet, source: str) -> str:
   </equality>
 
   <actuator>
-    <!-- FPL as a Hill muscle (forearm_sim.coupling): the force enters as ctrl = -F of the
-         motor "fpl" (a pull shortens the tendon); the neural stimulation u in [0, 1] is
-         the ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
-         two integrators, whose rates the control callback writes each step. All but the
-         motor produce no force (gain 0); without forearm-sim the motor is a plain one. -->
-    <motor name="fpl" tendon="fpl" gear="1" ctrlrange="-1000 0"/>
-    <general name="fpl_stimulation" tendon="fpl" gainprm="0" ctrlrange="0 1"/>
-    <general name="fpl_activation" tendon="fpl" dyntype="integrator" gainprm="0"/>
-    <general name="fpl_cc_length" tendon="fpl" dyntype="integrator" gainprm="0"/>
+    <!-- FPL as a Hill muscle (forearm_sim.coupling): "fpl" carries the force -F (user
+         bias: a pull shortens the tendon); the neural stimulation u in [0, 1] is the
+         ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
+         two user-dynamics actuators. The force's velocity gain (its act = -k dt, k the
+         series stiffness) makes implicitfast integrate the stiffness implicitly. The
+         parameters are the custom numeric "forearm_sim:fpl". Without forearm-sim's
+         callbacks the muscle is inert. -->
+{_muscle_actuators("fpl")}
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
               ctrlrange="{math.radians(lo):.6g} {math.radians(hi):.6g}"/>
@@ -286,6 +299,18 @@ ECRB_INSERTION = (0.035, 0.006, 0.010)  # m, base of the 3rd metacarpal, dorsal
 
 def wrist_xml(ecrb: CentroidSet, source: str) -> str:
     """MJCF of the 2-DOF wrist with ECRB (see ``models/README.md``)."""
+    from forearm_sim.musculotendon import Musculotendon
+    from forearm_sim.scaling import ecrb as ecrb_parameters
+    from forearm_sim.simulation import WRIST_REFERENCE
+
+    return _fill_muscles(
+        _wrist_xml(ecrb, source),
+        {"ecrb": Musculotendon(ecrb_parameters(), "isometric")},
+        WRIST_REFERENCE,
+    )
+
+
+def _wrist_xml(ecrb: CentroidSet, source: str) -> str:
     rud, fe = WRIST_DEVIATION_CAPSTAN, WRIST_FLEXION_CAPSTAN
     sites, names = _centroid_sites(ecrb, "ecrb", before_x=-rud.approach - 0.002)
     tendon_path = "\n".join(f'      <site site="{n}"/>' for n in names)
@@ -313,6 +338,8 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
     <numeric name="deviation_transducer_distance" data="{DEVIATION_TRANSDUCER:g}"/>
     <numeric name="hand_apparatus_inertia" data="{inertia:g}"/>
     <numeric name="passive_extensor_stiffness" data="{rc.WRIST_PASSIVE_STIFFNESS:g}"/>
+    <!-- ECRB's packed parameters (forearm_sim.musculotendon.pack) and length offset. -->
+{_muscle_numeric("ecrb")}
   </custom>
 
   <worldbody>
@@ -383,11 +410,9 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
   </equality>
 
   <actuator>
-    <!-- ECRB as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml. -->
-    <motor name="ecrb" tendon="ecrb" gear="1" ctrlrange="-1000 0"/>
-    <general name="ecrb_stimulation" tendon="ecrb" gainprm="0" ctrlrange="0 1"/>
-    <general name="ecrb_activation" tendon="ecrb" dyntype="integrator" gainprm="0"/>
-    <general name="ecrb_cc_length" tendon="ecrb" dyntype="integrator" gainprm="0"/>
+    <!-- ECRB as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml;
+         parameters in the custom numeric "forearm_sim:ecrb". -->
+{_muscle_actuators("ecrb")}
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
               ctrlrange="{fl:.6g} {fh:.6g}"/>
   </actuator>
@@ -405,3 +430,58 @@ def wrist_xml(ecrb: CentroidSet, source: str) -> str:
 </mujoco>
 """
     )
+
+
+# --- Hill muscles ---------------------------------------------------------------------------
+
+
+def _muscle_actuators(name: str) -> str:
+    """The four actuators of a Hill muscle (see :mod:`forearm_sim.coupling`); the ids in
+    the activation actuator's dynprm are filled by :func:`_fill_muscles`."""
+    from forearm_sim.coupling import MARK, ROLE_CC
+
+    return f"""    <general name="{name}" tendon="{name}" gaintype="affine" gainprm="0 0 1"
+             dyntype="user" dynprm="@BIASPRM:{name}@"
+             biastype="user" biasprm="@BIASPRM:{name}@"/>
+    <general name="{name}_stimulation" tendon="{name}" gainprm="0" ctrlrange="0 1"/>
+    <general name="{name}_activation" tendon="{name}" dyntype="user" gainprm="0"
+             dynprm="@DYNPRM:{name}@"/>
+    <general name="{name}_cc_length" tendon="{name}" dyntype="user" gainprm="0"
+             dynprm="{MARK!r} {ROLE_CC!r}"/>"""
+
+
+def _muscle_numeric(name: str) -> str:
+    from forearm_sim.coupling import NUMERIC_PREFIX, NUMERIC_SIZE
+
+    return (
+        f'    <numeric name="{NUMERIC_PREFIX}{name}" size="{NUMERIC_SIZE}"\n'
+        f'             data="@NUMERIC:{name}@"/>'
+    )
+
+
+def _numbers(values) -> str:
+    return " ".join(repr(float(v)) for v in values)
+
+
+def _fill_muscles(xml: str, muscles: dict, reference_qpos: dict) -> str:
+    """Writes each muscle's parameters, length offset and ids into the XML: compiles it
+    with empty muscles, attaches them and copies what :func:`coupling.attach` wrote."""
+    import mujoco
+
+    from forearm_sim import coupling
+
+    empty = xml
+    for name in muscles:
+        empty = empty.replace(f"@NUMERIC:{name}@", _numbers(np.zeros(coupling.NUMERIC_SIZE)))
+        empty = empty.replace(f"@DYNPRM:{name}@", "0").replace(f"@BIASPRM:{name}@", "0")
+    model = mujoco.MjModel.from_xml_string(empty)
+    coupling.attach(model, muscles, reference_qpos=reference_qpos)
+    for h in coupling.muscles_of(model):
+        nid = model.numeric(coupling.NUMERIC_PREFIX + h.name).id
+        adr = model.numeric_adr[nid]
+        numeric = model.numeric_data[adr : adr + coupling.NUMERIC_SIZE]
+        dynprm = model.actuator_dynprm[h.rate_ids[0]]
+        xml = xml.replace(f"@NUMERIC:{h.name}@", _numbers(numeric))
+        xml = xml.replace(f"@DYNPRM:{h.name}@", _numbers(dynprm[: coupling.P_TAG + 1]))
+        xml = xml.replace(f"@BIASPRM:{h.name}@", _numbers(model.actuator_biasprm[h.force_id, :3]))
+    return xml

@@ -11,6 +11,7 @@ import numpy as np
 from forearm_sim import coupling, thesis
 from forearm_sim import models as mjcf
 from forearm_sim.activation import check_stimulation, delayed
+from forearm_sim.errors import MujocoWarningError
 from forearm_sim.musculotendon import Musculotendon
 from forearm_sim.parameters import fpl
 from forearm_sim.scaling import ecrb
@@ -23,7 +24,8 @@ WRIST_REFERENCE = {"flexion": 0.0, "deviation": 0.0}
 class Rig:
     """A compiled model, its data and the attached muscles.
 
-    Use :meth:`thumb` or :meth:`wrist`. Stepping needs :func:`coupling.hill_callbacks`.
+    Use :meth:`thumb` or :meth:`wrist`. Any ``mj_step`` steps the muscles (see
+    :mod:`forearm_sim.coupling`); :func:`run` also checks muscles and MuJoCo warnings.
     """
 
     model: mujoco.MjModel
@@ -144,19 +146,69 @@ def run(
         if control is not None:
             control(rig, t_end)
 
-    with coupling.hill_callbacks():
-        for k in range(n + 1):
-            # Each sample is the state at t with the inputs applied over [t, t + dt], so
-            # forces, torques and accelerations in a row belong together.
-            apply_inputs()
-            mujoco.mj_forward(m, d)
-            row = rig.sample()
-            rows.append(row)
-            _record(recorder, rig, row)
-            if k == n or (stop is not None and stop(row)):
-                break
-            mujoco.mj_step(m, d)
+    coupling.install_callbacks()
+    for k in range(n + 1):
+        # Each sample is the state at t with the inputs applied over [t, t + dt], so
+        # forces, torques and accelerations in a row belong together.
+        apply_inputs()
+        mujoco.mj_forward(m, d)
+        row = rig.sample()
+        rows.append(row)
+        _record(recorder, rig, row)
+        if k == n or (stop is not None and stop(row)):
+            break
+        step_checked(m, d)
     return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+
+WARNING_MESSAGE = (
+    "MuJoCo warning {warning} in model {model!r} in the step from t={time!r} s "
+    "(dt={dt!r} s): {text}{reset}"
+)
+
+
+def warning_counts(data: mujoco.MjData) -> np.ndarray:
+    """How often each MuJoCo warning has been raised, shape (mjNWARNING,)."""
+    return np.array([w.number for w in data.warning])
+
+
+def raise_new_warnings(model, data, before: np.ndarray, *, time: float) -> None:
+    """Raises :class:`MujocoWarningError` for a warning raised since ``before``.
+
+    A muscle's own failure (left as mjWARN_BADCTRL by the native callback) is raised first
+    as the muscle's error (see :func:`coupling.check`).
+    """
+    new = np.flatnonzero(warning_counts(data) > before)
+    if new.size == 0:
+        return
+    coupling.check(model, data)
+    w = int(new[0])
+    reset = " (MuJoCo reset the data)" if data.time < time else ""
+    raise MujocoWarningError(
+        WARNING_MESSAGE.format(
+            warning=mujoco.mjtWarning(w).name,
+            model=coupling.model_name(model),
+            time=time,
+            dt=model.opt.timestep,
+            text=mujoco.mju_warningText(w, data.warning[w].lastinfo),
+            reset=reset,
+        )
+    )
+
+
+def step_checked(model: mujoco.MjModel, data: mujoco.MjData, nstep: int = 1) -> None:
+    """``mj_step`` that raises on a muscle failure or a MuJoCo warning (never continues).
+
+    Raises:
+        MujocoWarningError: MuJoCo raised a warning (instability, bad qacc ...).
+        MuscleStateError, ValueError: see :func:`coupling.check`.
+    """
+    for _ in range(nstep):
+        before = warning_counts(data)
+        t0 = data.time
+        mujoco.mj_step(model, data)
+        raise_new_warnings(model, data, before, time=t0)
+        coupling.check(model, data)
 
 
 def _record(recorder, rig, row):

@@ -22,6 +22,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from forearm_sim import coupling as _coupling  # noqa: F401  (installs the muscle callbacks)
 from forearm_sim import thesis
 
 MODELS_DIR = Path(__file__).resolve().parent

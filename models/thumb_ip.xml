@@ -30,6 +30,9 @@
     <numeric name="optimal_angle" data="0.52"/>
     <numeric name="load_bar_radius" data="0.07"/>
     <numeric name="distal_phalanx_inertia" data="7.5e-07"/>
+    <!-- FPL's packed parameters (forearm_sim.musculotendon.pack) and length offset. -->
+    <numeric name="forearm_sim:fpl" size="70"
+             data="16.0 1478507013.0 39322.0 39321.0 10649.0 16484.0 32079.0 11269.0 43159.0 16283.0 0.0 0.0 32768.0 16481.0 13107.0 13107.0 13107.0 16339.0 60293.0 47185.0 34078.0 16379.0 20448.0 38797.0 54126.0 16549.0 17302.0 27787.0 56343.0 16600.0 42992.0 19398.0 35127.0 16345.0 3251.0 44145.0 56203.0 16320.0 60238.0 64764.0 43123.0 16097.0 0.0 0.0 0.0 0.0 18828.0 7988.0 63966.0 16849.0 26134.0 2236.0 2855.0 16314.0 58834.0 31189.0 53903.0 16345.0 55050.0 28835.0 2621.0 16295.0 55050.0 28835.0 2621.0 16311.0 42790.0 23115.0 30267.0 49086.0"/>
   </custom>
 
   <worldbody>
@@ -174,15 +177,21 @@
   </equality>
 
   <actuator>
-    <!-- FPL as a Hill muscle (forearm_sim.coupling): the force enters as ctrl = -F of the
-         motor "fpl" (a pull shortens the tendon); the neural stimulation u in [0, 1] is
-         the ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
-         two integrators, whose rates the control callback writes each step. All but the
-         motor produce no force (gain 0); without forearm-sim the motor is a plain one. -->
-    <motor name="fpl" tendon="fpl" gear="1" ctrlrange="-1000 0"/>
+    <!-- FPL as a Hill muscle (forearm_sim.coupling): "fpl" carries the force -F (user
+         bias: a pull shortens the tendon); the neural stimulation u in [0, 1] is the
+         ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
+         two user-dynamics actuators. The force's velocity gain (its act = -k dt, k the
+         series stiffness) makes implicitfast integrate the stiffness implicitly. The
+         parameters are the custom numeric "forearm_sim:fpl". Without forearm-sim's
+         callbacks the muscle is inert. -->
+    <general name="fpl" tendon="fpl" gaintype="affine" gainprm="0 0 1"
+             dyntype="user" dynprm="19960314.0 1.0 2.0"
+             biastype="user" biasprm="19960314.0 1.0 2.0"/>
     <general name="fpl_stimulation" tendon="fpl" gainprm="0" ctrlrange="0 1"/>
-    <general name="fpl_activation" tendon="fpl" dyntype="integrator" gainprm="0"/>
-    <general name="fpl_cc_length" tendon="fpl" dyntype="integrator" gainprm="0"/>
+    <general name="fpl_activation" tendon="fpl" dyntype="user" gainprm="0"
+             dynprm="19960314.0 2.0 4.0 0.0 1.0 3.0 1478507013.0"/>
+    <general name="fpl_cc_length" tendon="fpl" dyntype="user" gainprm="0"
+             dynprm="19960314.0 3.0"/>
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
               ctrlrange="-0.174533 1.74533"/>

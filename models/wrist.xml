@@ -34,6 +34,9 @@
     <numeric name="deviation_transducer_distance" data="0.067"/>
     <numeric name="hand_apparatus_inertia" data="0.003"/>
     <numeric name="passive_extensor_stiffness" data="0.5"/>
+    <!-- ECRB's packed parameters (forearm_sim.musculotendon.pack) and length offset. -->
+    <numeric name="forearm_sim:ecrb" size="70"
+             data="16.0 1503180372.0 52429.0 52428.0 60620.0 16488.0 12688.0 11639.0 7969.0 16308.0 29456.0 48471.0 41523.0 16485.0 3670.0 45613.0 61341.0 16363.0 60293.0 47185.0 34078.0 16379.0 33151.0 15584.0 35642.0 16530.0 2342.0 64500.0 7960.0 16581.0 42992.0 19398.0 35127.0 16345.0 40973.0 33518.0 22038.0 16329.0 34171.0 63237.0 7683.0 16104.0 0.0 0.0 0.0 0.0 18828.0 7988.0 63966.0 16849.0 26134.0 2236.0 2855.0 16314.0 58834.0 31189.0 53903.0 16345.0 7864.0 60293.0 47185.0 16286.0 55050.0 28835.0 2621.0 16327.0 27428.0 52629.0 22031.0 49087.0"/>
   </custom>
 
   <worldbody>
@@ -210,11 +213,16 @@
   </equality>
 
   <actuator>
-    <!-- ECRB as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml. -->
-    <motor name="ecrb" tendon="ecrb" gear="1" ctrlrange="-1000 0"/>
+    <!-- ECRB as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml;
+         parameters in the custom numeric "forearm_sim:ecrb". -->
+    <general name="ecrb" tendon="ecrb" gaintype="affine" gainprm="0 0 1"
+             dyntype="user" dynprm="19960314.0 1.0 2.0"
+             biastype="user" biasprm="19960314.0 1.0 2.0"/>
     <general name="ecrb_stimulation" tendon="ecrb" gainprm="0" ctrlrange="0 1"/>
-    <general name="ecrb_activation" tendon="ecrb" dyntype="integrator" gainprm="0"/>
-    <general name="ecrb_cc_length" tendon="ecrb" dyntype="integrator" gainprm="0"/>
+    <general name="ecrb_activation" tendon="ecrb" dyntype="user" gainprm="0"
+             dynprm="19960314.0 2.0 6.0 0.0 1.0 3.0 1503180372.0"/>
+    <general name="ecrb_cc_length" tendon="ecrb" dyntype="user" gainprm="0"
+             dynprm="19960314.0 3.0"/>
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
               ctrlrange="-1.22173 1.22173"/>
   </actuator>

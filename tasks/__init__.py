@@ -10,17 +10,15 @@ controls); the electromechanical delay is applied by the task. Observations are 
 angles and velocities and, per muscle, force, activation, CC length and tendon strain.
 The environments step with ``legacy_step=False`` (the muscle step is taken inside
 ``mj_fwdActuation`` in any case, so a new stimulation reaches the first substep either
-way; see :mod:`forearm_sim.coupling`).
+way; see :mod:`forearm_sim.coupling`). The stimulations in flight (the delay line) are
+part of the physics state (``act`` of ``<muscle>_delay``), so ``get_state``/``set_state``
+and copies restore them. Importing the tasks leaves ``MUJOCO_GL`` alone.
 """
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "disable")  # no rendering needed; avoid GLFW warnings
-
-from forearm_sim.tasks import thumb, wrist  # noqa: E402
-from forearm_sim.tasks.common import SUITE  # noqa: E402
+from forearm_sim.tasks import thumb, wrist
+from forearm_sim.tasks.common import SUITE
 
 ALL_TASKS = tuple(sorted(SUITE))
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import collections
 
+import mujoco as mj
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
@@ -12,6 +13,7 @@ from dm_env import specs
 
 from forearm_sim import coupling
 from forearm_sim.activation import check_stimulation
+from forearm_sim.errors import MujocoWarningError
 
 SUITE: dict = {}
 CONTROL_TIMESTEP = 0.005  # s: 10 physics steps of 0.5 ms
@@ -26,53 +28,89 @@ def register(name):
 
 
 class MusclePhysics(mujoco.Physics):
-    """A Physics whose model carries Hill muscles (attached by :meth:`attach_muscles`).
+    """A Physics whose model carries Hill muscles (see :mod:`forearm_sim.coupling`).
 
-    Steps run inside :func:`forearm_sim.coupling.hill_callbacks`.
+    The model describes its muscles, so copies (``copy()``, with or without
+    ``share_model``), pickles and reloads step them too. :meth:`step` raises on a muscle
+    failure or any MuJoCo warning, naming the model and time.
     """
 
-    _muscle_spec = None  # (muscles, reference_qpos), kept to re-attach after copies
-
     def attach_muscles(self, muscles, reference_qpos):
-        self._muscle_spec = (muscles, reference_qpos)
         coupling.attach(self.model.ptr, muscles, reference_qpos=reference_qpos)
 
-    def _reload_from_data(self, data):
-        super()._reload_from_data(data)
-        if self._muscle_spec is not None and not coupling.muscles_of(self.model.ptr):
-            coupling.attach(
-                self.model.ptr, self._muscle_spec[0], reference_qpos=self._muscle_spec[1]
-            )
-
     def step(self, nstep=1):
-        with coupling.hill_callbacks():
-            # With legacy_step the callback ran at the end of the previous mj_step1, before
-            # this action's stimulation was set: recompute so the first substep uses it.
-            coupling.refresh(self.model.ptr, self.data.ptr)
+        coupling.install_callbacks()
+        t0 = float(self.data.time)
+        try:
             super().step(nstep)
-
-    def forward(self):
-        with coupling.hill_callbacks():
-            super().forward()
+        except control.PhysicsError as exc:
+            coupling.check(self.model.ptr, self.data.ptr)  # a muscle's own failure first
+            raise MujocoWarningError(
+                f"model {coupling.model_name(self.model.ptr)!r}, step from t={t0!r} s "
+                f"(dt={self.model.opt.timestep!r} s): {exc}"
+            ) from exc
+        coupling.check(self.model.ptr, self.data.ptr)
 
     def muscles(self):
         return coupling.muscles_of(self.model.ptr)
 
     def muscle_reading(self, name):
-        h = next(m for m in self.muscles() if m.name == name)
-        return coupling.read(h, self.data.ptr)
+        return coupling.read(coupling.muscle(self.model.ptr, name), self.data.ptr)
 
     def muscle_force(self, name) -> float:
         return self.muscle_reading(name).force
 
     def set_stimulation(self, name, u) -> None:
-        h = next(m for m in self.muscles() if m.name == name)
-        self.data.ctrl[h.state_id] = u
+        self.data.ctrl[coupling.muscle(self.model.ptr, name).state_id] = u
 
     def initialize_muscles(self, activation=0.0) -> None:
         coupling.initialize(self.model.ptr, self.data.ptr, activation=activation)
         for h in self.muscles():
             self.data.ctrl[h.state_id] = activation
+
+    def delay_line(self, name) -> np.ndarray:
+        """The stimulations in flight for a muscle, oldest first (a view into ``act``).
+
+        Empty if the task has no delay."""
+        try:
+            i = self.model.actuator(f"{name}_delay").id
+        except KeyError:
+            return np.zeros(0)
+        adr, num = self.model.actuator_actadr[i], self.model.actuator_actnum[i]
+        return self.data.act[adr : adr + num]
+
+
+def delay_steps(delay: float) -> int:
+    """Entries of the delay line: the delay in control steps.
+
+    Raises:
+        ValueError: the delay is negative or not a whole number of control steps.
+    """
+    n = int(round(delay / CONTROL_TIMESTEP))
+    if delay < 0 or abs(n * CONTROL_TIMESTEP - delay) > 1e-9:
+        raise ValueError(
+            f"delay must be a non-negative multiple of the control timestep "
+            f"{CONTROL_TIMESTEP} s, got {delay!r}"
+        )
+    return n
+
+
+def add_delay_lines(spec, muscles, delay: float) -> None:
+    """Adds to a spec, per muscle, an actuator ``<name>_delay`` without force whose
+    ``act`` (one entry per control step, constant between them) holds the stimulations
+    in flight, so that physics state, copies and checkpoints carry them."""
+    n = delay_steps(delay)
+    if n == 0:
+        return
+    for name in muscles:
+        a = spec.add_actuator()
+        a.name = f"{name}_delay"
+        a.target = name
+        a.trntype = mj.mjtTrn.mjTRN_TENDON
+        a.gainprm = [0] * 10
+        a.dyntype = mj.mjtDyn.mjDYN_USER
+        a.dynprm = [coupling.MARK, coupling.ROLE_DELAY] + [0] * 8
+        a.actdim = n
 
 
 class MuscleTask(base.Task):
@@ -84,7 +122,7 @@ class MuscleTask(base.Task):
     def __init__(self, *, delay: float = 0.050, random=None):
         super().__init__(random=random)
         self.delay = delay
-        self._fifo = collections.deque()
+        self.delay_steps = delay_steps(delay)
 
     def action_spec(self, physics):
         n = len(self.muscles)
@@ -96,17 +134,32 @@ class MuscleTask(base.Task):
             name=",".join(f"{m}_stimulation" for m in self.muscles),
         )
 
-    def reset_delay(self, u0=0.0):
-        """Fills the delay line with ``u0`` (one entry per control step of the delay)."""
-        n = int(round(self.delay / CONTROL_TIMESTEP))
-        self._fifo = collections.deque([np.full(len(self.muscles), u0)] * n)
+    def reset_delay(self, physics, u0=0.0):
+        """Fills the delay lines with ``u0`` (one entry per control step of the delay)."""
+        for name in self.muscles:
+            self._line(physics, name)[:] = u0
+
+    def _line(self, physics, name):
+        line = physics.delay_line(name)
+        if line.size != self.delay_steps:
+            raise ValueError(
+                f"the physics holds {line.size} delayed stimulations of {name}, the task's "
+                f"delay of {self.delay!r} s needs {self.delay_steps}: build the physics with "
+                "add_delay_lines(spec, muscles, task.delay)"
+            )
+        return line
 
     def before_step(self, action, physics):
         action = check_stimulation(np.asarray(action, dtype=float), name="action")
-        self._fifo.append(action)
-        delayed = self._fifo.popleft()
-        for name, u in zip(self.muscles, delayed):
-            physics.set_stimulation(name, float(u))
+        for name, u in zip(self.muscles, action):
+            line = self._line(physics, name)
+            if line.size:
+                delayed = float(line[0])
+                line[:-1] = line[1:].copy()
+                line[-1] = u
+            else:
+                delayed = float(u)
+            physics.set_stimulation(name, delayed)
 
     def get_observation(self, physics):
         obs = collections.OrderedDict()

@@ -14,7 +14,13 @@ import math
 
 import numpy as np
 from dm_control.utils import rewards
-from forearm_sim.tasks.common import MusclePhysics, MuscleTask, environment, register
+from forearm_sim.tasks.common import (
+    MusclePhysics,
+    MuscleTask,
+    add_delay_lines,
+    environment,
+    register,
+)
 
 from forearm_sim import models as mjcf
 from forearm_sim import thesis
@@ -44,8 +50,11 @@ class Physics(MusclePhysics):
         return float(np.ravel(self.named.data.actuator_force["ip_motor"])[0])
 
 
-def make_physics(load: str) -> Physics:
-    physics = Physics.from_xml_string(mjcf.thumb_spec(load=load).to_xml())
+def make_physics(load: str, *, delay: float = 0.0) -> Physics:
+    """The thumb physics with a load and delay lines for ``delay`` s."""
+    spec = mjcf.thumb_spec(load=load)
+    add_delay_lines(spec, ("fpl",), delay)
+    physics = Physics.from_xml_string(spec.to_xml())
     physics.attach_muscles({"fpl": Musculotendon(fpl(), "methods")}, THUMB_REFERENCE)
     return physics
 
@@ -58,7 +67,7 @@ class Inertia(MuscleTask):
         physics.named.data.qpos["ip"] = self.random.uniform(0.0, math.radians(2.0))
         physics.named.data.qvel["ip"] = 0.0
         physics.initialize_muscles(0.0)
-        self.reset_delay(0.0)
+        self.reset_delay(physics, 0.0)
         super().initialize_episode(physics)
 
     def get_reward(self, physics):
@@ -85,7 +94,7 @@ class Stretch(MuscleTask):
         mjcf.enable_motor(model)
         physics.named.data.qpos["ip"] = thesis.FPL_OPTIMAL_ANGLE
         physics.initialize_muscles(0.5)
-        self.reset_delay(0.5)
+        self.reset_delay(physics, 0.5)
         super().initialize_episode(physics)
 
     def before_step(self, action, physics):
@@ -109,9 +118,9 @@ class Stretch(MuscleTask):
 
 def _inertia(load):
     def factory(task_kwargs, environment_kwargs):
-        return environment(
-            make_physics(load), Inertia(**task_kwargs), environment_kwargs, time_limit=0.5
-        )
+        task = Inertia(**task_kwargs)
+        physics = make_physics(load, delay=task.delay)
+        return environment(physics, task, environment_kwargs, time_limit=0.5)
 
     return factory
 
@@ -122,5 +131,6 @@ for _load in ("small", "medium", "large"):
 
 @register("thumb_stretch")
 def stretch(task_kwargs, environment_kwargs):
-    physics = make_physics("medium")
-    return environment(physics, Stretch(**task_kwargs), environment_kwargs, time_limit=2.0)
+    task = Stretch(**task_kwargs)
+    physics = make_physics("medium", delay=task.delay)
+    return environment(physics, task, environment_kwargs, time_limit=2.0)

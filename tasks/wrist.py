@@ -13,7 +13,13 @@ import math
 
 import numpy as np
 from dm_control.utils import rewards
-from forearm_sim.tasks.common import MusclePhysics, MuscleTask, environment, register
+from forearm_sim.tasks.common import (
+    MusclePhysics,
+    MuscleTask,
+    add_delay_lines,
+    environment,
+    register,
+)
 
 from forearm_sim import models as mjcf
 from forearm_sim import reconstruction as rc
@@ -53,8 +59,13 @@ class Physics(MusclePhysics):
         return self.muscle_force("ecrb") * rc.ECRB_EXTENSION_MOMENT_ARM
 
 
-def make_physics() -> Physics:
-    physics = Physics.from_xml_path(str(mjcf.path(mjcf.WRIST)))
+def make_physics(*, delay: float = 0.0) -> Physics:
+    """The wrist physics with delay lines for ``delay`` s."""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
+    add_delay_lines(spec, ("ecrb",), delay)
+    physics = Physics.from_xml_string(spec.to_xml())
     physics.attach_muscles({"ecrb": Musculotendon(ecrb(), "isometric")}, WRIST_REFERENCE)
     return physics
 
@@ -75,7 +86,7 @@ class Stretch(MuscleTask):
         mjcf.enable_motor(model)
         _lock(physics, "deviation_lock")
         physics.initialize_muscles(0.13)
-        self.reset_delay(0.13)
+        self.reset_delay(physics, 0.13)
         super().initialize_episode(physics)
 
     def before_step(self, action, physics):
@@ -101,7 +112,7 @@ class Stimulation(MuscleTask):
         _lock(physics, "flexion_lock")
         _lock(physics, "deviation_lock")
         physics.initialize_muscles(0.0)
-        self.reset_delay(0.0)
+        self.reset_delay(physics, 0.0)
         super().initialize_episode(physics)
 
     def get_observation(self, physics):
@@ -117,11 +128,11 @@ class Stimulation(MuscleTask):
 
 @register("wrist_stretch")
 def stretch(task_kwargs, environment_kwargs):
-    return environment(make_physics(), Stretch(**task_kwargs), environment_kwargs, time_limit=2.0)
+    task = Stretch(**task_kwargs)
+    return environment(make_physics(delay=task.delay), task, environment_kwargs, time_limit=2.0)
 
 
 @register("wrist_stimulation")
 def stimulation(task_kwargs, environment_kwargs):
-    return environment(
-        make_physics(), Stimulation(**task_kwargs), environment_kwargs, time_limit=1.5
-    )
+    task = Stimulation(**task_kwargs)
+    return environment(make_physics(delay=task.delay), task, environment_kwargs, time_limit=1.5)

@@ -1,7 +1,10 @@
-"""The Hill actuator inside MuJoCo: force and torque bookkeeping, the dispatcher, state."""
+"""The Hill actuator inside MuJoCo: force bookkeeping, self-describing models, the native
+callbacks, resets, warnings, integrators, several muscles."""
 
 import copy
+import gc
 import math
+import pickle
 
 import mujoco
 import numpy as np
@@ -10,8 +13,11 @@ from numpy.testing import assert_allclose
 
 from forearm_sim import coupling, curves, thesis
 from forearm_sim import models as mjcf
-from forearm_sim.errors import MuscleStateError
-from forearm_sim.simulation import Rig
+from forearm_sim.activation import activation_step
+from forearm_sim.errors import MujocoWarningError, MuscleStateError
+from forearm_sim.musculotendon import N_PARAMS, Musculotendon
+from forearm_sim.parameters import fpl
+from forearm_sim.simulation import THUMB_REFERENCE, Rig, run, step_checked
 
 
 @pytest.fixture
@@ -28,12 +34,13 @@ def wrist():
     rig.close()
 
 
-def steps(rig, n, u, name="fpl"):
-    with coupling.hill_callbacks():
-        for _ in range(n):
-            rig.data.ctrl[rig.muscles[name].state_id] = u
-            mujoco.mj_step(rig.model, rig.data)
-        mujoco.mj_forward(rig.model, rig.data)
+def steps(rig, n, u, name="fpl", data=None, model=None):
+    model, data = model or rig.model, data or rig.data
+    sid = coupling.muscle(model, name).state_id
+    for _ in range(n):
+        data.ctrl[sid] = u
+        step_checked(model, data)
+    mujoco.mj_forward(model, data)
 
 
 @pytest.mark.parametrize("u", [0.3, 0.6, 1.0])
@@ -60,6 +67,8 @@ def test_force_reaches_mujoco_and_torque_is_force_times_moment_arm(wrist):
     m, d, h = wrist.model, wrist.data, wrist.muscles["ecrb"]
     f = h.force(d)
     assert f > 10
+    # At the current velocity the force actuator carries exactly -F (its velocity gain
+    # and bias cancel); so do the sensor and the joint torques.
     assert_allclose(d.actuator_force[h.force_id], -f, rtol=1e-12)
     assert_allclose(d.sensordata[m.sensor("ecrb_force").adr[0]], -f, rtol=1e-12)
     torques = coupling.joint_torques(m, d, h)
@@ -68,136 +77,300 @@ def test_force_reaches_mujoco_and_torque_is_force_times_moment_arm(wrist):
     assert_allclose(torques[[fe, dev]], -f * np.array([15.0e-3, 11.7e-3]), rtol=1e-3)
 
 
-def test_forward_and_extra_callbacks_do_not_integrate_twice(thumb):
+def test_forward_and_extra_forwards_do_not_integrate_twice(thumb):
     thumb.reset({"ip": 0.3})
     a = copy.copy(thumb.data)
-    with coupling.hill_callbacks():
-        for _ in range(200):
-            for d in (thumb.data, a):
-                d.ctrl[thumb.muscles["fpl"].state_id] = 0.7
-            mujoco.mj_step(thumb.model, thumb.data)
-            mujoco.mj_step(thumb.model, a)
-            for _ in range(3):  # extra forwards and callbacks on one copy only
-                mujoco.mj_forward(thumb.model, a)
-                coupling.refresh(thumb.model, a)
+    sid = thumb.muscles["fpl"].state_id
+    for _ in range(200):
+        for d in (thumb.data, a):
+            d.ctrl[sid] = 0.7
+        mujoco.mj_step(thumb.model, thumb.data)
+        mujoco.mj_step(thumb.model, a)
+        for _ in range(3):  # extra forwards on one copy only
+            mujoco.mj_forward(thumb.model, a)
     np.testing.assert_array_equal(a.act, thumb.data.act)
     np.testing.assert_array_equal(a.qpos, thumb.data.qpos)
 
 
-def test_rk4_combines_slopes_without_double_counting(thumb):
-    def run(integrator):
-        thumb.reset({"ip": thesis.FPL_OPTIMAL_ANGLE})
-        thumb.lock("ip_lock", angle=thesis.FPL_OPTIMAL_ANGLE)
-        thumb.model.opt.integrator = integrator
-        steps(thumb, 400, 1.0)
-        return thumb.muscles["fpl"].state(thumb.data), thumb.muscles["fpl"].force(thumb.data)
-
-    (s_e, f_e), (s_r, f_r) = (
-        run(mujoco.mjtIntegrator.mjINT_EULER),
-        run(mujoco.mjtIntegrator.mjINT_RK4),
-    )
-    # Four stages counted as four steps would leave activation near 1 at once.
-    assert abs(s_r.activation - s_e.activation) < 2e-3
-    assert_allclose(f_r, f_e, rtol=0.02)
+# --- item 1: copies carry their muscles ------------------------------------------------------
 
 
-def test_state_is_restored_by_get_set_state_and_copies(thumb):
-    thumb.reset({"ip": 0.2})
-    steps(thumb, 100, 0.8)
+def _integration_state(model, data):
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    saved = np.empty(mujoco.mj_stateSize(thumb.model, spec))
-    mujoco.mj_getState(thumb.model, thumb.data, saved, spec)
-    clone = copy.copy(thumb.data)
-    steps(thumb, 150, 0.8)
-    after = thumb.data.act.copy(), thumb.data.qpos.copy()
-    mujoco.mj_setState(thumb.model, thumb.data, saved, spec)
-    steps(thumb, 150, 0.8)
-    np.testing.assert_array_equal(thumb.data.act, after[0])
-    np.testing.assert_array_equal(thumb.data.qpos, after[1])
-    with coupling.hill_callbacks():
-        for _ in range(150):
-            mujoco.mj_step(thumb.model, clone)
-    np.testing.assert_array_equal(clone.act, after[0])
+    out = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, out, spec)
+    return out
 
 
-def test_two_models_in_one_process_do_not_disturb_each_other(thumb, wrist):
-    def solo(rig, name, u, n=300):
-        rig.reset()
-        steps(rig, n, u, name)
-        return rig.data.act.copy()
-
-    t_solo, w_solo = solo(thumb, "fpl", 0.9), solo(wrist, "ecrb", 0.4)
-    thumb.reset()
-    wrist.reset()
-    with coupling.hill_callbacks():
-        for _ in range(300):
-            thumb.data.ctrl[thumb.muscles["fpl"].state_id] = 0.9
-            wrist.data.ctrl[wrist.muscles["ecrb"].state_id] = 0.4
-            mujoco.mj_step(thumb.model, thumb.data)
-            mujoco.mj_step(wrist.model, wrist.data)
-    np.testing.assert_array_equal(thumb.data.act, t_solo)
-    np.testing.assert_array_equal(wrist.data.act, w_solo)
+def _xml_copy(model, data, tmp_path):
+    path = tmp_path / "saved.xml"
+    mujoco.mj_saveLastXML(str(path), model)
+    m = mujoco.MjModel.from_xml_path(str(path))
+    d = mujoco.MjData(m)
+    mujoco.mj_setState(m, d, _integration_state(model, data), mujoco.mjtState.mjSTATE_INTEGRATION)
+    return m, d
 
 
-def test_exception_in_callback_reaches_caller(thumb):
-    thumb.reset()
-    thumb.data.ctrl[thumb.muscles["fpl"].state_id] = math.nan
-    with (
-        coupling.hill_callbacks(),
-        pytest.raises(
-            ValueError, match=r"stimulation of fpl must be finite and within \[0, 1\], got nan"
-        ),
-    ):
-        mujoco.mj_step(thumb.model, thumb.data)
-    thumb.data.ctrl[thumb.muscles["fpl"].state_id] = 0.5
-    thumb.data.act[thumb.muscles["fpl"].act_adr[1]] = -0.01
-    with (
-        coupling.hill_callbacks(),
-        pytest.raises(MuscleStateError, match="impossible state.*cc_length=-0.01"),
-    ):
-        mujoco.mj_step(thumb.model, thumb.data)
+def _spec_copy(model, data, tmp_path):
+    path = tmp_path / "saved.xml"
+    mujoco.mj_saveLastXML(str(path), model)
+    m = mujoco.MjSpec.from_file(str(path)).compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_setState(m, d, _integration_state(model, data), mujoco.mjtState.mjSTATE_INTEGRATION)
+    return m, d
 
 
-def test_removal_restores_previous_callback_and_foreign_models_reach_it(thumb):
-    calls = []
+COPIES = {
+    "copy.copy": lambda m, d, _: (copy.copy(m), copy.copy(d)),
+    "pickle": lambda m, d, _: pickle.loads(pickle.dumps((m, d))),
+    "saveLastXML": _xml_copy,
+    "MjSpec": _spec_copy,
+}
 
-    def previous(m, d):
-        calls.append(m._address)
 
-    other = mjcf.load_thumb()  # not attached (compiled before: compiling runs callbacks)
-    od = mujoco.MjData(other)
-    mujoco.set_mjcb_control(previous)
+@pytest.mark.parametrize("how", list(COPIES))
+def test_copies_of_a_model_step_its_muscles_as_the_original(how, tmp_path):
+    # Loaded from XML, as mj_saveLastXML needs; attached with another activation preset
+    # than the file's, which the copies must carry.
+    model = mujoco.MjModel.from_xml_path(str(mjcf.path(mjcf.THUMB)))
+    (h,) = coupling.attach(
+        model, {"fpl": Musculotendon(fpl(), "isometric")}, reference_qpos=THUMB_REFERENCE
+    )
+    data = mujoco.MjData(model)
+    data.qpos[0] = 0.4
+    mjcf.set_lock(model, data, "ip_lock", active=True)  # towards 0.52 rad, then isometric
+    coupling.initialize(model, data)
+    steps(None, 100, 0.8, model=model, data=data)
+    m, d = COPIES[how](model, data, tmp_path)
+    steps(None, 300, 0.8, model=model, data=data)
+    steps(None, 300, 0.8, model=m, data=d)
+    exact = how in ("copy.copy", "pickle")
+    # XML keeps 6 digits of the geometry (the muscle's numbers are kept exactly).
+    tol = dict(rtol=0, atol=0) if exact else dict(rtol=1e-5, atol=1e-8)
+    assert_allclose(d.act, data.act, **tol)
+    assert_allclose(d.qpos, data.qpos, **tol)
+    hc = coupling.muscle(m, "fpl")
+    np.testing.assert_array_equal(hc.packed, h.muscle.packed)
+    assert_allclose(hc.force(d), h.force(data), rtol=1e-6)
+    assert h.force(data) > 10.0
+    assert 0 < d.act[hc.act_adr[0]] <= 1.0  # never integrating stale rates past 1
+
+
+@pytest.mark.parametrize("share_model", [False, True])
+def test_dm_control_physics_copy_carries_the_muscles(share_model):
+    from forearm_sim.tasks import wrist as wrist_task
+
+    physics = wrist_task.make_physics()
+    # As the tasks do: with legacy_step=True, dm_control's copy recomputes the constraint
+    # forces at the end of mj_step1, so even a model without muscles would drift apart.
+    physics.legacy_step = False
+    physics.reset()
+    physics.initialize_muscles(0.0)
+    physics.set_stimulation("ecrb", 1.0)
+    physics.step(200)
+    clone = physics.copy(share_model=share_model)
+    clone.legacy_step = False
+    for p in (physics, clone):
+        p.set_stimulation("ecrb", 1.0)
+        p.step(400)
+    np.testing.assert_array_equal(clone.data.act, physics.data.act)
+    assert clone.muscle_force("ecrb") == physics.muscle_force("ecrb")
+    assert clone.muscle_force("ecrb") > 10.0
+    assert 0 < clone.muscle_reading("ecrb").activation <= 1.0
+    with pytest.raises(KeyError, match="model 'wrist' has no Hill muscle 'fpl' .it has: ecrb"):
+        clone.muscle_force("fpl")
+
+
+def test_attach_writes_the_muscle_into_the_model_and_the_layout_follows_n_params(thumb):
+    h = thumb.muscles["fpl"]
+    nid = thumb.model.numeric("forearm_sim:fpl").id
+    adr = thumb.model.numeric_adr[nid]
+    assert thumb.model.numeric_size[nid] == 2 + 4 * (N_PARAMS + 1)
+    data = thumb.model.numeric_data[adr : adr + coupling.NUMERIC_SIZE]
+    assert data[coupling.H_NPARAMS] == N_PARAMS
+    assert np.all(data == np.round(data)) and np.all((0 <= data[2:]) & (data[2:] < 2**16))
+    np.testing.assert_array_equal(coupling.decode(data[2:])[:-1], h.muscle.packed)
+    # The model described by its numeric alone (as a copy sees it) knows the same muscle.
+    assert coupling.muscle(copy.copy(thumb.model), "fpl").muscle is h.muscle
+
+
+# --- item 2: stepping never drifts ------------------------------------------------------------
+
+
+def test_plain_mj_step_anywhere_steps_the_muscle_and_without_callbacks_it_is_inert(thumb):
+    thumb.reset({"ip": 0.3})
+    h = thumb.muscles["fpl"]
+    ref = copy.copy(thumb.data)
+    steps(thumb, 200, 1.0)  # run-loop stepping, checked
+    for _ in range(200):  # a user's bare mujoco.mj_step, no context manager
+        ref.ctrl[h.state_id] = 1.0
+        mujoco.mj_step(thumb.model, ref)
+    mujoco.mj_forward(thumb.model, ref)
+    np.testing.assert_array_equal(ref.act, thumb.data.act)
+    # With the callbacks removed (another library took the slots), the state stays put
+    # and the force is zero: nothing integrates stale rates.
+    before = thumb.data.act.copy()
+    mujoco.set_mjcb_act_dyn(None)
+    mujoco.set_mjcb_act_bias(None)
     try:
-        with coupling.hill_callbacks():
-            with coupling.hill_callbacks():  # nested: one installation
-                assert mujoco.get_mjcb_control() is not previous
-            mujoco.mj_step(other, od)
-        assert calls == [other._address]
-        assert mujoco.get_mjcb_control() is previous
-    finally:
-        mujoco.set_mjcb_control(None)
-
-
-def test_just_reset_muscle_is_inert(thumb):
-    mujoco.mj_resetData(thumb.model, thumb.data)
-    with coupling.hill_callbacks():
-        for _ in range(10):
+        for _ in range(500):
             mujoco.mj_step(thumb.model, thumb.data)
-    assert np.all(thumb.data.act == 0.0)
-    assert thumb.data.actuator_force[thumb.muscles["fpl"].force_id] == 0.0
+        np.testing.assert_array_equal(thumb.data.act, before)
+        assert thumb.data.act[h.act_adr[0]] <= 1.0
+        with pytest.raises(RuntimeError, match="native callbacks were not installed"):
+            coupling.check(thumb.model, thumb.data)
+    finally:
+        coupling.install_callbacks()
+    assert coupling.callbacks_installed()
+
+
+def test_another_callback_in_the_slot_is_refused():
+    mujoco.set_mjcb_act_dyn(lambda m, d, i: 0.0)
+    try:
+        with pytest.raises(RuntimeError, match="need mujoco's mjcb_act_dyn, but another"):
+            coupling.install_callbacks()
+    finally:
+        mujoco.set_mjcb_act_dyn(None)
+        coupling.install_callbacks()
+
+
+# --- item 3: the registry -----------------------------------------------------------------------
+
+
+def test_registry_holds_models_weakly_and_checks_the_model_at_an_address():
+    gc.collect()
+    n0 = len(coupling._REGISTRY)
+    for _ in range(20):
+        Rig.thumb()  # never closed
+    gc.collect()
+    assert len(coupling._REGISTRY) == n0
+    plain = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+    assert coupling.muscles_of(plain) == []
+    model = mjcf.load_thumb()
+    assert [h.name for h in coupling.muscles_of(model)] == ["fpl"]
+    # A different model object at a remembered address is looked up afresh.
+    entry = coupling._REGISTRY._entries[model._address]
+    coupling._REGISTRY._entries[plain._address] = entry
+    assert coupling.muscles_of(plain) == []
+
+
+def test_ids_out_of_range_are_refused_natively_and_raised(thumb):
+    thumb.reset()
+    act = thumb.muscles["fpl"].rate_ids[0]
+    thumb.model.actuator_dynprm[act, coupling.P_CC] = 99  # no actuator 99
+    thumb.data.ctrl[thumb.muscles["fpl"].state_id] = 1.0
+    before = thumb.data.act.copy()
+    mujoco.mj_step(thumb.model, thumb.data)
+    np.testing.assert_array_equal(thumb.data.act, before)  # inert, nothing written out of range
+    assert thumb.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL].lastinfo == act
+    with pytest.raises(MuscleStateError, match="muscle fpl does not match its model"):
+        coupling.check(thumb.model, thumb.data)
+
+
+# --- item 4: resets and MuJoCo warnings --------------------------------------------------------
+
+
+def test_a_zeroed_state_is_reinitialised_at_rest_not_left_dead(thumb):
+    thumb.reset({"ip": 0.3})
+    steps(thumb, 100, 1.0)
+    mujoco.mj_resetData(thumb.model, thumb.data)  # as MuJoCo's auto-reset does
+    h = thumb.muscles["fpl"]
+    thumb.data.ctrl[h.state_id] = 1.0
+    mujoco.mj_step(thumb.model, thumb.data)
+    p = h.muscle.activation
+    dt = thumb.model.opt.timestep
+    assert_allclose(
+        h.state(thumb.data).activation, activation_step(0.0, 1.0, dt, p.tau_rise, p.tau_fall)
+    )
+    fresh = copy.copy(thumb.data)
+    mujoco.mj_resetData(thumb.model, fresh)
+    coupling.initialize(thumb.model, fresh, activation=0.0)
+    assert_allclose(h.state(thumb.data).cc_length, h.state(fresh).cc_length, rtol=1e-3)
+    steps(thumb, 400, 1.0)
+    assert h.force(thumb.data) > 10.0
+
+
+def test_a_mujoco_warning_during_a_run_raises_naming_model_time_and_warning(thumb):
+    thumb.reset({"ip": 0.3})
+
+    def control(rig, t):
+        if t > 0.01:
+            rig.data.qvel[0] = math.inf
+
+    with pytest.raises(
+        MujocoWarningError,
+        match=r"MuJoCo warning mjWARN_BADQVEL in model 'thumb_ip' in the step from "
+        r"t=0.0095\d* s \(dt=0.0005 s\): Nan, Inf or huge value in QVEL.*\(MuJoCo reset the data\)",
+    ):
+        run(thumb, 0.05, stimulation={"fpl": lambda t: 1.0}, control=control)
+
+
+def test_a_bad_stimulation_raises_after_the_step(thumb):
+    thumb.reset()
+    h = thumb.muscles["fpl"]
+    thumb.data.ctrl[h.state_id] = math.nan
+    with pytest.raises(
+        ValueError, match=r"stimulation of fpl must be finite and within \[0, 1\], got nan"
+    ):
+        step_checked(thumb.model, thumb.data)
+    thumb.data.ctrl[h.state_id] = 0.5
+    thumb.data.act[h.act_adr[1]] = -0.01
+    with pytest.raises(
+        MuscleStateError,
+        match=r"impossible state in the step ending at t=.*"
+        r"cc_length=-0.01",
+    ):
+        step_checked(thumb.model, thumb.data)
+
+
+# --- item 6: integrators, mj_step1/mj_step2 -----------------------------------------------------
+
+
+def test_rk4_is_refused_at_attach_and_at_the_step(thumb):
+    model = mjcf.load_thumb()
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    with pytest.raises(ValueError, match="cannot be integrated with RK4.*use implicitfast"):
+        coupling.attach(model, {"fpl": Musculotendon(fpl())}, reference_qpos={})
+    thumb.reset()
+    thumb.model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    with pytest.raises(ValueError, match="cannot be integrated with RK4"):
+        step_checked(thumb.model, thumb.data)
+
+
+@pytest.mark.parametrize("integrator", ["mjINT_EULER", "mjINT_IMPLICIT", "mjINT_IMPLICITFAST"])
+def test_the_other_integrators_take_the_exact_implicit_muscle_step(thumb, integrator):
+    thumb.model.opt.integrator = getattr(mujoco.mjtIntegrator, integrator)
+    thumb.reset({"ip": thesis.FPL_OPTIMAL_ANGLE})
+    thumb.lock("ip_lock", angle=thesis.FPL_OPTIMAL_ANGLE)
+    h = thumb.muscles["fpl"]
+    steps(thumb, 400, 1.0)
+    p = h.muscle.activation
+    a = 0.0
+    for _ in range(400):
+        a = activation_step(a, 1.0, thumb.model.opt.timestep, p.tau_rise, p.tau_fall)
+    assert_allclose(h.state(thumb.data).activation, a, rtol=1e-12)
+
+
+def test_mj_step1_step2_uses_a_stimulation_set_between_them(thumb):
+    thumb.reset({"ip": 0.3})
+    h = thumb.muscles["fpl"]
+    mujoco.mj_step1(thumb.model, thumb.data)
+    thumb.data.ctrl[h.state_id] = 1.0  # after step1 (dm_control's legacy_step does this)
+    mujoco.mj_step2(thumb.model, thumb.data)
+    p = h.muscle.activation
+    expected = activation_step(0.0, 1.0, thumb.model.opt.timestep, p.tau_rise, p.tau_fall)
+    assert_allclose(h.state(thumb.data).activation, expected, rtol=1e-12)
 
 
 def test_new_stimulation_reaches_the_first_substep_in_both_legacy_modes():
     from forearm_sim.tasks import thumb as thumb_task
-
-    from forearm_sim.activation import activation_step
 
     for legacy in (True, False):
         physics = thumb_task.make_physics("medium")
         physics.legacy_step = legacy
         physics.reset()
         physics.initialize_muscles(0.0)
-        physics.forward()  # the callback runs here with u = 0
+        physics.forward()
         physics.set_stimulation("fpl", 1.0)
         physics.step()
         h = physics.muscles()[0]
@@ -211,15 +384,54 @@ def test_new_stimulation_reaches_the_first_substep_in_both_legacy_modes():
         )
 
 
-def test_attach_rejects_models_without_the_actuators():
-    model = mujoco.MjModel.from_xml_string(
-        '<mujoco><worldbody><site name="a"/><body><joint name="j"/><geom size="0.1"/>'
-        '<site name="b" pos="0 0 1"/></body></worldbody>'
-        '<tendon><spatial name="x"><site site="a"/><site site="b"/></spatial></tendon>'
-        '<actuator><motor name="x" tendon="x"/></actuator></mujoco>'
-    )
-    from forearm_sim.musculotendon import Musculotendon
-    from forearm_sim.parameters import fpl
+# --- several muscles ----------------------------------------------------------------------------
 
-    with pytest.raises(ValueError, match="model has no actuator 'x_activation'"):
-        coupling.attach(model, {"x": Musculotendon(fpl())}, reference_qpos={})
+EXTRA = {"flexor": -0.012, "deviator": 0.009}  # fixed tendons: m/rad on flexion, deviation
+
+
+def _wrist_with(names):
+    xml = mjcf.path(mjcf.WRIST).read_text()
+    fixed = "".join(
+        f'<fixed name="{n}"><joint joint="{j}" coef="{EXTRA[n]}"/></fixed>'
+        for n, j in (("flexor", "flexion"), ("deviator", "deviation"))
+        if n in names
+    )
+    spec = mujoco.MjSpec.from_string(xml.replace("<tendon>", "<tendon>" + fixed, 1))
+    if "ecrb" not in names:
+        for suffix in ("", "_stimulation", "_activation", "_cc_length"):
+            spec.delete(spec.actuator("ecrb" + suffix))
+        spec.delete(spec.sensor("ecrb_force"))
+        spec.delete(spec.numeric("forearm_sim:ecrb"))
+    for n in names:
+        if n != "ecrb":
+            coupling.add_muscle(spec, n)
+    model = spec.compile()
+    muscles = {n: Musculotendon(fpl(), "methods") for n in names if n != "ecrb"}
+    coupling.attach(model, muscles, reference_qpos={})
+    return model
+
+
+def test_several_muscles_on_one_model_step_each_as_it_would_alone():
+    names = ("ecrb", "flexor", "deviator")
+    stim = {"ecrb": 0.7, "flexor": 1.0, "deviator": 0.4}
+    t = np.arange(600) * 5e-4
+    qpos = np.stack([0.3 * np.sin(7 * t), 0.2 * np.sin(5 * t + 1)], axis=1)
+    qvel = np.gradient(qpos, t, axis=0)
+
+    def simulate(model):
+        data = mujoco.MjData(model)
+        coupling.initialize(model, data)
+        hs = coupling.muscles_of(model)
+        for k in range(t.size):
+            data.qpos[:], data.qvel[:] = qpos[k], qvel[k]  # the same tendon lengths for all
+            for h in hs:
+                data.ctrl[h.state_id] = stim[h.name]
+            step_checked(model, data)
+        return {h.name: h.state(data) for h in hs}
+
+    together = simulate(_wrist_with(names))
+    assert len(together) == 3
+    for n in names:
+        alone = simulate(_wrist_with((n,)) if n != "ecrb" else mjcf.load_wrist())
+        assert together[n] == alone[n], n
+        assert together[n].activation > 0.3

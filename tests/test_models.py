@@ -129,8 +129,10 @@ def test_wrist_locks_read_ecrb_torques_and_transducer_forces():
     M.set_lock(model, data, "flexion_lock", active=True)
     M.set_lock(model, data, "deviation_lock", active=True)
     force = 50.0
-    for _ in range(1000):
-        data.ctrl[model.actuator("ecrb").id] = -force
+    ecrb = model.tendon("ecrb").id
+    mujoco.mj_forward(model, data)
+    for _ in range(1000):  # a tendon force of 50 N (the muscle itself stays at rest)
+        data.qfrc_applied[:] = -force * M.tendon_jacobian(model, data)[ecrb]
         mujoco.mj_step(model, data)
     fe = data.qfrc_constraint[model.joint("flexion").dofadr[0]]
     dev = data.qfrc_constraint[model.joint("deviation").dofadr[0]]

@@ -1,5 +1,9 @@
 """Suite-wide checks over every registered dm-control task."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -44,7 +48,8 @@ def test_task_specs_values_determinism_and_reset(name):
     np.testing.assert_array_equal(env.physics.data.act, env3.physics.data.act)
     env.step(actions[0])
     env.reset()
-    np.testing.assert_allclose(env.physics.data.act[1], first_state[1], rtol=0.05)
+    cc = env.physics.muscles()[0].act_adr[1]
+    np.testing.assert_allclose(env.physics.data.act[cc], first_state[cc], rtol=0.05)
 
 
 def test_actions_are_stimulations_never_forces():
@@ -68,3 +73,58 @@ def test_stimulation_is_delayed_by_the_electromechanical_delay():
     for _ in range(3):
         ts = env.step(np.array([1.0]))
     assert ts.observation["activation"][0] > 0.0
+
+
+def test_importing_the_tasks_leaves_mujoco_gl_alone():
+    code = "import os, forearm_sim.tasks; print(os.environ.get('MUJOCO_GL', '<unset>'))"
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    for gl, expected in ((None, "<unset>"), ("glfw", "glfw")):
+        run_env = env if gl is None else {**env, "MUJOCO_GL": gl}
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=run_env, capture_output=True, text=True
+        )
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == expected
+
+
+RENDER = """
+from forearm_sim import tasks
+env = tasks.load("thumb_inertia_medium")
+env.reset()
+image = env.physics.render(height=48, width=64)
+print(image.shape, int(image.max()))
+"""
+
+
+def test_a_task_renders_where_the_machine_has_egl_or_osmesa():
+    failures = []
+    for gl in ("egl", "osmesa"):
+        env = {**os.environ, "MUJOCO_GL": gl}
+        out = subprocess.run(
+            [sys.executable, "-c", RENDER], env=env, capture_output=True, text=True
+        )
+        if out.returncode == 0:
+            shape, peak = out.stdout.strip().rsplit(" ", 1)
+            assert shape == "(48, 64, 3)" and int(peak) > 0  # not a black image
+            return
+        failures.append(f"{gl}: {out.stderr.strip().splitlines()[-1]}")
+    pytest.skip("no EGL or OSMesa rendering on this machine (" + "; ".join(failures) + ")")
+
+
+@pytest.mark.parametrize("name", ["thumb_inertia_medium", "wrist_stretch"])
+def test_a_checkpoint_restores_the_stimulation_in_flight(name):
+    env = tasks.load(name, task_kwargs={"random": 3})
+    env.reset()
+    actions = np.random.default_rng(1).uniform(0, 1, size=(30, 1))
+    for a in actions[:6]:  # 30 ms of stimulation in flight (the delay is 50 ms)
+        env.step(a)
+    state, time = env.physics.get_state(), env.physics.data.time
+    line = env.physics.delay_line(env.task.muscles[0]).copy()
+    np.testing.assert_array_equal(line[-6:], actions[:6, 0])
+    first = [env.step(a).observation["activation"].copy() for a in actions[6:]]
+    env.physics.set_state(state)
+    env.physics.data.time = time
+    env.physics.forward()
+    again = [env.step(a).observation["activation"].copy() for a in actions[6:]]
+    np.testing.assert_array_equal(np.array(again), np.array(first))
+    assert np.array(first).max() > 0.1
