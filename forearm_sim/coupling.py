@@ -7,10 +7,12 @@ tendon:
 
 * ``<name>`` — the force: ``biastype="user"``, ``dyntype="user"`` and
   ``gaintype="affine"`` with ``gainprm="0 0 1"`` (a gain on the tendon velocity times its
-  ``act``). Its ``act`` follows ``-k dt`` (k the series stiffness, N/m, at the step's
-  start state) and its bias cancels that gain: the force is -F at the current velocity
-  v, and ``implicitfast``/``implicit`` integrate it as
-  ``-F - k dt (v' - v)`` at the step's new velocity v' — the muscle's stiffness is
+  ``act``). Each forward sets its ``act`` to ``-K dt / 2`` (K = dF/dL of the implicit
+  muscle step: the SEC in series with the CC's force-velocity response, N/m; half of it
+  is stable at any step, see ``_IMPLICIT_SHARE``) and its bias
+  cancels that gain: the force is -F at the current velocity v, and
+  ``implicitfast``/``implicit`` integrate it as
+  ``-F - K dt (v' - v) / 2`` at the step's new velocity v' — the muscle's stiffness is
   treated implicitly, which keeps 2 ms steps stable on the 7.5e-7 kg m^2 phalanx;
 * ``<name>_stimulation`` — no force; its ``ctrl`` is the neural stimulation u in [0, 1]
   (already past the electromechanical delay);
@@ -33,8 +35,8 @@ the activation actuator, one compiled kernel per step
 
 1. re-initialises a state that a reset zeroed (activation 0, CC length at passive
    equilibrium at the current posture),
-2. (with the force actuator's own call) moves the velocity gain towards ``-k dt``;
-   the bias callback then gives the force -F at the current state, length and velocity,
+2. leaves the force to the bias callback: -F at the current state, length and
+   velocity,
 3. takes the implicit muscle step over ``opt.timestep`` to the tendon length predicted at
    the step's end (L + dt dL/dt) and returns its increments divided by dt as the rates,
    so MuJoCo's Euler update of ``act`` lands exactly on the implicit step.
@@ -42,7 +44,7 @@ the activation actuator, one compiled kernel per step
 Without these callbacks (a process that never imported forearm-sim, or one that replaced
 them) the muscle is inert: its rates and force are zero (MuJoCo's rule for user
 callbacks that are not set), except that the force's velocity gain keeps its last
-value ``-k dt`` (a damper of k dt, N s/m, state like the rest); every forearm-sim run
+value ``-K dt / 2`` (a damper of K dt / 2, N s/m); every forearm-sim run
 loop checks that the callbacks are installed.
 
 A native callback cannot raise. A failing muscle (stimulation outside [0, 1], impossible
@@ -80,6 +82,7 @@ from forearm_sim.musculotendon import (
     N_OUT,
     N_PARAMS,
     OUT_ACT,
+    OUT_FORCE,
     OUT_LCC,
     OUT_STATUS,
     STATUS_OK,
@@ -127,6 +130,13 @@ _CODE_TEXT = {
     ACT_NO_PARAMETERS: "has no parameters yet: call coupling.attach",
 }
 _RK4 = int(mujoco.mjtIntegrator.mjINT_RK4)
+_PROBE_LENGTH = 1e-7  # m: the length step of the stiffness probe (force change ~ mN)
+# Share of the step's stiffness K made implicit. For a mass m on a spring k, MuJoCo's
+# semi-implicit step with a velocity gain c on the spring force is stable whenever
+# h^2 (k - 4 c / h) < 4 m: c = K h / 2 is stable at any step with a margin of 2 and adds
+# half the artificial inertia (K h^2 / 2) of a fully implicit coupling (measured: half
+# the 1 ms force error on the unloaded phalanx of c = K h).
+_IMPLICIT_SHARE = 0.5
 _BADCTRL = int(mujoco.mjtWarning.mjWARN_BADCTRL)
 
 
@@ -235,29 +245,6 @@ def _muscle(i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act):
 
 
 @njit(cache=True)
-def _gain_rate(i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act, ten_length, dt):
-    """act_dot of a force actuator: its act (the velocity gain) goes to -k dt over the step,
-    k the series stiffness at the current state (N/m); 0 for a zeroed state."""
-    j = int(dynprm[i * NDYN + 2])
-    if not (0 <= j < dynprm.shape[0] // NDYN):
-        return 0.0
-    code, fid, sid, cid, adr, t, ia, ic, iv = _muscle(
-        j, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act
-    )
-    if code != ACT_OK or fid != i or t >= ten_length.shape[0]:
-        return 0.0
-    values = _decode(ndata, adr)
-    p = values[:N_PARAMS]
-    l_mtu = values[N_PARAMS] + ten_length[t]
-    a, l_cc = act[ia], act[ic]
-    k = 0.0
-    if l_cc > 0.0 and 0.0 <= a <= 1.0:
-        kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
-        k = series_force(l_mtu - l_cc, kf, p)[1]
-    return (-k * dt - act[iv]) / dt
-
-
-@njit(cache=True)
 def hill_rate(
     i,
     dynprm,
@@ -288,11 +275,7 @@ def hill_rate(
     role = dynprm[base + P_ROLE]
     if role == ROLE_CC:
         return ctrl[i], ACT_OK
-    if role == ROLE_FORCE:
-        return _gain_rate(
-            i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act, ten_length, dt
-        ), ACT_OK
-    if role != ROLE_ACTIVATION:
+    if role != ROLE_ACTIVATION:  # CC done; the force's act (its gain) is set below
         return 0.0, ACT_OK
     code, fid, sid, cid, adr, t, ia, ic, iv = _muscle(
         i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act
@@ -300,6 +283,7 @@ def hill_rate(
     ids = (cid,)
     if code != ACT_OK or t >= ten_length.shape[0]:
         return _fail(i, code if code != ACT_OK else ACT_BAD_LAYOUT, ids, ctrl)
+    act[iv] = 0.0  # no implicit stiffness unless this step succeeds
     if integrator == _RK4:
         return _fail(i, ACT_RK4, ids, ctrl)
     values = _decode(ndata, adr)
@@ -319,9 +303,17 @@ def hill_rate(
     if not (0.0 <= u <= 1.0):
         return _fail(i, ACT_BAD_STIMULATION, ids, ctrl)
     out = np.empty(N_OUT)
-    step_kernel(p, a, l_cc, u, l_mtu + dt * ten_velocity[t], dt, out)
+    l_end = l_mtu + dt * ten_velocity[t]
+    step_kernel(p, a, l_cc, u, l_end, dt, out)
     if out[OUT_STATUS] != STATUS_OK:
         return _fail(i, ACT_STEP_FAILED, ids, ctrl)
+    # The step's stiffness K = dF/dL at its end (SEC in series with the CC's F-V
+    # response), by a second solve: the force actuator's velocity gain is -K dt / 2.
+    probe = np.empty(N_OUT)
+    step_kernel(p, a, l_cc, u, l_end + _PROBE_LENGTH, dt, probe)
+    if probe[OUT_STATUS] == STATUS_OK:
+        stiffness = (probe[OUT_FORCE] - out[OUT_FORCE]) / _PROBE_LENGTH
+        act[iv] = -_IMPLICIT_SHARE * max(stiffness, 0.0) * dt
     ctrl[cid] = (out[OUT_LCC] - l_cc) / dt
     ctrl[i] = ACT_OK
     return (out[OUT_ACT] - a) / dt, ACT_OK
@@ -345,8 +337,8 @@ def hill_bias(
 ):
     """Bias of user-bias actuator ``i``: for a muscle's force actuator -F - c v, with c
     its velocity gain (its act), so that the force is -F at the current velocity v while
-    implicitfast/implicit see the derivative c = -k dt: the step feels
-    -F - k dt (v' - v) at its new velocity v'."""
+    implicitfast/implicit see the derivative c = -K dt / 2: the step feels
+    -F - K dt (v' - v) / 2 at its new velocity v'."""
     if not (biasprm[i * NBIAS] == MARK and biasprm[i * NBIAS + 1] == ROLE_FORCE):
         return 0.0
     j = int(biasprm[i * NBIAS + 2])
@@ -928,9 +920,6 @@ def initialize(model: mujoco.MjModel, data: mujoco.MjData, *, activation: float 
             )
         data.act[h.act_adr[0]] = activation
         data.act[h.act_adr[1]] = l_cc
-        kf = curves.secf_stiffness(activation, h.packed[KF0], h.packed[KF1], h.packed[KFE])
-        k = series_force(h.mtu_length(data) - l_cc, kf, h.packed)[1]
-        data.act[model.actuator_actadr[h.force_id]] = -k * model.opt.timestep
 
 
 @dataclasses.dataclass(frozen=True)

@@ -180,8 +180,8 @@
     <!-- FPL as a Hill muscle (forearm_sim.coupling): "fpl" carries the force -F (user
          bias: a pull shortens the tendon); the neural stimulation u in [0, 1] is the
          ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
-         two user-dynamics actuators. The force's velocity gain (its act = -k dt, k the
-         series stiffness) makes implicitfast integrate the stiffness implicitly. The
+         two user-dynamics actuators. The force's velocity gain (its act = -K dt / 2, K the
+         muscle step's stiffness) makes implicitfast integrate it implicitly. The
          parameters are the custom numeric "forearm_sim:fpl". Without forearm-sim's
          callbacks the muscle is inert. -->
     <general name="fpl" tendon="fpl" gaintype="affine" gainprm="0 0 1"

@@ -88,8 +88,12 @@ def test_forward_and_extra_forwards_do_not_integrate_twice(thumb):
         mujoco.mj_step(thumb.model, a)
         for _ in range(3):  # extra forwards on one copy only
             mujoco.mj_forward(thumb.model, a)
-    np.testing.assert_array_equal(a.act, thumb.data.act)
+    # The muscle state and the motion agree bit for bit; only the force's velocity gain
+    # (rewritten by every forward from the current state) was refreshed on the copy.
+    state = list(thumb.muscles["fpl"].act_adr)
+    np.testing.assert_array_equal(a.act[state], thumb.data.act[state])
     np.testing.assert_array_equal(a.qpos, thumb.data.qpos)
+    np.testing.assert_array_equal(a.qvel, thumb.data.qvel)
 
 
 # --- item 1: copies carry their muscles ------------------------------------------------------
@@ -435,3 +439,59 @@ def test_several_muscles_on_one_model_step_each_as_it_would_alone():
         alone = simulate(_wrist_with((n,)) if n != "ecrb" else mjcf.load_wrist())
         assert together[n] == alone[n], n
         assert together[n].activation > 0.3
+
+
+def test_mujoco_rollout_on_two_threads_equals_a_serial_loop(thumb):
+    from mujoco import rollout
+
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states = []
+    for q in (0.0, 0.2, 0.4, 0.6):
+        thumb.reset({"ip": q})
+        s = np.empty(mujoco.mj_stateSize(thumb.model, spec))
+        mujoco.mj_getState(thumb.model, thumb.data, s, spec)
+        states.append(s)
+    control = np.zeros((1, 200, thumb.model.nu))
+    control[..., thumb.muscles["fpl"].state_id] = 1.0
+    with rollout.Rollout(nthread=2) as r:
+        datas = [mujoco.MjData(thumb.model) for _ in range(2)]
+        threaded, _ = r.rollout(thumb.model, datas, np.array(states), control)
+    for k, s in enumerate(states):
+        mujoco.mj_setState(thumb.model, thumb.data, s, spec)
+        for _ in range(200):
+            thumb.data.ctrl[:] = control[0, 0]
+            mujoco.mj_step(thumb.model, thumb.data)
+        final = np.empty_like(s)
+        mujoco.mj_getState(thumb.model, thumb.data, final, spec)
+        np.testing.assert_array_equal(threaded[k, -1], final)
+    assert threaded[0, -1, 1 + thumb.model.nq + thumb.model.nv + 1] > 0.5  # activation rose
+
+
+# --- item 5: stable at the steps people use -----------------------------------------------------
+
+
+def _maximal_contraction(load, dt, duration=0.35):
+    from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.simulation import stimulation_schedule
+
+    time, stim = X.maximal_stimulation(duration)
+    rig = Rig.thumb(load=load, activation="methods", timestep=dt)
+    try:
+        rig.reset({"ip": 0.0})
+        u = stimulation_schedule(time, stim, rig.muscles["fpl"].muscle.activation.delay)
+        cols = run(rig, duration, stimulation={"fpl": u})  # raises on any MuJoCo warning
+    finally:
+        rig.close()
+    return cols["time_s"], cols["ip_angle_rad"], cols["fpl_force_N"]
+
+
+@pytest.mark.parametrize("load", ["none", "small", "medium", "large"])
+def test_2_ms_steps_are_stable_under_a_maximal_contraction(load):
+    # Full extension to the range limit and against it at full activation; on the bare
+    # phalanx (7.5e-7 kg m^2) the explicit coupling went unstable here. Measured angle
+    # error against a 0.05 ms run: 0.083 rad on the bare phalanx, <= 0.066 rad with loads.
+    t_ref, angle_ref, _ = _maximal_contraction(load, 2.5e-4)
+    t, angle, force = _maximal_contraction(load, 2e-3)
+    assert np.all(np.isfinite(force)) and np.all(force >= 0.0)
+    assert np.max(np.abs(angle - np.interp(t, t_ref, angle_ref))) < 0.1
+    assert angle[-1] > math.radians(90)
