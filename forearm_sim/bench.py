@@ -62,14 +62,22 @@ def _ms_per_sim_s(model, data, setup, *, seconds: float = 1.0, repeats: int = 5)
     return float(np.median(times))
 
 
+def _without_hill(spec):
+    """Removes the FPL Hill muscle (actuators, force sensor, numeric) from a thumb spec."""
+    for suffix in ("", "_stimulation", "_activation", "_cc_length"):
+        spec.delete(spec.actuator("fpl" + suffix))
+    spec.delete(spec.sensor("fpl_force"))
+    spec.delete(spec.numeric("forearm_sim:fpl"))
+    return spec
+
+
 def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
-    """Wall ms per simulated second of the Imed thumb (maximal FPL flexion from 0.52 rad is
-    not used: the joint stays at its range; the thumb flexes freely under u = 0.6) at
-    0.5 ms steps with: our Hill actuator, MuJoCo's native <muscle> on the same tendon, and
-    a do-nothing Python control callback (the cost floor of any Python actuator)."""
+    """Wall ms per simulated second of the Imed thumb (the thumb flexes freely under
+    u = 0.6 from 0.3 rad) at 0.5 ms steps with: our Hill actuator, MuJoCo's native
+    <muscle> on the same tendon (the Hill muscle removed), and a do-nothing Python control
+    callback on the thumb without muscles (the cost floor of any Python actuator)."""
     import mujoco
 
-    from forearm_sim import coupling
     from forearm_sim import models as mjcf
     from forearm_sim.simulation import Rig
 
@@ -82,13 +90,12 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
         rig.reset({"ip": 0.3})
         rig.data.ctrl[stim] = 0.6
 
-    with coupling.hill_callbacks():
-        out["hill_ms_per_sim_s"] = _ms_per_sim_s(
-            rig.model, rig.data, hill_setup, seconds=seconds, repeats=repeats
-        )
+    out["hill_ms_per_sim_s"] = _ms_per_sim_s(
+        rig.model, rig.data, hill_setup, seconds=seconds, repeats=repeats
+    )
     rig.close()
 
-    spec = mjcf.thumb_spec(load="medium")
+    spec = _without_hill(mjcf.thumb_spec(load="medium"))
     muscle = spec.add_actuator()
     muscle.name = "fpl_native"
     muscle.target = "fpl"
@@ -108,7 +115,7 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
     out["native_ms_per_sim_s"] = _ms_per_sim_s(
         native, nd, native_setup, seconds=seconds, repeats=repeats
     )
-    plain = mjcf.load_thumb(load="medium")
+    plain = _without_hill(mjcf.thumb_spec(load="medium")).compile()
     plain.opt.timestep = 5e-4
     pd = mujoco.MjData(plain)
     previous = mujoco.get_mjcb_control()
@@ -121,6 +128,64 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
         mujoco.set_mjcb_control(previous)
     out["hill_over_native"] = out["hill_ms_per_sim_s"] / out["native_ms_per_sim_s"]
     return out
+
+
+def rollout_speedup(trials: int = 64, seconds: float = 1.0, repeats: int = 3) -> dict:
+    """``mujoco.rollout`` of ``trials`` maximal FPL contractions (u = 1 for ``seconds`` s
+    at 0.5 ms steps on the Imed thumb, starting angles 0-0.5 rad) on one and on two
+    threads: the native Hill callbacks hold no GIL, so threads step trials in parallel.
+    Also checks that the rollouts are bitwise equal to a serial ``mj_step`` loop.
+    """
+    import mujoco
+    from mujoco import rollout
+
+    from forearm_sim.simulation import Rig
+
+    rig = Rig.thumb(load="medium", activation="methods", timestep=5e-4)
+    model = rig.model
+    n = int(round(seconds / model.opt.timestep))
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states = []
+    for q in np.linspace(0.0, 0.5, trials):
+        rig.reset({"ip": float(q)})
+        s = np.empty(mujoco.mj_stateSize(model, spec))
+        mujoco.mj_getState(model, rig.data, s, spec)
+        states.append(s)
+    states = np.array(states)
+    control = np.zeros((1, n, model.nu))
+    control[..., rig.muscles["fpl"].state_id] = 1.0
+
+    timings = {}
+    results = {}
+    for threads in (1, 2):
+        with rollout.Rollout(nthread=threads) as r:
+            datas = [mujoco.MjData(model) for _ in range(threads)]
+            r.rollout(model, datas, states, control)  # warm up the pool
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                out_states, _ = r.rollout(model, datas, states, control)
+                times.append(time.perf_counter() - t0)
+        timings[threads] = float(np.median(times))
+        results[threads] = out_states
+    serial = np.empty_like(results[1][:, -1])
+    d = rig.data
+    for k, s in enumerate(states):
+        mujoco.mj_setState(model, d, s, spec)
+        for _ in range(n):
+            d.ctrl[:] = control[0, 0]
+            mujoco.mj_step(model, d)
+        mujoco.mj_getState(model, d, serial[k], spec)
+    rig.close()
+    return {
+        "rollout_s_1_thread": timings[1],
+        "rollout_s_2_threads": timings[2],
+        "rollout_speedup_2_threads": timings[1] / timings[2],
+        "rollout_bitwise_equal_to_serial": bool(
+            np.array_equal(results[1][:, -1], serial) and np.array_equal(results[2], results[1])
+        ),
+        "rollout_trials": trials,
+    }
 
 
 def replay_ms_per_stroke(repeats: int = 5) -> dict:
@@ -159,6 +224,7 @@ def machine() -> dict:
 def run() -> dict:
     result = muscle_step_us()
     result.update(mujoco_coupling())
+    result.update(rollout_speedup())
     result.update(replay_ms_per_stroke())
     result["machine"] = machine()
     return result
