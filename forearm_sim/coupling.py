@@ -9,11 +9,10 @@ tendon:
   ``gaintype="affine"`` with ``gainprm="0 0 1"`` (a gain on the tendon velocity times its
   ``act``). Each forward sets its ``act`` to ``-K dt / 2`` (K = dF/dL of the implicit
   muscle step: the SEC in series with the CC's force-velocity response, N/m; half of it
-  is stable at any step, see ``_IMPLICIT_SHARE``) and its bias
-  cancels that gain: the force is -F at the current velocity v, and
-  ``implicitfast``/``implicit`` integrate it as
-  ``-F - K dt (v' - v) / 2`` at the step's new velocity v' — the muscle's stiffness is
-  treated implicitly, which keeps 2 ms steps stable on the 7.5e-7 kg m^2 phalanx;
+  is stable at any step, see ``_IMPLICIT_SHARE``) and its bias cancels that gain: the
+  force is -F at the current velocity v, and ``implicitfast``/``implicit`` integrate it
+  as ``-F - K dt (v' - v) / 2`` at the step's new velocity v' — the muscle's stiffness
+  is treated implicitly, which keeps 2 ms steps stable on the 7.5e-7 kg m^2 phalanx;
 * ``<name>_stimulation`` — no force; its ``ctrl`` is the neural stimulation u in [0, 1]
   (already past the electromechanical delay);
 * ``<name>_activation`` and ``<name>_cc_length`` — ``dyntype="user"``, no force; their
@@ -35,11 +34,15 @@ the activation actuator, one compiled kernel per step
 
 1. re-initialises a state that a reset zeroed (activation 0, CC length at passive
    equilibrium at the current posture),
-2. leaves the force to the bias callback: -F at the current state, length and
-   velocity,
+2. writes the force -F at the current state and tendon length for the bias callback
+   (into the force actuator's ``ctrl``, which MuJoCo does not use),
 3. takes the implicit muscle step over ``opt.timestep`` to the tendon length predicted at
    the step's end (L + dt dL/dt) and returns its increments divided by dt as the rates,
-   so MuJoCo's Euler update of ``act`` lands exactly on the implicit step.
+   so MuJoCo's Euler update of ``act`` lands exactly on the implicit step,
+4. sets the force's velocity gain from a second solve at a 0.1 um longer end length.
+
+Actuators marked with role ``ROLE_DELAY`` (the tasks' delay lines) get zero rates: their
+``act`` holds stimulations in flight, written by the task between steps.
 
 Without these callbacks (a process that never imported forearm-sim, or one that replaced
 them) the muscle is inert: its rates and force are zero (MuJoCo's rule for user
@@ -280,7 +283,7 @@ def hill_rate(
     code, fid, sid, cid, adr, t, ia, ic, iv = _muscle(
         i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act
     )
-    ids = (cid,)
+    ids = (fid, cid)
     if code != ACT_OK or t >= ten_length.shape[0]:
         return _fail(i, code if code != ACT_OK else ACT_BAD_LAYOUT, ids, ctrl)
     act[iv] = 0.0  # no implicit stiffness unless this step succeeds
@@ -314,50 +317,39 @@ def hill_rate(
     if probe[OUT_STATUS] == STATUS_OK:
         stiffness = (probe[OUT_FORCE] - out[OUT_FORCE]) / _PROBE_LENGTH
         act[iv] = -_IMPLICIT_SHARE * max(stiffness, 0.0) * dt
+    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
+    ctrl[fid] = -series_force(l_mtu - l_cc, kf, p)[0]  # the force, for hill_bias
     ctrl[cid] = (out[OUT_LCC] - l_cc) / dt
     ctrl[i] = ACT_OK
     return (out[OUT_ACT] - a) / dt, ACT_OK
 
 
 @njit(cache=True)
-def hill_bias(
-    i,
-    dynprm,
-    biasprm,
-    nadr,
-    nsize,
-    ndata,
-    trnid,
-    actadr,
-    act,
-    ctrl,
-    ten_length,
-    ten_velocity,
-    dt,
-):
-    """Bias of user-bias actuator ``i``: for a muscle's force actuator -F - c v, with c
-    its velocity gain (its act), so that the force is -F at the current velocity v while
+def hill_bias(i, dynprm, biasprm, trnid, actadr, act, ctrl, ten_velocity):
+    """Bias of user-bias actuator ``i``: for a muscle's force actuator -F - c v, with -F
+    left in its ``ctrl`` by :func:`hill_rate` in this forward and c its velocity gain
+    (its act), so that the force is -F at the current velocity v while
     implicitfast/implicit see the derivative c = -K dt / 2: the step feels
     -F - K dt (v' - v) / 2 at its new velocity v'."""
     if not (biasprm[i * NBIAS] == MARK and biasprm[i * NBIAS + 1] == ROLE_FORCE):
         return 0.0
+    nu = ctrl.shape[0]
     j = int(biasprm[i * NBIAS + 2])
-    if not (0 <= j < ctrl.shape[0]):
-        return 0.0
-    code, fid, sid, cid, adr, t, ia, ic, iv = _muscle(
-        j, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act
-    )
-    if code != ACT_OK or fid != i or t >= ten_length.shape[0]:
+    t = trnid[2 * i]
+    iv = actadr[i]
+    if not (
+        0 <= j < nu
+        and dynprm[j * NDYN + P_MARK] == MARK
+        and dynprm[j * NDYN + P_ROLE] == ROLE_ACTIVATION
+        and dynprm[j * NDYN + P_FORCE] == i
+        and 0 <= t < ten_velocity.shape[0]
+        and 0 <= iv < act.shape[0]
+    ):
         return 0.0
     gain = act[iv] * ten_velocity[t]  # MuJoCo's gain term for this actuator
     if ctrl[j] != ACT_OK:
         return -gain  # the muscle failed in this step (its code is in ctrl[j]): no force
-    values = _decode(ndata, adr)
-    p = values[:N_PARAMS]
-    l_mtu = values[N_PARAMS] + ten_length[t]
-    a, l_cc = act[ia], act[ic]
-    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
-    return -series_force(l_mtu - l_cc, kf, p)[0] - gain
+    return ctrl[i] - gain
 
 
 # --- native callbacks -------------------------------------------------------------------
@@ -456,22 +448,15 @@ def _act_bias(m, d, i):
     biasprm = _f64(mb, _M_BIASPRM, nu * NBIAS)
     if biasprm[i * NBIAS] != MARK:
         return 0.0
-    nnum = _i64p(mb + _M_NNUMERIC)[0]
-    ntendon = _i64p(mb + _M_NTENDON)[0]
     return hill_bias(
         i,
         _f64(mb, _M_DYNPRM, nu * NDYN),
         biasprm,
-        _i32(mb, _M_NADR, nnum),
-        _i32(mb, _M_NSIZE, nnum),
-        _f64(mb, _M_NDATA, _i64p(mb + _M_NNUMERICDATA)[0]),
         _i32(mb, _M_TRNID, 2 * nu),
         _i32(mb, _M_ACTADR, nu),
         _f64(db, _D_ACT, _i64p(mb + _M_NA)[0]),
         _f64(db, _D_CTRL, nu),
-        _f64(db, _D_TEN_LENGTH, ntendon),
-        _f64(db, _D_TEN_VELOCITY, ntendon),
-        _f64p(mb + _M_TIMESTEP)[0],
+        _f64(db, _D_TEN_VELOCITY, _i64p(mb + _M_NTENDON)[0]),
     )
 
 
