@@ -337,6 +337,12 @@ def fpl(
         "fl_reference_length": Note(
             "1", Provenance.STATED, "ch.2 §3.2: resting length 1.01 Lo at 0.52 rad (kinematic axis)"
         ),
+        "mtu_reference_length": Note(
+            "m",
+            Provenance.DERIVED,
+            "anchored: the length at 0.52 rad where the CC is at Lo carrying Po "
+            "(musculotendon.reference_mtu_length)",
+        ),
     }
     return MuscleParameters(
         name="fpl",

@@ -173,6 +173,9 @@ def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
             "CC at Lo under MVC there",
         ),
         pennation_angle=Note("rad", Provenance.STATED, "not given; 0"),
+        mtu_reference_length=Note(
+            "m", Provenance.DERIVED, "anchored: 0.296 m at the neutral wrist (reconstruction 6)"
+        ),
         fl_reference_length=Note(
             "1",
             Provenance.RECONSTRUCTED,

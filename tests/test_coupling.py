@@ -288,8 +288,14 @@ def test_a_zeroed_state_is_reinitialised_at_rest_not_left_dead(thumb):
     mujoco.mj_resetData(thumb.model, fresh)
     coupling.initialize(thumb.model, fresh, activation=0.0)
     assert_allclose(h.state(thumb.data).cc_length, h.state(fresh).cc_length, rtol=1e-3)
-    steps(thumb, 400, 1.0)
-    assert h.force(thumb.data) > 10.0
+    steps(thumb, 1200, 1.0)
+    # Alive: flexed against its 100 deg stop (and settled after the bounce, 0.6 s), the
+    # muscle holds its isometric force there (small on the kinematic axis: FL(0.62 Lo) =
+    # 0.08), not zero.
+    s = h.state(thumb.data)
+    expected = h.muscle.steady_force(h.mtu_length(thumb.data), s.activation)
+    assert expected > 5.0
+    assert_allclose(h.force(thumb.data), expected, rtol=0.05)
 
 
 def test_a_mujoco_warning_during_a_run_raises_naming_model_time_and_warning(thumb):
@@ -488,8 +494,14 @@ def test_2_ms_steps_are_stable_under_a_maximal_contraction(load):
     # Full extension to the range limit and against it at full activation; on the bare
     # phalanx (7.5e-7 kg m^2) the explicit coupling went unstable here. Measured angle
     # error against a 0.05 ms run: 0.083 rad on the bare phalanx, <= 0.066 rad with loads.
+    # The comparison runs until the reference reaches the 100 deg stop: how the phalanx
+    # bounces off the hard stop depends on the step (MuJoCo stiffens a limit to no less
+    # than two steps), so after it the check is that the run stays bounded at the stop.
     t_ref, angle_ref, _ = _maximal_contraction(load, 2.5e-4)
     t, angle, force = _maximal_contraction(load, 2e-3)
     assert np.all(np.isfinite(force)) and np.all(force >= 0.0)
-    assert np.max(np.abs(angle - np.interp(t, t_ref, angle_ref))) < 0.1
+    stop = t_ref[np.argmax(angle_ref >= math.radians(99.0))]
+    free = t < stop
+    assert np.max(np.abs(angle[free] - np.interp(t[free], t_ref, angle_ref))) < 0.1
+    assert math.radians(80) < angle[~free].min() and angle.max() < math.radians(105)
     assert angle[-1] > math.radians(90)
