@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -35,10 +38,23 @@ def _progress(name: str, start: float) -> None:
     print(f"[{time.perf_counter() - start:7.1f} s] {name}", file=sys.stderr, flush=True)
 
 
+def _output(args, *inputs):
+    """The run's output folder (whole or untouched, see :mod:`forearm_sim.output`)."""
+    from forearm_sim.output import run_output
+
+    return run_output(
+        Path(args.out),
+        command=["forearm-sim", *args.argv],
+        inputs=[p for p in inputs if p is not None],
+        force=args.force,
+    )
+
+
 def _cmd_reproduce(args) -> int:
     from forearm_sim import report
 
-    report.reproduce(Path(args.out), progress=_progress, quick=args.quick, bar=_bar)
+    with _output(args) as d:
+        report.reproduce(d, progress=_progress, quick=args.quick, bar=_bar)
     print(f"wrote {args.out}/report.md")
     return 0
 
@@ -62,17 +78,17 @@ def _print_summary(summary, out):
     print(f"wrote {out}/summary.json, timeseries.csv, run.rrd")
 
 
-def _run_with_rrd(out, run, figures=()):
+def _run_with_rrd(args, run, figures=(), inputs=()):
     """Runs ``run(rrd_path)`` inside the output scratch so nothing half-done is left."""
-    from forearm_sim.output import run_output, write_csv, write_json
+    from forearm_sim.output import write_csv, write_json
 
-    with run_output(Path(out)) as d:
+    with _output(args, *inputs) as d:
         result = run(d / "run.rrd")
         write_csv(d / "timeseries.csv", result.columns)
         for fig in figures:
             fig(d, result)
         write_json(d / "summary.json", result.summary)
-    _print_summary(result.summary, out)
+    _print_summary(result.summary, args.out)
     return result
 
 
@@ -81,18 +97,22 @@ def _cmd_isometric(args) -> int:
     from forearm_sim.experiments import mujoco_runs as X
 
     name = "isometric" if args.stim else f"isometric_{args.preset}"
+    if args.stim:
+        t, u = io.read_stimulation(
+            args.stim, emg_max=_emg_max(args), max_duration=args.max_duration
+        )
+    else:
+        _refuse_emg_options(args, "--preset")
+        t, u = signals.isometric_stimulation(args.preset)
 
     def run(rrd):
-        if args.stim:  # read inside the output scratch: a bad file clears old results too
-            t, u = io.read_stimulation(args.stim, emg_max=_emg_max(args))
-        else:
-            t, u = signals.isometric_stimulation(args.preset)
         return X.isometric(t, u, muscle=args.muscle, name=name, rrd=rrd)
 
     _run_with_rrd(
-        args.out,
+        args,
         run,
         [lambda d, r: figures.contraction(r.columns, args.muscle, name, d / "contraction.png")],
+        inputs=(args.stim, args.mvc_emg),
     )
     return 0
 
@@ -102,7 +122,7 @@ def _cmd_inertia(args) -> int:
     from forearm_sim.experiments import mujoco_runs as X
 
     _run_with_rrd(
-        args.out,
+        args,
         lambda rrd: X.inertia(args.load, rrd=rrd),
         [lambda d, r: figures.inertia_kinematics([r], d / "kinematics.png")],
     )
@@ -114,7 +134,7 @@ def _cmd_stretch(args) -> int:
     from forearm_sim.experiments import mujoco_runs as X
 
     _run_with_rrd(
-        args.out,
+        args,
         lambda rrd: X.stretch(
             muscle=args.muscle,
             amplitude_deg=args.amplitude_deg,
@@ -134,7 +154,7 @@ def _cmd_stimulate(args) -> int:
     from forearm_sim.experiments import mujoco_runs as X
 
     _run_with_rrd(
-        args.out,
+        args,
         lambda rrd: X.stimulate(rrd=rrd),
         [lambda d, r: figures.stimulation_torques(r, d / "torques.png")],
     )
@@ -144,19 +164,30 @@ def _cmd_stimulate(args) -> int:
 def _cmd_stiffness(args) -> int:
     from forearm_sim import report
 
-    report.stiffness_protocol(Path(args.out), progress=_bar)
+    with _output(args) as d:
+        report.stiffness_protocol(d, progress=_bar)
     print(f"wrote {args.out}/stiffness.csv, summary.json and figures")
     return 0
 
 
 def _cmd_backhand(args) -> int:
+
+    if args.group is not None:
+        _refuse_emg_options(args, "--group")
+        if args.emg is not None:
+            raise ValueError("--emg applies to --input; a built-in --group has its own EMG")
+    variants = None if args.all_variants or args.variant is None else [args.variant]
+    with _output(args, args.input, args.emg, args.mvc_emg) as d:
+        _backhand(args, d, variants)
+    print(f"wrote {args.out}/summary.json, timeseries.csv, run.rrd and figures")
+    return 0
+
+
+def _backhand(args, out, variants):
     from forearm_sim import report
 
-    if args.group is None and args.input is None:
-        raise ValueError("give --group novice|advanced or --input FILE")
-    variants = None if args.all_variants or args.variant is None else [args.variant]
     report.backhand(
-        Path(args.out),
+        out,
         group=args.group,
         input=args.input,
         emg=args.emg,
@@ -164,9 +195,8 @@ def _cmd_backhand(args) -> int:
         flexion_column=args.flexion_column,
         deviation_column=args.deviation_column,
         emg_max=lambda: _emg_max(args),
+        max_duration=args.max_duration,
     )
-    print(f"wrote {args.out}/summary.json, timeseries.csv, run.rrd and figures")
-    return 0
 
 
 def _cmd_bench(args) -> int:
@@ -181,11 +211,52 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _positive(text: str) -> float:
+    """An option value that must be a finite number > 0 (argparse names the option)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _refuse_emg_options(args, source: str) -> None:
+    for option, value in (("--emg-max", args.emg_max), ("--mvc-emg", args.mvc_emg)):
+        if value is not None:
+            raise ValueError(
+                f"{option} normalises raw EMG from a file; it has no use with {source}"
+            )
+
+
+def _limit_options(parser) -> None:
+    from forearm_sim.io import MAX_DURATION_S
+
+    parser.add_argument(
+        "--max-duration",
+        type=_positive,
+        default=MAX_DURATION_S,
+        help=f"longest input time span accepted, s (default {MAX_DURATION_S:g})",
+    )
+
+
+def _out_options(parser) -> None:
+    parser.add_argument(
+        "--out", required=True, help="output folder (new, empty, or from an earlier run)"
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a folder holding other files (files of other names are kept)",
+    )
+
+
 def _mvc_options(parser) -> None:
     g = parser.add_mutually_exclusive_group()
     g.add_argument(
         "--emg-max",
-        type=float,
+        type=_positive,
         help="EMG envelope of a maximal contraction, V "
         "(normalises emg_raw_V; default: the trace's own peak)",
     )
@@ -213,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("reproduce", help="run the thesis experiments on built-in data")
-    p.add_argument("--out", required=True, help="output directory")
+    _out_options(p)
     p.add_argument("--quick", action="store_true", help="fewer stiffness trials, no recordings")
     p.set_defaults(func=_cmd_reproduce)
     p = sub.add_parser("isometric", help="isometric contraction, joint locked (figs. 3.6-3.7)")
@@ -222,11 +293,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--preset", choices=["slow", "fast"], help="built-in stimulation shape")
     g.add_argument("--stim", help="CSV: time_s and stimulation (0-1) or emg_raw_V")
     _mvc_options(p)
-    p.add_argument("--out", required=True, help="output directory")
+    _limit_options(p)
+    _out_options(p)
     p.set_defaults(func=_cmd_isometric)
     p = sub.add_parser("inertia", help="maximal FPL flexion against a load (figs. 3.12-3.14)")
     p.add_argument("--load", choices=["small", "medium", "large"], required=True)
-    p.add_argument("--out", required=True)
+    _out_options(p)
     p.set_defaults(func=_cmd_inertia)
     p = sub.add_parser("stretch", help="torque-motor stretch or release from a hold")
     p.add_argument("--muscle", choices=["fpl", "ecrb"], required=True)
@@ -236,16 +308,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--torque-Nm", type=float, help="isometric hold torque, N m")
     g.add_argument("--activation", type=float, help="hold activation, 0-1")
     p.add_argument("--direction", choices=["stretch", "release"], default="stretch")
-    p.add_argument("--out", required=True)
+    _out_options(p)
     p.set_defaults(func=_cmd_stretch)
     p = sub.add_parser(
         "stiffness-protocol", help="the 3x3x2 series-stiffness protocol (figs. 2.6, 2.10)"
     )
-    p.add_argument("--out", required=True)
+    _out_options(p)
     p.set_defaults(func=_cmd_stiffness)
     p = sub.add_parser("stimulate", help="ECRB 800 ms stimulation train, wrist locked (fig. 3.15)")
     p.add_argument("--muscle", choices=["ecrb"], default="ecrb")
-    p.add_argument("--out", required=True)
+    _out_options(p)
     p.set_defaults(func=_cmd_stimulate)
     p = sub.add_parser(
         "backhand", help="replay a backhand stroke: ECRB force and lengths (figs. 4.1-4.7)"
@@ -263,10 +335,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--deviation-column", default="deviation", help="motion-file column (ulnar deviation +)"
     )
     _mvc_options(p)
+    _limit_options(p)
     v = p.add_mutually_exclusive_group()
     v.add_argument("--variant", choices=["dynamic", "isometric", "flexion-extension", "deviation"])
     v.add_argument("--all-variants", action="store_true", help="all four (the default)")
-    p.add_argument("--out", required=True)
+    _out_options(p)
     p.set_defaults(func=_cmd_backhand)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
@@ -274,8 +347,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame):
+    # SIGTERM unwinds like an exception, so the output scratch is removed on the way out.
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         return args.func(args)
     except MuscleStateError as exc:
@@ -287,6 +369,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("forearm-sim: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

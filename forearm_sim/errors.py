@@ -26,3 +26,8 @@ class InputFileError(ValueError):
         self.path = path
         self.line = line
         self.column = column
+
+
+class OutputFolderError(ValueError):
+    """An output folder cannot be written safely (in use, or holding files the tool did
+    not write). The message names the folder."""

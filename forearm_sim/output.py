@@ -1,19 +1,39 @@
 """Writing experiment results: summary.json and timeseries.csv, never half-written.
 
-Each experiment directory is first written as ``<name>.partial`` and renamed when
-complete, so an interrupted or failed run leaves nothing that looks finished.
+An output folder OUT is whole or untouched (:func:`run_output`):
+
+* a run writes into its own scratch folder beside OUT (``.OUT.tmp-<run id>``), writes
+  ``manifest.json`` last (run id, command, inputs' hashes, package version, every file
+  written, ``"complete": true``) and then swaps the folder in by two renames: a reader
+  sees the old complete folder or the new complete one (between the renames, for
+  microseconds, neither);
+* a second run on the same OUT while one runs is refused: a lock file ``.OUT.lock``
+  beside OUT, held with ``flock`` (the kernel releases it if the process dies);
+* a failed or interrupted run leaves OUT as it was; what a killed run left (its scratch,
+  a half-swapped old folder) is removed or put back by the next run on OUT;
+* only folders the tool wrote are replaced: OUT must be absent, empty, or hold a
+  complete manifest listing every file in it; a folder with other files is refused
+  unless ``force``, and then the results are added to it, replacing only files of the
+  same names and never removing the others.
 """
 
 from __future__ import annotations
 
 import contextlib
+import datetime
+import fcntl
+import hashlib
+import importlib.metadata
 import json
 import math
 import os
 import shutil
+import uuid
 from pathlib import Path
 
 import numpy as np
+
+from forearm_sim.errors import OutputFolderError
 
 
 def _jsonable(value):
@@ -44,40 +64,204 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
     np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
 
 
-RESULT_FILES = ("summary.json", "timeseries.csv", "run.rrd")
-SCRATCH = ".partial"
+MANIFEST = "manifest.json"
+_active: list[Path] = []  # scratch folders of the top-level runs in progress here
+
+
+def _version() -> str:
+    try:
+        return importlib.metadata.version("forearm-sim")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_manifest(out: Path) -> dict | None:
+    """``out``'s manifest if it is complete, else None (absent, partial or unreadable)."""
+    try:
+        data = json.loads((Path(out) / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    if not (isinstance(data, dict) and data.get("complete") is True):
+        return None
+    if not isinstance(data.get("files"), dict):
+        return None
+    return data
+
+
+def _ours(out: Path) -> bool:
+    """True if ``out`` holds nothing but what its complete manifest lists."""
+    manifest = read_manifest(out)
+    if manifest is None:
+        return False
+    files = set(manifest["files"]) | {MANIFEST}
+    dirs = {str(p) for f in files for p in Path(f).parents if str(p) != "."}
+    for p in out.rglob("*"):
+        rel = str(p.relative_to(out))
+        if not (rel in dirs if p.is_dir() and not p.is_symlink() else rel in files):
+            return False
+    return True
 
 
 @contextlib.contextmanager
-def run_output(out: Path):
-    """Yields a scratch directory inside ``out`` whose files move into ``out`` on success.
-
-    Old result files in ``out`` are removed first; ``summary.json`` is moved last, so a
-    run that fails or is interrupted leaves no summary, time series or recording behind.
-    Other files in ``out`` are left alone.
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for name in RESULT_FILES:
-        (out / name).unlink(missing_ok=True)
-    scratch = out / SCRATCH
-    if scratch.exists():
-        shutil.rmtree(scratch)
-    scratch.mkdir()
+def _lock(path: Path, out: Path):
+    """Exclusive lock on ``path`` or an OutputFolderError naming ``out``."""
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise OutputFolderError(
+                f"{out}: another forearm-sim run is writing to this folder (lock {path})"
+            ) from None
+        try:
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)  # its holder removed the file on finishing: lock the new one
     try:
-        yield scratch
+        yield
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)  # while held, so no one locks the removed file
+        os.close(fd)
+
+
+def _tidy(parent: Path, name: str, out: Path) -> None:
+    """Removes what killed runs on ``out`` left: scratch folders, and an old folder
+    whose swap was cut short (put back if the new one never arrived)."""
+    for old in sorted(parent.glob(f".{name}.old-*")):
+        if not out.exists():
+            os.rename(old, out)
+        else:
+            shutil.rmtree(old, ignore_errors=True)
+    for tmp in parent.glob(f".{name}.tmp-*"):
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _merge(src: Path, dst: Path) -> None:
+    """Moves ``src``'s files into ``dst``, replacing same-named files only."""
+    dst.mkdir(exist_ok=True)
+    for f in sorted(src.iterdir(), key=lambda f: f.name == MANIFEST):
+        if f.is_dir() and (dst / f.name).is_dir():
+            _merge(f, dst / f.name)
+        else:
+            os.replace(f, dst / f.name)
+    src.rmdir()
+
+
+def _write_manifest(scratch: Path, run_id: str, command, inputs, started: str) -> None:
+    files = {
+        str(p.relative_to(scratch)): {"bytes": p.stat().st_size, "sha256": _sha256(p)}
+        for p in sorted(scratch.rglob("*"))
+        if p.is_file()
+    }
+    sources = []
+    for path in inputs:
+        try:
+            sources.append({"path": str(Path(path).absolute()), "sha256": _sha256(Path(path))})
+        except OSError as exc:
+            sources.append({"path": str(path), "sha256": None, "error": exc.strerror})
+    manifest = {
+        "tool": "forearm-sim",
+        "version": _version(),
+        "run_id": run_id,
+        "command": list(command) if command is not None else None,
+        "started_utc": started,
+        "finished_utc": _now(),
+        "inputs": sources,
+        "files": files,
+        "complete": True,
+    }
+    write_json(scratch / MANIFEST, manifest)
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+@contextlib.contextmanager
+def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
+    """Yields a scratch folder whose contents become ``out`` when the block completes
+    (see the module docstring for the guarantees).
+
+    Inside another run's scratch (``reproduce`` writing its experiments), it yields the
+    sub-folder itself: the enclosing run swaps everything in at once.
+
+    Args:
+        command: The command line, for the manifest.
+        inputs: Paths of the files the run read; their SHA-256 go into the manifest.
+        force: Add the results to a folder holding files the tool did not write.
+
+    Raises:
+        OutputFolderError: ``out`` is in use, not a folder, or foreign (without force).
+    """
+    out = Path(os.path.abspath(out))
+    if any(s == out or s in out.parents for s in _active):
+        out.mkdir(parents=True, exist_ok=True)
+        yield out
+        return
+    if out.parent == out:
+        raise OutputFolderError(f"{out}: refusing to write results into a filesystem root")
+    parent, name = out.parent, out.name
+    made = [p for p in (parent, *parent.parents) if not p.exists()]
+    parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with _lock(parent / f".{name}.lock", out):
+            _tidy(parent, name, out)
+            if out.exists() and not out.is_dir():
+                raise OutputFolderError(f"{out}: exists and is not a folder")
+            merge = out.exists() and any(out.iterdir()) and not _ours(out)
+            if merge and not force:
+                raise OutputFolderError(
+                    f"{out}: folder holds files forearm-sim did not write (no complete "
+                    f"{MANIFEST} lists them); choose a new or empty folder, or add --force "
+                    "to write into it (files of other names are kept)"
+                )
+            run_id = f"{datetime.datetime.now():%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
+            started = _now()
+            scratch = parent / f".{name}.tmp-{run_id}"
+            scratch.mkdir()
+            _active.append(scratch)
+            try:
+                yield scratch
+                _write_manifest(scratch, run_id, command, inputs, started)
+            except BaseException:
+                shutil.rmtree(scratch, ignore_errors=True)
+                raise
+            finally:
+                _active.remove(scratch)
+            if merge:
+                (out / MANIFEST).unlink(missing_ok=True)  # ours, if any: now out of date
+                _merge(scratch, out)
+            elif out.exists():
+                old = parent / f".{name}.old-{run_id}"
+                os.rename(out, old)
+                os.rename(scratch, out)
+                shutil.rmtree(old)
+            else:
+                os.rename(scratch, out)
     except BaseException:
-        shutil.rmtree(scratch, ignore_errors=True)
+        for p in made:  # folders this run created for nothing
+            with contextlib.suppress(OSError):
+                p.rmdir()
         raise
-    for f in sorted(scratch.iterdir(), key=lambda f: f.name == "summary.json"):
-        os.replace(f, out / f.name)
-    scratch.rmdir()
 
 
 def write_experiment(
     out: Path, summary: dict, columns: dict | None = None, *, figures=(), rrd=None
 ) -> Path:
-    """Writes ``out/{summary.json,timeseries.csv,run.rrd}`` and figures atomically.
+    """Writes ``out/{summary.json,timeseries.csv,run.rrd}`` and figures, whole or not at
+    all (:func:`run_output`).
 
     Args:
         figures: Callables ``f(directory) -> None`` that save figures into the directory.

@@ -84,6 +84,7 @@ def backhand(
     deviation_column="deviation",
     emg_max=None,
     record: bool = True,
+    max_duration=None,
 ):
     """Replays one stroke into ``out``: summary.json (per variant), timeseries.csv,
     run.rrd and figures 4.1-4.7. Returns (stroke, replays)."""
@@ -102,6 +103,7 @@ def backhand(
                 flexion_column=flexion_column,
                 deviation_column=deviation_column,
                 emg_max=emg_max,
+                max_duration=max_duration,
             )
         )
         replays = bh.replay(stroke, variants)

@@ -15,6 +15,13 @@ from scipy import signal
 
 from forearm_sim import thesis
 
+# A raw EMG whose envelope peaks below this floor is no signal: a flat line leaves only
+# rounding noise (~1e-17 V) after the mean is removed, which normalised by its own peak
+# would read as a maximal contraction. Surface EMG envelopes are tens of µV and more.
+EMG_FLOOR_V = 1e-6
+# An amplifier's output range; larger raw values are in the wrong unit.
+RAW_EMG_LIMIT_V = 10.0
+
 
 def linear_envelope(raw, *, fs: float, cutoff: float = thesis.EMG_LOWPASS_HZ, order: int = 2):
     """Full-wave rectified, zero-phase low-passed EMG.
@@ -55,9 +62,11 @@ def stimulation_from_emg(raw, *, fs: float, maximum: float | None = None, **filt
         Stimulation, shape (n,).
 
     Raises:
-        ValueError: If the envelope exceeds ``maximum`` (u would exceed 1).
+        ValueError: If the envelope exceeds ``maximum`` (u would exceed 1) or peaks below
+            :data:`EMG_FLOOR_V` (a flat trace).
     """
     env = linear_envelope(raw, fs=fs, **filter_kwargs)
+    check_envelope_peak(float(env.max()))
     peak = float(env.max()) if maximum is None else float(maximum)
     if not (np.isfinite(peak) and peak > 0):
         raise ValueError(f"EMG maximum must be finite and > 0 V, got {peak!r}")
@@ -68,6 +77,16 @@ def stimulation_from_emg(raw, *, fs: float, maximum: float | None = None, **filt
             "stimulation would exceed 1"
         )
     return np.minimum(u, 1.0)
+
+
+def check_envelope_peak(peak: float) -> float:
+    """``peak`` (V), or a ValueError if it is below :data:`EMG_FLOOR_V` (a flat trace)."""
+    if not peak >= EMG_FLOOR_V:
+        raise ValueError(
+            f"raw EMG is flat: its envelope peaks at {peak:.3g} V, below the "
+            f"{EMG_FLOOR_V:g} V floor of a real signal"
+        )
+    return peak
 
 
 class IsometricShape(str, enum.Enum):

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import mujoco
 import numpy as np
 
-from forearm_sim import coupling, thesis
+from forearm_sim import coupling, io, thesis
 from forearm_sim import models as mjcf
 from forearm_sim.activation import check_stimulation, delayed
 from forearm_sim.musculotendon import Musculotendon
@@ -105,8 +106,15 @@ class Rig:
 
 
 def stimulation_schedule(time, stimulation, delay: float) -> Callable[[float], float]:
-    """u(t - delay) from samples, for the step ending at t (validated, held at ends)."""
+    """u(t - delay) from samples, for the step ending at t (validated, held at ends).
+
+    ``time`` is simulation time, so it must start at 0 (see ``io.time_problem``): a trace
+    from 10 to 11 s would otherwise be read as all-zero stimulation.
+    """
     time = np.asarray(time, dtype=float)
+    problem = io.time_problem(time, from_zero=True, max_duration=math.inf)
+    if problem:
+        raise ValueError(f"stimulation time[{problem[0]}]: {problem[1]}")
     u = delayed(time, check_stimulation(stimulation), delay)
     return lambda t: float(np.interp(t, time, u))
 

@@ -87,22 +87,23 @@ def test_reproduce_writes_complete_experiments(tmp_path):
     assert not list(out.glob("*.partial"))
 
 
-def test_failed_experiment_leaves_no_complete_looking_output(tmp_path):
-    from forearm_sim.output import write_experiment
+def test_failed_experiment_leaves_the_earlier_run_whole(tmp_path):
+    from forearm_sim.output import read_manifest, write_experiment
 
     def broken(_directory):
         raise RuntimeError("figure failed")
 
     out = tmp_path / "exp"
     write_experiment(out, {"x": 1.0}, {"t": [0.0, 1.0]})  # an earlier, complete run
-    assert (out / "summary.json").exists()
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert set(before) == {"summary.json", "timeseries.csv", "manifest.json"}
+    assert set(read_manifest(out)["files"]) == {"summary.json", "timeseries.csv"}
     with pytest.raises(RuntimeError):
-        write_experiment(out, {"x": 1.0}, {"t": [0.0, 1.0]}, figures=[broken])
-    assert not (out / "summary.json").exists() and not (out / "timeseries.csv").exists()
-    assert not (out / ".partial").exists()
+        write_experiment(out, {"x": 2.0}, {"t": [0.0, 1.0]}, figures=[broken])
     with pytest.raises(ValueError, match="non-finite"):
         write_experiment(out, {"x": float("nan")})
-    assert not (out / "summary.json").exists()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exp"]  # no scratch, no lock
 
 
 @pytest.mark.parametrize(
@@ -205,17 +206,20 @@ def test_stiffness_protocol_command(tmp_path):
         ("time_s,stimulation\n0,abc\n", r"line 2, column 'stimulation': not a number: 'abc'"),
     ],
 )
-def test_bad_stimulation_file_exits_2_and_leaves_nothing(tmp_path, content, message):
+def test_bad_stimulation_file_exits_2_and_leaves_the_folder_as_it_was(tmp_path, content, message):
     stim = tmp_path / "stim.csv"
     if content is not None:
         stim.write_text(content)
     out = tmp_path / "out"
     out.mkdir()
-    (out / "summary.json").write_text("{}")  # from an earlier run: must not survive
-    proc = run_cli("isometric", "--muscle", "fpl", "--stim", str(stim), "--out", str(out))
+    (out / "summary.json").write_text("{}")  # a user's file: must survive, unchanged
+    proc = run_cli(
+        "isometric", "--muscle", "fpl", "--stim", str(stim), "--out", str(out), "--force"
+    )
     assert proc.returncode == 2
     assert re.search(message, proc.stderr), proc.stderr
-    assert not (out / "summary.json").exists() and not (out / "run.rrd").exists()
+    assert [p.name for p in out.iterdir()] == ["summary.json"]
+    assert (out / "summary.json").read_text() == "{}"
 
 
 def test_mvc_file_normalises_raw_emg(tmp_path):

@@ -305,31 +305,42 @@ def builtin_stroke(group: str) -> Stroke:
 
 
 def load_stroke(
-    path, *, emg=None, flexion_column="flexion", deviation_column="deviation", emg_max=None
+    path,
+    *,
+    emg=None,
+    flexion_column="flexion",
+    deviation_column="deviation",
+    emg_max=None,
+    max_duration=None,
 ) -> Stroke:
-    """A stroke from a CSV (angles and EMG in one file) or an OpenSim .mot/.sto with the
-    EMG in a second CSV (``emg``). See :mod:`forearm_sim.io` for the formats."""
+    """A stroke from a CSV (angles and EMG in one file, or the EMG in ``emg``) or an
+    OpenSim .mot/.sto with the EMG in a second CSV (``emg``). See :mod:`forearm_sim.io`
+    for the formats and limits (``max_duration``, s; default ``io.MAX_DURATION_S``)."""
     from pathlib import Path
 
     from forearm_sim import io
+    from forearm_sim.errors import InputFileError
 
     path = Path(str(path))
+    limit = {"max_duration": io.MAX_DURATION_S if max_duration is None else max_duration}
     ranges = model_angle_ranges()
     if path.suffix.lower() in (".mot", ".sto"):
         if emg is None:
-            raise ValueError(f"{path}: a motion file needs the EMG in a second file (--emg)")
+            raise InputFileError(path, "a motion file needs the EMG in a second file (--emg)")
         kin = io.read_motion(
             path,
             flexion_column=flexion_column,
             deviation_column=deviation_column,
             angle_range=ranges,
+            **limit,
         )
-        et, e = io.read_emg(emg, emg_max=emg_max)
-        kin.update(emg_time=et, emg=e)
     else:
-        kin = io.read_stroke_csv(path, emg_max=emg_max, angle_range=ranges)
-        if emg is not None:
-            kin["emg_time"], kin["emg"] = io.read_emg(emg, emg_max=emg_max)
+        kin = io.read_stroke_csv(
+            path, emg_max=emg_max, angle_range=ranges, with_emg=emg is None, **limit
+        )
+    if emg is not None:
+        kin["emg_time"], kin["emg"] = io.read_emg(emg, emg_max=emg_max, **limit)
+        io.check_emg_covers_motion(emg, kin["emg_time"], kin["kin_time"])
     return Stroke(source=path.name, **kin)
 
 

@@ -85,7 +85,7 @@ def isometric(
         h = rig.muscles[muscle]
         u = stimulation_schedule(time, stimulation, h.muscle.activation.delay)
         rec = _recorder(rrd, rig)
-        cols = run(rig, float(time[-1] - time[0]), stimulation={muscle: u}, recorder=rec)
+        cols = run(rig, float(time[-1]), stimulation={muscle: u}, recorder=rec)  # from t = 0
         _finish(rec)
     finally:
         rig.close()
@@ -231,6 +231,11 @@ def activation_for_torque(muscle: Musculotendon, l_mtu: float, torque: float, ar
 
     if not (torque > 0 and math.isfinite(torque)):
         raise ValueError(f"--torque-Nm must be a finite number > 0, got {torque!r}")
+    if excess(1e-9) > 0:
+        raise ValueError(
+            f"--torque-Nm {torque!r} is below the smallest hold torque here "
+            f"({(excess(1e-9) + target) * arm:.3g} N m, the relaxed muscle's)"
+        )
     if excess(1.0) < 0:
         raise ValueError(
             f"torque {torque!r} N m exceeds what the muscle holds at full "
