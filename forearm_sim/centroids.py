@@ -256,6 +256,8 @@ def read_centroids(path) -> CentroidSet:
                 column=slice_cols[0],
             )
 
+    _check_magnitudes(path, pos, vals, origin_mm, [ln for ln, _ in rows], slice_cols[0])
+
     def to_model(x, y):
         mri = np.column_stack([x, y, pos]) - origin_mm
         return mri[:, [2, 0, 1]] * 1e-3
@@ -272,6 +274,61 @@ def read_centroids(path) -> CentroidSet:
         pitch=pitch_mm * 1e-3,
         path=path,
     )
+
+
+# What a file must hold to define a musculotendon: a belly with a volume and a length
+# (3 slices: two segments), a tendon with a length (2 slices); coordinates and areas of a
+# human forearm (it is under 500 mm long; its whole cross-section is under 5000 mm^2).
+MIN_MUSCLE_SLICES = 3
+MIN_TENDON_SLICES = 2
+MAX_COORDINATE_MM = 1000.0
+MAX_AREA_MM2 = 5000.0
+
+
+def check_defines_a_muscle(c: CentroidSet) -> CentroidSet:
+    """``c``, or an InputFileError naming its file if it has too few muscle or tendon
+    slices to define a musculotendon (used by the model generator and the scaling)."""
+    for name, n, least in (
+        ("muscle", int(c.has_muscle.sum()), MIN_MUSCLE_SLICES),
+        ("tendon", int(c.has_tendon.sum()), MIN_TENDON_SLICES),
+    ):
+        if n < least:
+            raise InputFileError(
+                c.path or c.muscle,
+                f"has {n} {name} slice(s); a muscle needs at least {least} to define its "
+                f"{name} length",
+            )
+    return c
+
+
+def _check_magnitudes(path, pos, vals, origin_mm, lines, slice_column):
+    coords = {
+        slice_column: pos,
+        "muscle_x_mm": vals[:, 0],
+        "muscle_y_mm": vals[:, 1],
+        "tendon_x_mm": vals[:, 3],
+        "tendon_y_mm": vals[:, 4],
+    }
+    for column, v in coords.items():
+        big = np.flatnonzero(np.abs(v) > MAX_COORDINATE_MM)
+        if big.size:
+            raise InputFileError(
+                path,
+                f"{v[big[0]]:g} mm is beyond ±{MAX_COORDINATE_MM:g} mm (not a forearm in mm)",
+                line=lines[big[0]],
+                column=column,
+            )
+    if np.any(np.abs(origin_mm) > MAX_COORDINATE_MM):
+        raise InputFileError(path, "joint_origin_mm is beyond ±1000 mm", line=1)
+    for column, v in (("muscle_area_mm2", vals[:, 2]), ("tendon_area_mm2", vals[:, 5])):
+        big = np.flatnonzero(v > MAX_AREA_MM2)
+        if big.size:
+            raise InputFileError(
+                path,
+                f"{v[big[0]]:g} mm^2 is beyond {MAX_AREA_MM2:g} mm^2 (not a forearm muscle)",
+                line=lines[big[0]],
+                column=column,
+            )
 
 
 def _header_float(path, header, key, default):

@@ -421,7 +421,7 @@ class Musculotendon:
         Raises:
             ValueError: If an argument is out of range or no equilibrium exists.
         """
-        _check_finite_positive("mtu_length", mtu_length)
+        _check_mtu_length(mtu_length)
         if not (math.isfinite(activation) and 0.0 <= activation <= 1.0):
             raise ValueError(f"activation must be within [0, 1], got {activation!r}")
         length, status = equilibrium_kernel(self.packed, float(mtu_length), float(activation))
@@ -450,10 +450,14 @@ class Musculotendon:
             (new state, output vector of shape (8,): see ``OUT_*`` indices).
 
         Raises:
-            ValueError: stimulation outside [0, 1].
+            ValueError: stimulation outside [0, 1], state activation outside [0, 1], CC
+                length, ``mtu_length`` or ``dt`` not finite and > 0 (named).
             MuscleStateError: the step cannot be taken (the message holds the state).
         """
         check_stimulation(stimulation)
+        _check_state(state)
+        _check_mtu_length(mtu_length)
+        _check_finite_positive("dt", dt)
         out = np.zeros(N_OUT)
         step_kernel(
             self.packed,
@@ -514,14 +518,16 @@ class Musculotendon:
         if u.shape != time.shape:
             raise ValueError(f"stimulation must have shape {time.shape}, got {u.shape}")
         lmtu = np.broadcast_to(np.asarray(mtu_length, dtype=float), time.shape).copy()
-        bad = ~np.isfinite(lmtu) | (lmtu <= 0)
+        bad = ~((lmtu > 0) & (lmtu <= MAX_MTU_LENGTH_M))
         if np.any(bad):
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(
-                f"mtu_length must be finite and > 0 m; got {float(lmtu[i])!r} at index {i}"
+                f"mtu_length must be finite, > 0 and <= {MAX_MTU_LENGTH_M:g} m; "
+                f"got {float(lmtu[i])!r} at index {i}"
             )
         if initial_state is None:
             initial_state = self.equilibrium(lmtu[0], 0.0)
+        _check_state(initial_state, "initial_state")
         u_del = delayed(time, u, self.activation.delay)
         out = np.zeros((time.size, N_OUT))
         done = simulate_kernel(
@@ -551,6 +557,26 @@ class Musculotendon:
             iterations=out[:, OUT_ITER].astype(int),
             params=self.params,
         )
+
+
+# Human musculotendons are well under 1 m; beyond this a length is a unit error, and near
+# 1e308 the kernel's arithmetic overflows to an infinite CC length with status OK.
+MAX_MTU_LENGTH_M = 10.0
+
+
+def _check_mtu_length(value, name="mtu_length") -> None:
+    _check_finite_positive(name, value)
+    if value > MAX_MTU_LENGTH_M:
+        raise ValueError(f"{name} must be at most {MAX_MTU_LENGTH_M:g} m, got {value!r}")
+
+
+def _check_state(state: MuscleState, name: str = "state") -> None:
+    """Activation in [0, 1] and a finite CC length > 0, named in the message: the kernels
+    would otherwise return a force above Po or a length of inf with status OK."""
+    a, l_cc = state.activation, state.cc_length
+    if not (isinstance(a, (int, float, np.floating)) and 0.0 <= a <= 1.0):
+        raise ValueError(f"{name}.activation must be within [0, 1], got {a!r}")
+    _check_finite_positive(f"{name}.cc_length", l_cc)
 
 
 def _check_finite_positive(name, value):

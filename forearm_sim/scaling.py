@@ -214,7 +214,7 @@ def muscle_from_centroids(
 
     if not 0 < fiber_to_muscle <= 1:
         raise ValueError(f"fiber_to_muscle must be in (0, 1], got {fiber_to_muscle!r}")
-    c = centroids.read_centroids(centroid_file)
+    c = centroids.check_defines_a_muscle(centroids.read_centroids(centroid_file))
     reference = reference or fpl()
     lo = fiber_to_muscle * centroids.muscle_length(c)
     pcsa = centroids.pcsa(c, fiber_length=lo, pennation=pennation)

@@ -315,3 +315,131 @@ def test_motion_with_its_emg_replays_as_the_csv(tmp_path):
     a = load_mot(mot, stroke_csv(tmp_path))
     assert_allclose(a.flexion, s.flexion, atol=1e-9)
     assert_allclose(a.emg, np.interp(s.kin_time, s.emg_time, s.emg), atol=1e-9)
+
+
+# --- The muscle API validates its state ------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fpl_muscle():
+    from forearm_sim.musculotendon import Musculotendon
+    from forearm_sim.parameters import fpl
+
+    m = Musculotendon(fpl())
+    return m, m.equilibrium(m.reference_mtu_length(), 0.5), m.reference_mtu_length()
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(activation=2.0), r"state.activation must be within \[0, 1\], got 2.0"),
+        (dict(activation=float("nan")), r"state.activation must be within \[0, 1\], got nan"),
+        (dict(cc_length=-1e-3), r"state.cc_length must be a finite number > 0, got -0.001"),
+        (dict(mtu_length=-1.0), r"mtu_length must be a finite number > 0, got -1.0"),
+        (dict(mtu_length=1e308), r"mtu_length must be at most 10 m, got 1e\+308"),
+        (dict(dt=0.0), r"dt must be a finite number > 0, got 0.0"),
+        (dict(dt=float("inf")), r"dt must be a finite number > 0, got inf"),
+    ],
+)
+def test_muscle_step_names_the_bad_argument(fpl_muscle, change, message):
+    import dataclasses
+
+    m, state, length = fpl_muscle
+    args = dict(mtu_length=length, dt=5e-4)
+    fields = {k: v for k, v in change.items() if k in ("activation", "cc_length")}
+    args.update({k: v for k, v in change.items() if k not in fields})
+    with pytest.raises(ValueError, match=message):
+        m.step(dataclasses.replace(state, **fields), 0.5, args["mtu_length"], args["dt"])
+
+
+def test_muscle_simulate_checks_its_initial_state(fpl_muscle):
+    from forearm_sim.musculotendon import MuscleState
+
+    m, state, length = fpl_muscle
+    t = np.arange(0, 0.01, 5e-4)
+    with pytest.raises(ValueError, match=r"initial_state.activation must be within \[0, 1\]"):
+        m.simulate(t, np.zeros(t.size), length, initial_state=MuscleState(1.5, state.cc_length))
+
+
+# --- The centroid pipeline refuses files that cannot define a muscle -------------------
+
+CENTROID_HEADER = "# muscle: fpl\n# posture: test\n"
+CENTROID_COLS = (
+    "slice,muscle_x_mm,muscle_y_mm,muscle_area_mm2,tendon_x_mm,tendon_y_mm,tendon_area_mm2\n"
+)
+BELLY = "0,0,0,40,,,\n1,0,1,50,,,\n2,0,2,40,,,\n"
+TENDON = "3,,,,0,3,10\n4,,,,0,4,10\n"
+
+
+@pytest.mark.parametrize(
+    "rows, message",
+    [
+        (
+            "0,0,0,40,,,\n1,,,,0,1,10\n2,,,,0,2,10\n",
+            r"has 1 muscle slice\(s\); a muscle needs at least 3",
+        ),
+        (BELLY, r"has 0 tendon slice\(s\); a muscle needs at least 2"),
+        (BELLY + "3,,,,0,3,10\n", r"has 1 tendon slice\(s\)"),
+        ("0,,,,0,0,10\n1,,,,0,1,10\n", r"has 0 muscle slice"),
+    ],
+)
+def test_centroid_files_that_cannot_define_a_muscle_are_refused(tmp_path, rows, message):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from forearm_sim.scaling import muscle_from_centroids
+
+    path = tmp_path / "bad.csv"
+    path.write_text(CENTROID_HEADER + CENTROID_COLS + rows)
+    with pytest.raises(InputFileError, match=rf"bad.csv: {message}"):
+        muscle_from_centroids(path, fiber_to_muscle=0.24)
+    script = Path(__file__).resolve().parents[1] / "scripts" / "generate_models.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), "--fpl", str(path), "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and re.search(rf"bad.csv: {message}", proc.stderr), proc.stderr
+    assert not (tmp_path / "thumb_ip.xml").exists()
+
+
+@pytest.mark.parametrize(
+    "rows, message",
+    [
+        (
+            BELLY + "3,,,,1e308,3,10\n4,,,,0,4,10\n",
+            r"line 7, column 'tendon_x_mm': 1e\+308 mm is beyond",
+        ),
+        (
+            BELLY.replace("0,1,50", "0,1,5e6") + TENDON,
+            r"line 5, column 'muscle_area_mm2': 5e\+06 mm\^2",
+        ),
+        (
+            BELLY + "3,,,,0,3,10\n2e9,,,,0,4,10\n",
+            r"line 8, column 'slice': 1.1e\+10 mm is beyond",
+        ),
+    ],
+)
+def test_centroid_magnitudes_out_of_a_forearm_are_refused(tmp_path, rows, message):
+    from forearm_sim.centroids import read_centroids
+
+    path = tmp_path / "bad.csv"
+    path.write_text(CENTROID_HEADER + CENTROID_COLS + rows)
+    with pytest.raises(InputFileError, match=rf"bad.csv, {message}"):
+        read_centroids(path)
+
+
+def test_generate_models_does_not_overwrite_a_foreign_file(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    (tmp_path / "wrist.xml").write_text("<mujoco/>  my own model")
+    script = Path(__file__).resolve().parents[1] / "scripts" / "generate_models.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), "--out", str(tmp_path)], capture_output=True, text=True
+    )
+    assert proc.returncode == 2 and "wrist.xml: exists and lacks" in proc.stderr
+    assert (tmp_path / "wrist.xml").read_text() == "<mujoco/>  my own model"
+    assert not (tmp_path / "thumb_ip.xml").exists()

@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from forearm_sim import curves
-from forearm_sim.errors import MuscleStateError
 from forearm_sim.musculotendon import (
     N_OUT,
     OUT_FORCE,
@@ -172,17 +171,19 @@ def test_fast_stretch_agrees_across_time_steps():
     assert_allclose(peaks, peaks[0], rtol=0.03)
 
 
-def test_non_finite_state_raises_muscle_state_error():
+def test_non_finite_inputs_are_named_before_the_step():
     m = Musculotendon(fpl())
-    with pytest.raises(MuscleStateError, match=r"non-finite input or state.*mtu_length=nan"):
+    with pytest.raises(ValueError, match=r"mtu_length must be a finite number > 0, got nan"):
         m.step(MuscleState(0.5, 0.027), 0.5, math.nan, 1e-3)
+    with pytest.raises(ValueError, match=r"state.cc_length must be a finite number > 0, got nan"):
+        m.step(MuscleState(0.5, math.nan), 0.5, 0.166, 1e-3)
 
 
 def test_bad_simulate_inputs_name_the_argument():
     m = Musculotendon(fpl())
     t = np.arange(0, 0.01, 1e-3)
     with pytest.raises(
-        ValueError, match=r"mtu_length must be finite and > 0 m; got nan at index 3"
+        ValueError, match=r"mtu_length must be finite, > 0 and <= 10 m; got nan at index 3"
     ):
         L = np.full_like(t, 0.166)
         L[3] = np.nan
