@@ -1,13 +1,17 @@
 """The command line: info JSON schema, reproduce outputs, exit codes."""
 
 import json
+import math
 import re
 import subprocess
 
+import numpy as np
 import pytest
 from conftest import rerun_cli, run_cli
+from numpy.testing import assert_allclose
 
 from forearm_sim.cli import main
+from forearm_sim.parameters import fpl
 
 REQUIRED = [
     "max_isometric_force",
@@ -66,15 +70,29 @@ def test_bad_option_exits_2():
 def test_reproduce_writes_complete_experiments(tmp_path):
     out = tmp_path / "results"
     assert main(["reproduce", "--out", str(out)]) == 0
-    for name in ("isometric_slow", "isometric_fast"):
+    for name, duration in (("isometric_slow", 3.0), ("isometric_fast", 2.0)):
         summary = json.loads((out / name / "summary.json").read_text())
-        for key in ("peak_force_N", "peak_force_rel", "time_to_peak_s", "peak_torque_Nm"):
-            assert isinstance(summary[key], float)
-        header = (out / name / "timeseries.csv").read_text().splitlines()[0].split(",")
-        assert "time_s" in header and "fpl_force_N" in header
-        assert "fpl_tendon_stress_Pa" in header and "ip_constraint_torque_Nm" in header
-        assert (out / name / "run.rrd").stat().st_size > 1000
-        assert (out / name / f"{name}.png").stat().st_size > 1000
+        cols = read_series(out / name / "timeseries.csv")
+        # The summary is the series' own: peak force, its time and the lock's torque.
+        at_peak = np.argmin(np.abs(cols["time_s"] - summary["time_to_peak_s"]))
+        assert_allclose(summary["peak_force_N"], cols["fpl_force_N"].max(), rtol=1e-9)
+        assert_allclose(summary["peak_force_N"], cols["fpl_force_N"][at_peak], rtol=1e-9)
+        assert_allclose(
+            summary["peak_torque_Nm"], np.abs(cols["ip_constraint_torque_Nm"]).max(), rtol=1e-6
+        )
+        assert_allclose(
+            cols["fpl_tendon_stress_Pa"], cols["fpl_force_N"] / fpl().tendon_csa, rtol=1e-9
+        )
+        # Stimulation peaks at 0.8 at the optimal angle: a real, submaximal contraction.
+        assert 0.4 < summary["peak_force_rel"] < 0.8
+        assert_allclose(summary["peak_force_rel"] * fpl().max_isometric_force,
+                        summary["peak_force_N"], rtol=1e-9)  # fmt: skip
+        assert_allclose(cols["time_s"][-1], duration - 5e-4, atol=1e-9)
+        assert_png(out / name / f"{name}.png")
+        verify = subprocess.run(
+            [rerun_cli(), "rrd", "verify", str(out / name / "run.rrd")], capture_output=True
+        )
+        assert verify.returncode == 0, verify.stderr
     for fig in (
         "fig2_1_force_length",
         "fig2_3_force_velocity",
@@ -82,9 +100,25 @@ def test_reproduce_writes_complete_experiments(tmp_path):
         "fig2_9_secf_stiffness",
         "fig3_5_fv_ecrb_vs_fpl",
     ):
-        assert (out / "element_curves" / f"{fig}.png").stat().st_size > 1000
+        assert_png(out / "element_curves" / f"{fig}.png")
     assert "MVC torque at 0° / 60°" in (out / "report.md").read_text()
     assert not list(out.glob("*.partial"))
+
+
+def read_series(path):
+    """timeseries.csv as name -> array."""
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return {n: data[n] for n in data.dtype.names}
+
+
+def assert_png(path):
+    """A real figure: a PNG of a plausible size whose pixels are not all one colour."""
+    import matplotlib.image
+
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    img = matplotlib.image.imread(path)
+    assert img.shape[0] > 200 and img.shape[1] > 200
+    assert img[..., :3].std() > 0.01
 
 
 def test_failed_experiment_leaves_the_earlier_run_whole(tmp_path):
@@ -104,6 +138,19 @@ def test_failed_experiment_leaves_the_earlier_run_whole(tmp_path):
         write_experiment(out, {"x": float("nan")})
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exp"]  # no scratch, no lock
+
+
+# summary key -> (time-series column, how the summary reduces it, a floor its magnitude
+# must exceed for a run that did something)
+SUMMARY_FROM_SERIES = {
+    "peak_force_N": ("{m}_force_N", np.max, 10.0),
+    "peak_velocity_rad_s": ("ip_velocity_rad_s", np.max, 1.0),
+    "peak_acceleration_rad_s2": ("ip_acceleration_rad_s2", np.max, 10.0),
+    "final_angle_rad": ("ip_angle_rad", lambda x: x[-1], 0.1),
+    "initial_force_N": ("{m}_force_N", lambda x: x[0], 1.0),
+    "peak_extension_torque_Nm": ("flexion_constraint_torque_Nm", lambda x: np.abs(x).max(), 0.1),
+    "peak_deviation_torque_Nm": ("deviation_constraint_torque_Nm", lambda x: np.abs(x).max(), 0.1),
+}
 
 
 @pytest.mark.parametrize(
@@ -156,8 +203,17 @@ def test_experiment_commands_write_summary_series_and_recording(tmp_path, args, 
     proc = run_cli(*args, "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
+    cols = read_series(out / "timeseries.csv")
     for key in keys:
-        assert isinstance(summary[key], float), key
+        assert isinstance(summary[key], float) and math.isfinite(summary[key]), key
+    # Each summary value is the series' own (an all-zero summary fails here).
+    m = "fpl" if "fpl_force_N" in cols else "ecrb"
+    compared = [k for k in SUMMARY_FROM_SERIES if k in summary]
+    assert compared
+    for key in compared:
+        column, reduce, lo = SUMMARY_FROM_SERIES[key]
+        assert_allclose(summary[key], reduce(cols[column.format(m=m)]), rtol=1e-6, err_msg=key)
+        assert abs(summary[key]) > lo, key
     header = (out / "timeseries.csv").read_text().splitlines()[0]
     assert header.startswith("time_s,")
     verify = subprocess.run(

@@ -14,6 +14,7 @@ from forearm_sim import curves
 from forearm_sim.musculotendon import (
     N_OUT,
     OUT_FORCE,
+    OUT_STATUS,
     MuscleState,
     Musculotendon,
     step_kernel,
@@ -202,13 +203,31 @@ def test_equilibrium_rejects_impossible_lengths():
         m.equilibrium(0.166, 1.5)
 
 
-def test_compiled_step_equals_reference_python_step():
-    m = Musculotendon(fpl())
-    s = m.equilibrium(m.reference_mtu_length(), 0.3)
+@given(
+    which=st.sampled_from(["fpl", "ecrb", "fpl_curve"]),
+    a0=st.floats(0.0, 1.0),
+    u=st.floats(0.0, 1.0),
+    cc_offset=st.floats(-3e-3, 3e-3),
+    stretch=st.floats(-5e-3, 5e-3),
+    dt=st.floats(1e-6, 2e-2),
+)
+@settings(max_examples=200, deadline=None)
+def test_compiled_step_equals_reference_python_step(which, a0, u, cc_offset, stretch, dt):
+    """Over activations, stimulations, off-equilibrium CC lengths, stretches and steps from
+    1 us to 20 ms (each muscle and tendon law), not at one point: same status, and every
+    output within 1e-12 relative (the kernels differ only by compilation)."""
+    from forearm_sim.parameters import TendonModel
+    from forearm_sim.scaling import ecrb
+
+    params = {"fpl": fpl(), "ecrb": ecrb(), "fpl_curve": fpl(tendon_model=TendonModel.CURVE)}
+    m = Musculotendon(params[which])
+    length = m.reference_mtu_length()
+    s = m.equilibrium(length, a0)
     a, b = np.zeros(N_OUT), np.zeros(N_OUT)
-    args = (m.packed, 0.3, s.cc_length, 0.8, m.reference_mtu_length() + 1e-3, 1e-3)
+    args = (m.packed, a0, s.cc_length + cc_offset, u, length + stretch, dt)
     step_kernel(*args, a)
     step_kernel.py_func(*args, b)
+    assert a[OUT_STATUS] == b[OUT_STATUS]
     assert_allclose(a, b, rtol=1e-12, atol=1e-15)
 
 

@@ -35,16 +35,21 @@ def test_task_specs_values_determinism_and_reset(name):
         np.concatenate([v.ravel() for v in env2.step(a).observation.values()]) for a in actions
     ]
     np.testing.assert_array_equal(np.array(trace), np.array(again))
-    # A reset restores the muscle state of a fresh episode.
-    env3 = tasks.load(name, task_kwargs={"random": 7})
-    env3.reset()
-    env.task.random.seed(7)
-    env = tasks.load(name, task_kwargs={"random": 7})
-    env.reset()
-    np.testing.assert_array_equal(env.physics.data.act, env3.physics.data.act)
-    env.step(actions[0])
-    env.reset()
-    np.testing.assert_allclose(env.physics.data.act[1], first_state[1], rtol=0.05)
+    # A reset after an episode restores a fresh episode exactly: every muscle state
+    # (activation and CC length), the joints and the first observation.
+    fresh = tasks.load(name, task_kwargs={"random": 7})
+    ts_fresh = fresh.reset()
+    env.task.random.seed(7)  # the reset's draws come from the task's own random state
+    ts_reset = env.reset()
+    np.testing.assert_array_equal(env.physics.data.act, fresh.physics.data.act)
+    np.testing.assert_array_equal(env.physics.data.act, first_state)
+    np.testing.assert_array_equal(env.physics.data.qpos, fresh.physics.data.qpos)
+    np.testing.assert_array_equal(env.physics.data.qvel, fresh.physics.data.qvel)
+    for key in ts_fresh.observation:
+        np.testing.assert_array_equal(ts_reset.observation[key], ts_fresh.observation[key])
+    # ... and the episode after it is the fresh one's, step for step.
+    again = [np.concatenate([v.ravel() for v in env.step(a).observation.values()]) for a in actions]
+    np.testing.assert_array_equal(np.array(trace), np.array(again))
 
 
 def test_actions_are_stimulations_never_forces():
