@@ -133,9 +133,8 @@ def _meta(path, meta, s, lineno):
 
 def _read_table(f, path, required, optional, exclusive, max_rows) -> Table:
     meta: dict[str, tuple[str, int]] = {}
-    lines = enumerate(f, start=1)
     names = None
-    for lineno, raw in lines:
+    for lineno, raw in enumerate(f, start=1):
         s = raw.strip()
         if not s:
             continue
@@ -174,38 +173,36 @@ def _read_table(f, path, required, optional, exclusive, max_rows) -> Table:
     ncells = len(names)
 
     blocks, segments, nrows = [], [], 0
-    chunk, chunk_lines, simple = [], [], True
-    last_line = None
-
-    def flush():
-        nonlocal chunk, chunk_lines, simple
-        if chunk:
-            blocks.append(_parse_chunk(path, chunk, chunk_lines, simple, idx, wanted, ncells))
-        chunk, chunk_lines, simple = [], [], True
-
-    for lineno, raw in lines:
-        s = raw.strip()
-        if not s:
-            continue
-        if s.startswith("#"):
-            _meta(path, meta, s, lineno)
-            continue
-        if nrows >= max_rows:
+    last_line, lineno = None, header_line
+    while batch := list(itertools.islice(f, _CHUNK_ROWS)):
+        first, lineno = lineno + 1, lineno + len(batch)
+        block = _plain_block(batch, idx, ncells)
+        if block is not None:  # every line a plain row: one run of lines first..lineno
+            runs = [(first, len(batch))]
+        else:
+            kept, rows = [], []
+            for k, raw in enumerate(batch, start=first):
+                s = raw.strip()
+                if not s:
+                    continue
+                if s.startswith("#"):
+                    _meta(path, meta, s, k)
+                    continue
+                kept.append(k)
+                rows.append(s)
+            block = _parse_rows(path, rows, kept, idx, wanted, ncells)
+            runs = [(k, 1) for k in kept]
+        if nrows + len(block) > max_rows:  # name the first row beyond the limit
+            over = max_rows - nrows
+            line = first + over if len(runs) == 1 and runs[0][1] > 1 else runs[over][0]
             raise InputFileError(
-                path, f"has more than {max_rows} data rows (the limit per file)", line=lineno
+                path, f"has more than {max_rows} data rows (the limit per file)", line=line
             )
-        if last_line is None or lineno != last_line + 1:
-            segments.append((nrows, lineno))
-        last_line = lineno
-        # Lines with quotes or the wrong number of separators take the exact (slow) path.
-        if simple and ('"' in s or s.count(",") != ncells - 1):
-            simple = False
-        chunk.append(s)
-        chunk_lines.append(lineno)
-        nrows += 1
-        if len(chunk) == _CHUNK_ROWS:
-            flush()
-    flush()
+        for start, n in runs:  # a new segment after blank or comment lines
+            if last_line is None or start != last_line + 1:
+                segments.append((nrows, start))
+            last_line, nrows = start + n - 1, nrows + n
+        blocks.append(block)
     if nrows == 0:
         raise InputFileError(path, "no data rows", line=header_line)
     data = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
@@ -214,18 +211,28 @@ def _read_table(f, path, required, optional, exclusive, max_rows) -> Table:
     return Table(path, columns, meta, header_line, tuple(segments))
 
 
-def _parse_chunk(path, chunk, linenos, simple, idx, wanted, ncells) -> np.ndarray:
-    """Rows of ``chunk`` as floats, shape (len(chunk), len(idx)): numpy's C parser when
-    every line is plain, else (or on any problem) line by line for an exact message."""
-    if simple:
-        try:
-            block = np.loadtxt(chunk, delimiter=",", usecols=idx, ndmin=2, dtype=float)
-            if block.shape == (len(chunk), len(idx)) and np.isfinite(block).all():
-                return block
-        except ValueError:
-            pass
-    block = np.empty((len(chunk), len(idx)))
-    for r, (s, lineno) in enumerate(zip(chunk, linenos)):
+def _plain_block(lines, idx, ncells) -> np.ndarray | None:
+    """The rows of ``lines`` as floats, shape (len(lines), len(idx)), by numpy's C parser,
+    or None unless every line is a plain row (no comment, quote or blank line, exactly
+    ``ncells`` cells, finite numbers): then the exact path finds what is wrong."""
+    text = "".join(lines)
+    if "#" in text or '"' in text or text.count(",") != (ncells - 1) * len(lines):
+        return None
+    if not np.all(np.char.count(np.asarray(lines), ",") == ncells - 1):
+        return None
+    try:
+        block = np.loadtxt(lines, delimiter=",", usecols=idx, ndmin=2, dtype=float)
+    except ValueError:
+        return None
+    if block.shape != (len(lines), len(idx)) or not np.isfinite(block).all():
+        return None
+    return block
+
+
+def _parse_rows(path, rows, linenos, idx, wanted, ncells) -> np.ndarray:
+    """``rows`` (stripped data lines) parsed one by one, for an exact message."""
+    block = np.empty((len(rows), len(idx)))
+    for r, (s, lineno) in enumerate(zip(rows, linenos)):
         cells = next(csv.reader([s]))
         if len(cells) != ncells:
             raise InputFileError(path, f"has {len(cells)} cells, expected {ncells}", line=lineno)

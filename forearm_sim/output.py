@@ -205,7 +205,7 @@ def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
     Raises:
         OutputFolderError: ``out`` is in use, not a folder, or foreign (without force).
     """
-    out = Path(os.path.abspath(out))
+    out = Path(os.path.realpath(out))  # a symlinked --out: swap its target, keep the link
     if any(s == out or s in out.parents for s in _active):
         out.mkdir(parents=True, exist_ok=True)
         yield out

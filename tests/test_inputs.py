@@ -222,6 +222,14 @@ def test_impact_outside_the_stroke_is_refused_at_reading(tmp_path, impact):
         bh.load_stroke(path)
 
 
+def test_stroke_too_short_to_replay_names_the_file(tmp_path):
+    path = tmp_path / "stroke.csv"
+    path.write_text("time_s,emg,flexion_deg,deviation_deg\n0,0.5,1,1\n0.001,0.5,1,1\n")
+    with pytest.raises(InputFileError, match=r"stroke.csv: kinematics and EMG share 0.001 s; "
+                       r"a replay needs more than two 0.0005 s steps"):  # fmt: skip
+        bh.load_stroke(path)
+
+
 def test_stroke_longer_than_the_limit_is_refused_before_allocating(tmp_path):
     path = tmp_path / "stroke.csv"
     path.write_text("time_s,emg,flexion_deg,deviation_deg\n0,0.1,0,0\n1e6,0.1,0,0\n")
@@ -443,3 +451,20 @@ def test_generate_models_does_not_overwrite_a_foreign_file(tmp_path):
     assert proc.returncode == 2 and "wrist.xml: exists and lacks" in proc.stderr
     assert (tmp_path / "wrist.xml").read_text() == "<mujoco/>  my own model"
     assert not (tmp_path / "thumb_ip.xml").exists()
+
+
+# --- The streaming reader -------------------------------------------------------------
+
+
+def test_reader_names_lines_across_chunks_comments_and_blanks(tmp_path, monkeypatch):
+    monkeypatch.setattr(io, "_CHUNK_ROWS", 4)  # many chunks, plain and not
+    body = "".join(f"{k * 1e-3},0.5\n" for k in range(10)) + "\n# note: x\n0.0105,0.5\n0.0102,0\n"
+    path = tmp_path / "s.csv"
+    path.write_text("# a: b\ntime_s,stimulation\n" + body)
+    table = io.read_table(path, required=("time_s", "stimulation"))
+    assert [table.line(r) for r in (0, 9, 10, 11)] == [3, 12, 15, 16]
+    assert table.meta == {"a": ("b", 1), "note": ("x", 14)}
+    with pytest.raises(InputFileError, match=r"s.csv, line 16, column 'time_s': time must "):
+        io.read_stimulation(path)
+    with pytest.raises(InputFileError, match=r"s.csv, line 8: has more than 5 data rows"):
+        io.read_table(path, required=("time_s",), max_rows=5)

@@ -104,7 +104,7 @@ def table(draw, columns: dict):
             break
         op = draw(st.sampled_from(["cell", "drop", "add", "swap", "dup", "blank", "comment"]))
         r = rng.randrange(len(rows))
-        if op == "cell":
+        if op == "cell" and rows[r]:
             rows[r][rng.randrange(len(rows[r]))] = rng.choice(BAD_CELLS)
         elif op == "drop" and rows[r]:
             rows[r].pop()

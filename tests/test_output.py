@@ -240,3 +240,14 @@ def test_out_cannot_be_a_file_or_the_root(tmp_path, capsys):
     with pytest.raises(OutputFolderError, match="filesystem root"):
         with output.run_output("/"):
             pass
+
+
+def test_a_symlinked_out_is_written_through_and_kept(tmp_path):
+    target = tmp_path / "target"
+    link = tmp_path / "link"
+    link.symlink_to(target, target_is_directory=True)
+    for text in ("first", "second"):
+        with output.run_output(link) as d:
+            (d / "a.txt").write_text(text)
+    assert link.is_symlink() and (target / "a.txt").read_text() == "second"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "target"]

@@ -341,6 +341,15 @@ def load_stroke(
     if emg is not None:
         kin["emg_time"], kin["emg"] = io.read_emg(emg, emg_max=emg_max, **limit)
         io.check_emg_covers_motion(emg, kin["emg_time"], kin["kin_time"])
+    shared = min(kin["kin_time"][-1], kin["emg_time"][-1]) - max(
+        kin["kin_time"][0], kin["emg_time"][0]
+    )
+    if not shared > 2 * DEFAULT_DT:  # what resample() needs for a replay
+        raise InputFileError(
+            emg or path,
+            f"kinematics and EMG share {max(shared, 0.0):g} s; a replay needs more than "
+            f"two {DEFAULT_DT:g} s steps",
+        )
     return Stroke(source=path.name, **kin)
 
 
