@@ -136,16 +136,18 @@ def table(draw, columns: dict):
     return data
 
 
+# Out-of-range values are rare per cell (a file has tens to hundreds of cells), so that
+# about as many files are accepted as refused for each reason.
 def stim_value(rng, t):
-    return rng.random() if rng.random() < 0.99 else rng.choice([1.5, -0.1])
+    return rng.random() if rng.random() < 0.998 else rng.choice([1.5, -0.1])
 
 
 def raw_emg(rng, t):
-    return rng.gauss(0, 0.5) if rng.random() < 0.99 else rng.choice([0.3, 50.0])
+    return rng.gauss(0, 0.5) if rng.random() < 0.998 else rng.choice([0.3, 50.0])
 
 
 def angle(rng, t):
-    return rng.uniform(-30, 30) if rng.random() < 0.99 else 95.0
+    return rng.uniform(-30, 30) if rng.random() < 0.998 else 95.0
 
 
 def run(args):
