@@ -32,3 +32,8 @@ class MujocoWarningError(RuntimeError):
     """MuJoCo raised a warning during a run (instability, bad qacc, ...): the state cannot
     be trusted (MuJoCo may have reset it). The message names the model, time and warning.
     """
+
+
+class OutputFolderError(ValueError):
+    """An output folder cannot be written safely (in use, or holding files the tool did
+    not write). The message names the folder."""

@@ -120,7 +120,7 @@ def _stiffness_section(table: list[dict]) -> list[str]:
     return lines
 
 
-def sensitivity(out: Path, *, stim=None, changes_pct=None, emg_max=None):
+def sensitivity(out: Path, *, stim=None, changes_pct=None, emg_max=None, max_duration=None):
     """Appendix A into ``out``: sensitivity.csv, summary.json, figures. Returns the rows."""
     from forearm_sim import io
     from forearm_sim.experiments import sensitivity as sa
@@ -130,7 +130,8 @@ def sensitivity(out: Path, *, stim=None, changes_pct=None, emg_max=None):
         if stim is not None:  # read inside the scratch: a bad file leaves no results
             if callable(emg_max):
                 emg_max = emg_max()
-            t, u = io.read_stimulation(stim, emg_max=emg_max)
+            kwargs = {} if max_duration is None else {"max_duration": max_duration}
+            t, u = io.read_stimulation(stim, emg_max=emg_max, **kwargs)
             rows = sa.one_at_a_time(time=t, stimulation=u, changes_pct=changes_pct)
         else:
             rows = sa.one_at_a_time(changes_pct=changes_pct)
@@ -255,6 +256,7 @@ def backhand(
     emg_max=None,
     record: bool = True,
     relaxed_start: bool = False,
+    max_duration=None,
 ):
     """Replays one stroke into ``out``: summary.json (per variant), timeseries.csv,
     run.rrd and figures 4.1-4.7. Returns (stroke, replays)."""
@@ -273,6 +275,7 @@ def backhand(
                 flexion_column=flexion_column,
                 deviation_column=deviation_column,
                 emg_max=emg_max,
+                max_duration=max_duration,
             )
         )
         replays = bh.replay(stroke, variants, relaxed_start=relaxed_start)

@@ -14,14 +14,19 @@ from forearm_sim.parameters import (
 )
 
 
-def test_fpl_stated_values(fpl_params):
+def test_fpl_values_agree_with_the_thesis_relations_between_them(fpl_params):
+    # Not the constants read back: the relations the thesis states between its numbers.
     p = fpl_params
-    assert p.max_isometric_force == 161.3
-    assert p.hill_a == 140.0 and p.hill_b == 0.30
-    assert p.eccentric_saturation == 1.72
-    assert_allclose(p.pcsa, 3.14e-4, rtol=2e-3)  # 161.3 / 51.4 = 3.138 cm^2
-    assert_allclose(p.optimal_fiber_length, 27.0e-3, rtol=1e-3)
-    assert p.tendon_slack_length == 0.1317 and p.tendon_csa == 8.42e-6
+    assert_allclose(p.max_isometric_force * 8.6e-3, 1.39, rtol=3e-3)  # Po = 1.39 N m / 8.6 mm
+    assert_allclose(p.max_isometric_force / p.pcsa, 51.4e4, rtol=1e-12)  # 51.4 N/cm^2
+    assert_allclose(p.pcsa, 3.14e-4, rtol=2e-3)  # the PCSA in cm^2 of ch.2
+    assert_allclose(p.optimal_fiber_length * 2.91, 78.6e-3, rtol=1e-12)  # ECRB Lo / 2.91
+    assert_allclose(p.hill_b * p.max_isometric_force / p.hill_a, 0.346, atol=5e-4)  # Vmax
+    # The line fit's stiffness (fitted over 30 N..Po) is the Rack & Ross law scaled to the
+    # MRI tendon, 0.7026 x 39.06 (F^0.3 - 1) N/mm, at the middle of that range, within 5 %.
+    k_line = p.tendon_line_modulus * p.tendon_csa / p.tendon_slack_length
+    k_law = 0.7026 * 39.06e3 * (((30.0 + 161.3) / 2) ** 0.30 - 1)
+    assert_allclose(k_line, k_law, rtol=0.05)
 
 
 def test_fpl_vmax_is_b_po_over_a(fpl_params):
@@ -86,6 +91,10 @@ def test_bad_activation_parameters(kwargs, name):
         ActivationParameters(**kwargs)
 
 
-def test_fpl_is_frozen():
+def test_parameters_change_only_through_validated_copies():
+    p = fpl()
     with pytest.raises(dataclasses.FrozenInstanceError):
-        fpl().hill_a = 1.0
+        p.hill_a = 1.0
+    with pytest.raises(ValueError, match="parameter hill_a must be > 0"):
+        p.replace(hill_a=-1.0)  # a copy is validated like a new muscle
+    assert p.replace(hill_a=150.0).hill_a == 150.0 and p.hill_a == 140.0

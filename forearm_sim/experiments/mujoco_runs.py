@@ -95,7 +95,7 @@ def isometric(
         for lock in ("ip_lock",) if muscle == "fpl" else ("flexion_lock", "deviation_lock"):
             rig.lock(lock, angle=angle if lock != "deviation_lock" else 0.0)
         rec = _recorder(rrd, rig)
-        cols = run(rig, float(time[-1] - time[0]), stimulation={muscle: u}, recorder=rec)
+        cols = run(rig, float(time[-1]), stimulation={muscle: u}, recorder=rec)  # from t = 0
         _finish(rec)
     finally:
         rig.close()
@@ -264,6 +264,11 @@ def activation_for_torque(muscle: Musculotendon, l_mtu: float, torque: float, ar
 
     if not (torque > 0 and math.isfinite(torque)):
         raise ValueError(f"--torque-Nm must be a finite number > 0, got {torque!r}")
+    if excess(1e-9) > 0:
+        raise ValueError(
+            f"--torque-Nm {torque!r} is below the smallest hold torque here "
+            f"({(excess(1e-9) + target) * arm:.3g} N m, the relaxed muscle's)"
+        )
     if excess(1.0) < 0:
         raise ValueError(
             f"torque {torque!r} N m exceeds what the muscle holds at full "
