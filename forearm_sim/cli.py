@@ -80,11 +80,11 @@ def _print_summary(summary, out):
 
 def _run_with_rrd(args, run, figures=(), inputs=()):
     """Runs ``run(rrd_path)`` inside the output scratch so nothing half-done is left."""
-    from forearm_sim.output import write_csv, write_json
+    from forearm_sim.output import write_json, write_series
 
     with _output(args, *inputs) as d:
         result = run(d / "run.rrd")
-        write_csv(d / "timeseries.csv", result.columns)
+        write_series(d, result.columns, name=result.name, formats=args.format)
         for fig in figures:
             fig(d, result)
         write_json(d / "summary.json", result.summary)
@@ -199,6 +199,7 @@ def _backhand(args, out, variants):
         emg_max=lambda: _emg_max(args),
         relaxed_start=args.relaxed_start,
         max_duration=args.max_duration,
+        formats=args.format,
     )
 
 
@@ -341,6 +342,23 @@ def _limit_options(parser) -> None:
     )
 
 
+def _formats(text: str) -> tuple[str, ...]:
+    formats = tuple(dict.fromkeys(f.strip() for f in text.split(",") if f.strip()))
+    bad = [f for f in formats if f not in ("csv", "sto")]
+    if bad or not formats:
+        raise argparse.ArgumentTypeError(f"formats are csv and sto, got {text!r}")
+    return formats
+
+
+def _format_option(parser) -> None:
+    parser.add_argument(
+        "--format",
+        type=_formats,
+        default=("csv",),
+        help="time-series files to write: csv, sto (OpenSim storage) or csv,sto (default csv)",
+    )
+
+
 def _out_options(parser) -> None:
     parser.add_argument(
         "--out", required=True, help="output folder (new, empty, or from an earlier run)"
@@ -414,11 +432,13 @@ def build_parser() -> argparse.ArgumentParser:
     _mvc_options(p)
     _limit_options(p)
     _start_option(p)
+    _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_isometric)
     p = sub.add_parser("inertia", help="maximal FPL flexion against a load (figs. 3.12-3.14)")
     p.add_argument("--load", choices=["small", "medium", "large"], required=True)
     _start_option(p)
+    _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_inertia)
     p = sub.add_parser("stretch", help="torque-motor stretch or release from a hold")
@@ -429,6 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--torque-Nm", type=float, help="isometric hold torque, N m")
     g.add_argument("--activation", type=float, help="hold activation, 0-1")
     p.add_argument("--direction", choices=["stretch", "release"], default="stretch")
+    _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_stretch)
     p = sub.add_parser(
@@ -439,6 +460,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("stimulate", help="ECRB 800 ms stimulation train, wrist locked (fig. 3.15)")
     p.add_argument("--muscle", choices=["ecrb"], default="ecrb")
     _start_option(p)
+    _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_stimulate)
     p = sub.add_parser(
@@ -462,6 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--variant", choices=["dynamic", "isometric", "flexion-extension", "deviation"])
     v.add_argument("--all-variants", action="store_true", help="all four (the default)")
     _start_option(p)
+    _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_backhand)
     p = sub.add_parser(

@@ -310,3 +310,11 @@ def write_sto(path: Path, columns: dict[str, np.ndarray], *, name: str) -> None:
     ]
     body = "\n".join("\t".join(f"{v:.10g}" for v in row) for row in data)
     Path(path).write_text("\n".join(header) + "\n" + body + "\n")
+
+
+def write_series(folder: Path, columns: dict[str, np.ndarray], *, name: str, formats=("csv",)):
+    """``timeseries.csv`` and/or ``timeseries.sto`` (OpenSim) of one run into ``folder``."""
+    if "csv" in formats:
+        write_csv(Path(folder) / "timeseries.csv", columns)
+    if "sto" in formats:
+        write_sto(Path(folder) / "timeseries.sto", columns, name=name)

@@ -11,7 +11,13 @@ from forearm_sim import figures, reconstruction, signals, thesis
 from forearm_sim.experiments import mujoco_runs as X
 from forearm_sim.experiments import muscle as mx
 from forearm_sim.musculotendon import Musculotendon, reference_mtu_length
-from forearm_sim.output import run_output, write_csv, write_experiment, write_json
+from forearm_sim.output import (
+    run_output,
+    write_csv,
+    write_experiment,
+    write_json,
+    write_series,
+)
 from forearm_sim.parameters import ForceLengthAxis, fpl
 from forearm_sim.scaling import ecrb
 
@@ -257,6 +263,7 @@ def backhand(
     record: bool = True,
     relaxed_start: bool = False,
     max_duration=None,
+    formats=("csv",),
 ):
     """Replays one stroke into ``out``: summary.json (per variant), timeseries.csv,
     run.rrd and figures 4.1-4.7. Returns (stroke, replays)."""
@@ -279,7 +286,8 @@ def backhand(
             )
         )
         replays = bh.replay(stroke, variants, relaxed_start=relaxed_start)
-        write_csv(d / "timeseries.csv", bh.columns(replays))
+        write_series(d, bh.columns(replays), name=f"backhand {group or stroke.source}",
+                     formats=formats)  # fmt: skip
         if record:
             bh.record(replays, d / "run.rrd")
         name = group or stroke.source

@@ -48,3 +48,19 @@ def test_opensim_reads_our_sto(tmp_path):
     assert_allclose([table.getIndependentColumn()[i] for i in range(3)], COLUMNS["time_s"])
     assert_allclose(table.getMatrix().to_numpy()[:, 0], COLUMNS["fpl_force_N"])
     assert table.getTableMetaDataAsString("inDegrees") == "no"
+
+
+def test_cli_writes_sto_beside_csv_on_request(tmp_path):
+    from conftest import run_cli
+
+    out = tmp_path / "iso"
+    proc = run_cli("isometric", "--preset", "fast", "--format", "csv,sto", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    csv_header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    sto = (out / "timeseries.sto").read_text().splitlines()
+    assert sto[:2] == ["isometric_fast", "version=1"] and sto[4] == "inDegrees=no"
+    assert sto[6].split("\t") == ["time", *csv_header[1:]]
+    n_rows = int(sto[2].split("=")[1])
+    assert n_rows == len((out / "timeseries.csv").read_text().splitlines()) - 1
+    bad = run_cli("isometric", "--preset", "fast", "--format", "csv,xls", "--out", str(out))
+    assert bad.returncode == 2 and "formats are csv and sto" in bad.stderr
