@@ -23,17 +23,22 @@ from forearm_sim.tasks.common import SUITE
 ALL_TASKS = tuple(sorted(SUITE))
 
 
-def load(task_name: str, task_kwargs=None, environment_kwargs=None):
+def load(task_name: str, task_kwargs=None, environment_kwargs=None, *, changes=None):
     """Returns a dm_control Environment for a registered task.
 
+    Args:
+        changes: Muscle parameter name -> value (SI), applied to the task's muscle by
+            :func:`forearm_sim.variation.with_changes`.
+
     Raises:
-        ValueError: unknown task name.
+        ValueError: unknown task name, or an unknown or impossible parameter change.
     """
     if task_name not in SUITE:
         raise ValueError(f"unknown task {task_name!r}; choose one of {', '.join(ALL_TASKS)}")
     return SUITE[task_name](
-        task_kwargs=task_kwargs or {}, environment_kwargs=environment_kwargs or {}
-    )
+        task_kwargs=task_kwargs or {}, environment_kwargs=environment_kwargs or {},
+        changes=changes,
+    )  # fmt: skip
 
 
 __all__ = ["ALL_TASKS", "SUITE", "load", "thumb", "wrist"]

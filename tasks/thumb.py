@@ -27,6 +27,7 @@ from forearm_sim import thesis
 from forearm_sim.musculotendon import Musculotendon
 from forearm_sim.parameters import fpl
 from forearm_sim.simulation import THUMB_REFERENCE
+from forearm_sim.variation import with_changes
 
 TARGET = math.radians(60.0)
 
@@ -50,12 +51,16 @@ class Physics(MusclePhysics):
         return float(np.ravel(self.named.data.actuator_force["ip_motor"])[0])
 
 
-def make_physics(load: str, *, delay: float = 0.0) -> Physics:
-    """The thumb physics with a load and delay lines for ``delay`` s."""
+def make_physics(load: str, *, delay: float = 0.0, changes=None) -> Physics:
+    """The thumb physics with a load and delay lines for ``delay`` s; ``changes``: FPL
+    parameter name -> value (:func:`forearm_sim.variation.with_changes`)."""
     spec = mjcf.thumb_spec(load=load)
     add_delay_lines(spec, ("fpl",), delay)
     physics = Physics.from_xml_string(spec.to_xml())
-    physics.attach_muscles({"fpl": Musculotendon(fpl(), "methods")}, THUMB_REFERENCE)
+    muscle = Musculotendon(fpl(), "methods")
+    if changes:
+        muscle = with_changes(muscle, changes)
+    physics.attach_muscles({"fpl": muscle}, THUMB_REFERENCE)
     return physics
 
 
@@ -117,9 +122,9 @@ class Stretch(MuscleTask):
 
 
 def _inertia(load):
-    def factory(task_kwargs, environment_kwargs):
+    def factory(task_kwargs, environment_kwargs, changes=None):
         task = Inertia(**task_kwargs)
-        physics = make_physics(load, delay=task.delay)
+        physics = make_physics(load, delay=task.delay, changes=changes)
         return environment(physics, task, environment_kwargs, time_limit=0.5)
 
     return factory
@@ -130,7 +135,7 @@ for _load in ("small", "medium", "large"):
 
 
 @register("thumb_stretch")
-def stretch(task_kwargs, environment_kwargs):
+def stretch(task_kwargs, environment_kwargs, changes=None):
     task = Stretch(**task_kwargs)
-    physics = make_physics("medium", delay=task.delay)
+    physics = make_physics("medium", delay=task.delay, changes=changes)
     return environment(physics, task, environment_kwargs, time_limit=2.0)

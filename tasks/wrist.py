@@ -27,6 +27,7 @@ from forearm_sim.modelgen import DEVIATION_TRANSDUCER, EXTENSION_TRANSDUCER
 from forearm_sim.musculotendon import Musculotendon
 from forearm_sim.scaling import ecrb
 from forearm_sim.simulation import WRIST_REFERENCE
+from forearm_sim.variation import with_changes
 
 
 class Physics(MusclePhysics):
@@ -59,14 +60,18 @@ class Physics(MusclePhysics):
         return self.muscle_force("ecrb") * rc.ECRB_EXTENSION_MOMENT_ARM
 
 
-def make_physics(*, delay: float = 0.0) -> Physics:
-    """The wrist physics with delay lines for ``delay`` s."""
+def make_physics(*, delay: float = 0.0, changes=None) -> Physics:
+    """The wrist physics with delay lines for ``delay`` s; ``changes``: ECRB parameter
+    name -> value (:func:`forearm_sim.variation.with_changes`)."""
     import mujoco
 
     spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
     add_delay_lines(spec, ("ecrb",), delay)
     physics = Physics.from_xml_string(spec.to_xml())
-    physics.attach_muscles({"ecrb": Musculotendon(ecrb(), "isometric")}, WRIST_REFERENCE)
+    muscle = Musculotendon(ecrb(), "isometric")
+    if changes:
+        muscle = with_changes(muscle, changes)
+    physics.attach_muscles({"ecrb": muscle}, WRIST_REFERENCE)
     return physics
 
 
@@ -127,12 +132,14 @@ class Stimulation(MuscleTask):
 
 
 @register("wrist_stretch")
-def stretch(task_kwargs, environment_kwargs):
+def stretch(task_kwargs, environment_kwargs, changes=None):
     task = Stretch(**task_kwargs)
-    return environment(make_physics(delay=task.delay), task, environment_kwargs, time_limit=2.0)
+    physics = make_physics(delay=task.delay, changes=changes)
+    return environment(physics, task, environment_kwargs, time_limit=2.0)
 
 
 @register("wrist_stimulation")
-def stimulation(task_kwargs, environment_kwargs):
+def stimulation(task_kwargs, environment_kwargs, changes=None):
     task = Stimulation(**task_kwargs)
-    return environment(make_physics(delay=task.delay), task, environment_kwargs, time_limit=1.5)
+    physics = make_physics(delay=task.delay, changes=changes)
+    return environment(physics, task, environment_kwargs, time_limit=1.5)

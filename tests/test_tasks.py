@@ -133,3 +133,22 @@ def test_a_checkpoint_restores_the_stimulation_in_flight(name):
     again = [env.step(a).observation["activation"].copy() for a in actions[6:]]
     np.testing.assert_array_equal(np.array(again), np.array(first))
     assert np.array(first).max() > 0.1
+
+
+def test_tasks_take_muscle_parameter_changes():
+    base = tasks.load("wrist_stimulation")
+    changed = tasks.load("wrist_stimulation", changes={"max_isometric_force": 250.0})
+    for env in (base, changed):
+        env.reset()
+    (h,) = changed.physics.muscles()
+    assert h.muscle.params.max_isometric_force == 250.0
+    assert base.physics.muscles()[0].muscle.params.max_isometric_force == pytest.approx(199.4)
+    # The stepping (native callbacks reading the model) uses the changed muscle: with the
+    # same stimulation the force scales with Po.
+    for _ in range(300):
+        f_base = base.step(np.ones(1)).observation["muscle_force"][0]
+        f_changed = changed.step(np.ones(1)).observation["muscle_force"][0]
+    assert f_base > 50.0
+    np.testing.assert_allclose(f_changed / f_base, 250.0 / 199.4, rtol=0.02)
+    with pytest.raises(ValueError, match="unknown parameter 'po'"):
+        tasks.load("thumb_stretch", changes={"po": 1.0})
