@@ -197,7 +197,9 @@ WARNING_MESSAGE = (
 
 def warning_counts(data: mujoco.MjData) -> np.ndarray:
     """How often each MuJoCo warning has been raised, shape (mjNWARNING,)."""
-    return np.array([w.number for w in data.warning])
+    # The list's vectorised field: iterating the list builds a wrapper per warning, which
+    # cost 0.2 ms per call (10x a whole muscle step) in the run loop.
+    return data.warning.number.copy()
 
 
 def raise_new_warnings(model, data, before: np.ndarray, *, time: float) -> None:
