@@ -244,7 +244,7 @@ def recovered_secf(rows, secf_law, path: Path) -> None:
 def stimulation_torques(result, path: Path) -> None:
     """Fig. 3.15: ECRB extension and radial-deviation torques during the train."""
     c = result.columns
-    fig, ax = plt.subplots(figsize=(5, 3.6))
+    fig, ax = plt.subplots(figsize=(5, 3.9))
     ax.plot(c["time_s"], c["flexion_constraint_torque_Nm"], label="extension torque")
     ax.plot(c["time_s"], c["deviation_constraint_torque_Nm"], label="radial-deviation torque")
     ax2 = ax.twinx()
@@ -253,7 +253,9 @@ def stimulation_torques(result, path: Path) -> None:
     ax2.set_ylabel("Stimulation (0-1)")
     ax.set(xlabel="Time (s)", ylabel="Torque (N m)", title="Fig. 3.15 ECRB stimulation")
     handles = ax.get_legend_handles_labels()[0] + [train]
-    ax.legend(handles=handles, fontsize=7, loc="upper left")
+    # Below the axes: inside, every corner has data (torques and train).
+    ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.17),
+              ncol=3, frameon=False)  # fmt: skip
     _save(fig, path)
 
 

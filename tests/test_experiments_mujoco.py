@@ -121,3 +121,14 @@ def test_pulse_train_is_the_thesis_protocol():
     assert_allclose(np.diff(edges), 1 / 60, atol=1e-4)
     assert_allclose(v.sum() / X.TRAIN["fs"], 48 * 0.2e-3, rtol=0.05)
     assert math.isclose(edges[0], 0.2, abs_tol=1e-4)
+
+
+def test_stimulation_train_is_silent_before_and_after():
+    # The surface-recorded train is biphasic (zero mean), so the EMG pipeline's mean
+    # removal leaves no baseline: the muscle starts at rest and relaxes after the train.
+    t, raw = X.pulse_train()
+    assert abs(raw.mean()) < 1e-3 * np.abs(raw).max()
+    u = signals.stimulation_from_emg(raw, fs=X.TRAIN["fs"])
+    before = t < X.TRAIN["start"] - 0.1
+    after = t > X.TRAIN["start"] + X.TRAIN["duration"] + 0.2
+    assert u[before].max() < 0.01 and u[after].max() < 0.02 and u.max() == 1.0

@@ -460,11 +460,19 @@ def pulse_train(
     total=TRAIN["total"],
 ):
     """Surface-recorded stimulation train: 0.2 ms pulses at 60 pps for 800 ms (synthetic,
-    1 V pulses sampled at 20 kHz). Returns (time s, signal V)."""
+    sampled at 20 kHz). Returns (time s, signal V).
+
+    Each pulse is recorded biphasic (+1 V then -1 V, 0.1 ms each), as a surface electrode
+    sees a stimulus: the signal has zero mean, so the EMG pipeline's mean removal leaves
+    the silent stretches at 0. (A unipolar 0/1 V train has a mean of 0.01 V that
+    rectification turned into a baseline of a third of the peak before and after the train.)
+    """
     t = np.arange(0.0, total, 1.0 / fs)
     phase = np.mod(t - start, 1.0 / rate)
-    on = (t >= start) & (t < start + duration) & (phase < width)
-    return t, on.astype(float)
+    on = (t >= start) & (t < start + duration)
+    return t, np.where(on & (phase < width / 2), 1.0, 0.0) - np.where(
+        on & (phase >= width / 2) & (phase < width), 1.0, 0.0
+    )
 
 
 def stimulate(
