@@ -116,10 +116,11 @@ def test_stretch_rejects_bad_arguments():
 
 def test_pulse_train_is_the_thesis_protocol():
     t, v = X.pulse_train()
-    edges = t[1:][np.diff(v) > 0]
+    positive = (v > 0).astype(float)
+    edges = t[1:][np.diff(positive) > 0]  # each pulse's first (positive) phase
     assert len(edges) == 48  # 60 pps for 800 ms
     assert_allclose(np.diff(edges), 1 / 60, atol=1e-4)
-    assert_allclose(v.sum() / X.TRAIN["fs"], 48 * 0.2e-3, rtol=0.05)
+    assert_allclose(np.abs(v).sum() / X.TRAIN["fs"], 48 * 0.2e-3, rtol=0.05)  # 0.2 ms each
     assert math.isclose(edges[0], 0.2, abs_tol=1e-4)
 
 
@@ -129,6 +130,8 @@ def test_stimulation_train_is_silent_before_and_after():
     t, raw = X.pulse_train()
     assert abs(raw.mean()) < 1e-3 * np.abs(raw).max()
     u = signals.stimulation_from_emg(raw, fs=X.TRAIN["fs"])
-    before = t < X.TRAIN["start"] - 0.1
-    after = t > X.TRAIN["start"] + X.TRAIN["duration"] + 0.2
-    assert u[before].max() < 0.01 and u[after].max() < 0.02 and u.max() == 1.0
+    # (The zero-phase 3 Hz filter spreads the envelope ~0.15 s either side of the train.)
+    before = t < X.TRAIN["start"] - 0.15
+    after = t > X.TRAIN["start"] + X.TRAIN["duration"] + 0.3
+    assert u[0] < 1e-3 and u[before].max() < 0.02 and u[after].max() < 0.02
+    assert u.max() == 1.0
