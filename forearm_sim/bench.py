@@ -187,13 +187,12 @@ def rollout_speedup(trials: int = 64, seconds: float = 1.0, repeats: int = 3) ->
     }
 
 
-def replay_ms_per_stroke(repeats: int = 5) -> dict:
-    """Median wall ms to replay a 2 s stroke (dynamic variant) at 0.5 ms steps: kinematic
-    posing of the wrist model at every step, then the muscle integration."""
+def _bench_stroke():
+    """A 2 s synthetic stroke at 143 Hz (both wrist axes moving, EMG varying)."""
     from forearm_sim.experiments import backhand as bh
 
     t = np.arange(0.0, 2.0 + 1e-9, 1 / 143)
-    stroke = bh.Stroke(
+    return bh.Stroke(
         kin_time=t,
         flexion=np.radians(-20 + 25 * np.sin(2 * np.pi * t)),
         deviation=np.radians(5 + 15 * np.sin(np.pi * t)),
@@ -201,6 +200,14 @@ def replay_ms_per_stroke(repeats: int = 5) -> dict:
         emg=0.3 + 0.2 * np.sin(3 * t),
         impact=1.0,
     )
+
+
+def replay_ms_per_stroke(repeats: int = 5) -> dict:
+    """Median wall ms to replay a 2 s stroke (dynamic variant) at 0.5 ms steps: kinematic
+    posing of the wrist model at every step, then the muscle integration."""
+    from forearm_sim.experiments import backhand as bh
+
+    stroke = _bench_stroke()
     kin = bh.WristKinematics()
     bh.replay(stroke, [bh.Variant.DYNAMIC], kinematics=kin)  # warm up
     times = []
@@ -238,16 +245,7 @@ def sweep_figures(repeats: int = 50) -> dict:
         t0 = time.perf_counter()
         isometric_contraction(t, u, muscle=m)
         iso.append((time.perf_counter() - t0) * 1e3)
-    tk = np.arange(0.0, 2.0 + 1e-9, 1 / 143)
-    stroke = bh.Stroke(
-        kin_time=tk,
-        flexion=np.radians(-20 + 25 * np.sin(2 * np.pi * tk)),
-        deviation=np.radians(5 + 15 * np.sin(np.pi * tk)),
-        emg_time=tk,
-        emg=0.3 + 0.2 * np.sin(3 * tk),
-        impact=1.0,
-    )
-    motions = bh.prepare(stroke, [bh.Variant.DYNAMIC])
+    motions = bh.prepare(_bench_stroke(), [bh.Variant.DYNAMIC])
     ecrb_muscle = Musculotendon(ecrb(), "methods")
     bh.replay_prepared(motions, ecrb_muscle)
     replay = []

@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import pytest
@@ -172,7 +173,7 @@ def test_version_and_python_dash_m():
     from forearm_sim import __version__
 
     for cmd in ([sys.executable, "-m", "forearm_sim", "--version"],):
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tempfile.gettempdir())
         assert proc.returncode == 0
         assert proc.stdout.strip() == f"forearm-sim {__version__}"
 

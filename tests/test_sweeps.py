@@ -129,7 +129,7 @@ def test_a_killed_sweep_resumes_to_the_same_indices(tmp_path):
     cmd = [sys.executable, "-m", "forearm_sim.cli", "sweep", str(spec), "--out", str(part),
            "--workers", "1"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)  # fmt: skip
+                            start_new_session=True, cwd=tmp_path)  # fmt: skip
     batches = 64 * 5 // 8
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
@@ -258,7 +258,9 @@ def test_a_dead_workers_batch_is_rescheduled(tmp_path):
     try:
         cmd = [sys.executable, "-m", "forearm_sim.cli", "sweep", str(spec), "--out", str(out),
                "--scheduler", address]  # fmt: skip
-        sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        sweep = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path
+        )
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             store = out / "store"

@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import pytest
@@ -85,8 +86,9 @@ def test_importing_the_tasks_leaves_mujoco_gl_alone():
     for gl, expected in ((None, "<unset>"), ("glfw", "glfw")):
         run_env = env if gl is None else {**env, "MUJOCO_GL": gl}
         out = subprocess.run(
-            [sys.executable, "-c", code], env=run_env, capture_output=True, text=True
-        )
+            [sys.executable, "-c", code], env=run_env, capture_output=True, text=True,
+            cwd=tempfile.gettempdir(),  # the installed package, not the source tree
+        )  # fmt: skip
         assert out.returncode == 0, out.stderr
         assert out.stdout.strip() == expected
 
@@ -105,8 +107,9 @@ def test_a_task_renders_where_the_machine_has_egl_or_osmesa():
     for gl in ("egl", "osmesa"):
         env = {**os.environ, "MUJOCO_GL": gl}
         out = subprocess.run(
-            [sys.executable, "-c", RENDER], env=env, capture_output=True, text=True
-        )
+            [sys.executable, "-c", RENDER], env=env, capture_output=True, text=True,
+            cwd=tempfile.gettempdir(),  # the installed package, not the source tree
+        )  # fmt: skip
         if out.returncode == 0:
             shape, peak = out.stdout.strip().rsplit(" ", 1)
             assert shape == "(48, 64, 3)" and int(peak) > 0  # not a black image
