@@ -70,27 +70,48 @@ def _pointer_offset(structs, name: str, nbytes: int, order: list[str]) -> int:
 
     An empty array can share the address of its neighbour, so a candidate must also hold
     the neighbouring field (by ``order``, from the header) at +-8 bytes.
+
+    The first struct is searched page by page and the search stops at the first page that
+    holds a verified candidate: reading on past the struct's end touches memory that may
+    not be mapped (a large ``mjData`` is its own mmap; in a thread's arena what follows it
+    often is not mapped, and a scan of ``nbytes`` at once crashed there). The other
+    structs are then checked at that offset only.
     """
     i = order.index(name)
     neighbours = [(n, d) for n, d in ((order[i - 1], -8), (order[i + 1], 8)) if i > 0]
-    found = None
-    for address, wrapper in structs:
-        words = _words(address, nbytes)
-        ok = set()
-        for c in np.flatnonzero(words == getattr(wrapper, name).ctypes.data):
-            for n, d in neighbours:
-                arr = getattr(wrapper, n, None)
-                j = c + d // 8
-                if isinstance(arr, np.ndarray) and arr.size and 0 <= j < words.size:
-                    if words[j] == arr.ctypes.data:
-                        ok.add(int(c))
-        found = ok if found is None else found & ok
-    if not found or len(found) != 1:
+
+    def holds(address, wrapper, word):
+        if ctypes.c_uint64.from_address(address + 8 * word).value != (
+            getattr(wrapper, name).ctypes.data
+        ):
+            return False
+        for n, d in neighbours:
+            arr = getattr(wrapper, n, None)
+            if isinstance(arr, np.ndarray) and arr.size:
+                if ctypes.c_uint64.from_address(address + 8 * word + d).value == arr.ctypes.data:
+                    return True
+        return False
+
+    (address, wrapper), others = structs[0], structs[1:]
+    page = 4096
+    found = []
+    for start in range(0, nbytes, page):
+        # A page of words plus one word either side for the neighbour check.
+        words = _words(address + start, page)
+        target = getattr(wrapper, name).ctypes.data
+        for c in np.flatnonzero(words == target):
+            word = start // 8 + int(c)
+            if word > 0 and holds(address, wrapper, word):
+                found.append(word)
+        if found:
+            break
+    found = [w for w in found if all(holds(a, wr, w) for a, wr in others)]
+    if len(found) != 1:
         raise ImportError(
             f"forearm-sim: cannot locate mjModel/mjData field {name!r} "
             f"in MuJoCo {mujoco.__version__}"
         )
-    return found.pop() * 8
+    return found[0] * 8
 
 
 def _changed_offset(struct_address: int, setter, name: str, nbytes: int = 4096) -> int:

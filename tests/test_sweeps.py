@@ -7,6 +7,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -276,3 +277,27 @@ def test_a_dead_workers_batch_is_rescheduled(tmp_path):
             p.terminate()
         for p in procs:
             p.wait(timeout=30)
+
+
+def test_a_backhand_sweep_runs_on_dask_workers(tmp_path):
+    # Dask runs tasks in worker threads, so forearm-sim is first imported off the main
+    # thread there: the native coupling's struct probing once read past mjData's end and
+    # crashed every worker (the built-in backhand-ecrb spec could not run).
+    spec = _spec_file(
+        tmp_path, experiment="backhand", method="morris", n=2, batch=6,
+        outcomes=["peak_force_N"], parameters={"tau_rise": {"pct": 20}, "hill_b": {"pct": 20}},
+    )  # fmt: skip
+    result = sweeps.run(sweeps.load_spec(spec), tmp_path / "out", workers=1)
+    assert result.evaluated == 6 and np.all(result.y > 50.0)
+
+
+def test_the_coupling_imports_off_the_main_thread():
+    code = (
+        "import threading\n"
+        "def f():\n"
+        "    import forearm_sim.coupling\n"
+        "t = threading.Thread(target=f); t.start(); t.join(); print('ok')\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tempfile.gettempdir())  # fmt: skip
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
