@@ -83,3 +83,17 @@ def rerun_cli() -> str:
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     assert Path(exe).exists(), "the rerun CLI ships with rerun-sdk and must be on PATH"
     return exe
+
+
+def cli_in_process(capsys, *args):
+    """(rc, stderr) of the CLI run in-process; argparse's own exits count too. A traceback
+    in stderr fails the test: every input a user can write must get a message."""
+    from forearm_sim.cli import main
+
+    try:
+        rc = main([str(a) for a in args])
+    except SystemExit as exc:
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return rc, err

@@ -7,24 +7,13 @@ import re
 
 import numpy as np
 import pytest
+from conftest import cli_in_process as cli
 from numpy.testing import assert_allclose
 
 from forearm_sim import io, signals
-from forearm_sim.cli import main
 from forearm_sim.errors import InputFileError
 from forearm_sim.experiments import backhand as bh
 from forearm_sim.simulation import stimulation_schedule
-
-
-def cli(capsys, *args):
-    """(rc, stderr) of the CLI run in-process; argparse's own exits count too."""
-    try:
-        rc = main([str(a) for a in args])
-    except SystemExit as exc:
-        rc = exc.code
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return rc, err
 
 
 def pulse(t0=0.0, n=1001, dt=1e-3):

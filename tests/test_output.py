@@ -11,20 +11,10 @@ import tempfile
 import time
 
 import pytest
+from conftest import cli_in_process as cli
 
 from forearm_sim import output
-from forearm_sim.cli import main
 from forearm_sim.errors import OutputFolderError
-
-
-def cli(capsys, *args):
-    try:
-        rc = main([str(a) for a in args])
-    except SystemExit as exc:
-        rc = exc.code
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return rc, err
 
 
 def snapshot(folder):
