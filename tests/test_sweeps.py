@@ -107,7 +107,11 @@ def test_sweep_through_a_running_scheduler_and_worker(tmp_path):
         for p in (worker, scheduler):
             p.terminate()
         for p in (worker, scheduler):
-            p.wait(timeout=30)
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:  # a worker still retrying the gone scheduler
+                p.kill()
+                p.wait(timeout=30)
 
 
 def _spec_file(tmp_path, **fields):
@@ -276,7 +280,11 @@ def test_a_dead_workers_batch_is_rescheduled(tmp_path):
         for p in procs[2:] + procs[:1]:
             p.terminate()
         for p in procs:
-            p.wait(timeout=30)
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:  # a worker still retrying the gone scheduler
+                p.kill()
+                p.wait(timeout=30)
 
 
 def test_a_backhand_sweep_runs_on_dask_workers(tmp_path):
