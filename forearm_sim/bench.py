@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 
-from forearm_sim.musculotendon import N_OUT, OUT_ACT, OUT_LCC, Musculotendon, step_kernel
-from forearm_sim.parameters import fpl
+from forearm_sim.muscle.musculotendon import N_OUT, OUT_ACT, OUT_LCC, Musculotendon, step_kernel
+from forearm_sim.muscle.parameters import fpl
 
 
 def muscle_step_us(steps: int = 200_000, batch: int = 1000) -> dict:
@@ -78,7 +78,7 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
     import mujoco
 
     from forearm_sim import models as mjcf
-    from forearm_sim.simulation import Rig
+    from forearm_sim.coupling.simulation import Rig
 
     out = {}
     rig = Rig.thumb(load="medium", activation="methods")
@@ -138,7 +138,7 @@ def rollout_speedup(trials: int = 64, seconds: float = 1.0, repeats: int = 3) ->
     import mujoco
     from mujoco import rollout
 
-    from forearm_sim.simulation import Rig
+    from forearm_sim.coupling.simulation import Rig
 
     rig = Rig.thumb(load="medium", activation="methods", timestep=5e-4)
     model = rig.model
@@ -231,11 +231,11 @@ def sweep_figures(repeats: int = 50) -> dict:
     """One muscle-only isometric run (appendix A's 1 s contraction), one 2 s backhand
     replay on prepared kinematics (what a sweep sample costs), and the sweep's rate on a
     warm local cluster of 1 and 2 worker processes."""
-    from forearm_sim import sweeps
     from forearm_sim.experiments import backhand as bh
     from forearm_sim.experiments import sensitivity as sa
+    from forearm_sim.experiments import sweeps
     from forearm_sim.experiments.muscle import isometric_contraction
-    from forearm_sim.scaling import ecrb
+    from forearm_sim.muscle.scaling import ecrb
 
     t, u = sa.base_stimulation()
     m = sa.base_muscle()

@@ -18,7 +18,7 @@ from forearm_sim.errors import MuscleStateError, OutputFolderError
 
 
 def _cmd_info(args) -> int:
-    from forearm_sim.scaling import MUSCLES, muscle
+    from forearm_sim.muscle.scaling import MUSCLES, muscle
 
     names = [args.muscle] if args.muscle else list(MUSCLES)
     data = {"muscles": {n: muscle(n).info() for n in names}}
@@ -39,8 +39,8 @@ def _progress(name: str, start: float) -> None:
 
 
 def _output(args, *inputs):
-    """The run's output folder (whole or untouched, see :mod:`forearm_sim.output`)."""
-    from forearm_sim.output import run_output
+    """The run's output folder (whole or untouched, see :mod:`forearm_sim.io.output`)."""
+    from forearm_sim.io.output import run_output
 
     return run_output(
         Path(args.out),
@@ -51,7 +51,7 @@ def _output(args, *inputs):
 
 
 def _cmd_reproduce(args) -> int:
-    from forearm_sim import report
+    from forearm_sim.reporting import report
 
     with _output(args) as d:
         report.reproduce(d, progress=_progress, quick=args.quick, bar=_bar)
@@ -80,7 +80,7 @@ def _print_summary(summary, out):
 
 def _run_with_rrd(args, run, figures=(), inputs=()):
     """Runs ``run(rrd_path)`` inside the output scratch so nothing half-done is left."""
-    from forearm_sim.output import write_json, write_series
+    from forearm_sim.io.output import write_json, write_series
 
     with _output(args, *inputs) as d:
         result = run(d / "run.rrd")
@@ -93,12 +93,14 @@ def _run_with_rrd(args, run, figures=(), inputs=()):
 
 
 def _cmd_isometric(args) -> int:
-    from forearm_sim import figures, io, signals
     from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.io import tables
+    from forearm_sim.muscle import signals
+    from forearm_sim.reporting import figures
 
     name = "isometric" if args.stim else f"isometric_{args.preset}"
     if args.stim:
-        t, u = io.read_stimulation(
+        t, u = tables.read_stimulation(
             args.stim, emg_max=_emg_max(args), max_duration=args.max_duration
         )
     else:
@@ -120,8 +122,8 @@ def _cmd_isometric(args) -> int:
 
 
 def _cmd_inertia(args) -> int:
-    from forearm_sim import figures
     from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.reporting import figures
 
     _run_with_rrd(
         args,
@@ -132,8 +134,8 @@ def _cmd_inertia(args) -> int:
 
 
 def _cmd_stretch(args) -> int:
-    from forearm_sim import figures
     from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.reporting import figures
 
     _run_with_rrd(
         args,
@@ -152,8 +154,8 @@ def _cmd_stretch(args) -> int:
 
 
 def _cmd_stimulate(args) -> int:
-    from forearm_sim import figures
     from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.reporting import figures
 
     _run_with_rrd(
         args,
@@ -164,7 +166,7 @@ def _cmd_stimulate(args) -> int:
 
 
 def _cmd_stiffness(args) -> int:
-    from forearm_sim import report
+    from forearm_sim.reporting import report
 
     with _output(args) as d:
         report.stiffness_protocol(d, progress=_bar)
@@ -186,7 +188,7 @@ def _cmd_backhand(args) -> int:
 
 
 def _backhand(args, out, variants):
-    from forearm_sim import report
+    from forearm_sim.reporting import report
 
     report.backhand(
         out,
@@ -204,7 +206,7 @@ def _backhand(args, out, variants):
 
 
 def _cmd_sensitivity(args) -> int:
-    from forearm_sim import report
+    from forearm_sim.reporting import report
 
     changes = _float_list(args.changes, "--changes")
     if args.stim is None:
@@ -232,7 +234,7 @@ def _float_list(text: str, option: str) -> list[float]:
 
 
 def _cmd_sweep(args) -> int:
-    from forearm_sim import sweeps
+    from forearm_sim.experiments import sweeps
 
     spec = sweeps.load_spec(args.spec)
     if args.n is not None:
@@ -332,7 +334,7 @@ def _refuse_emg_options(args, source: str) -> None:
 
 
 def _limit_options(parser) -> None:
-    from forearm_sim.io import MAX_DURATION_S
+    from forearm_sim.io.tables import MAX_DURATION_S
 
     parser.add_argument(
         "--max-duration",
@@ -395,9 +397,9 @@ def _start_option(parser) -> None:
 
 
 def _emg_max(args):
-    from forearm_sim import io
+    from forearm_sim.io import tables
 
-    return io.mvc_from_file(args.mvc_emg) if args.mvc_emg else args.emg_max
+    return tables.mvc_from_file(args.mvc_emg) if args.mvc_emg else args.emg_max
 
 
 def _version() -> str:

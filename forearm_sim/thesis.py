@@ -4,7 +4,7 @@ Riek, S. (1996). A Model of Selected Human Forearm Muscles: Estimation, Scaling 
 Application. PhD thesis, Simon Fraser University. Section numbers refer to the thesis
 (see ``shared/THESIS-DIGEST.md`` of the project for the reading of garbled passages).
 Values derived from these live where they are used, with their formula; lost values
-are chosen in :mod:`forearm_sim.reconstruction`.
+are chosen in :mod:`forearm_sim.muscle.reconstruction`.
 """
 
 import math

@@ -25,9 +25,9 @@ from importlib import resources
 
 import numpy as np
 
-from forearm_sim import reconstruction as rc
 from forearm_sim import thesis
-from forearm_sim.centroids import write_centroids
+from forearm_sim.geometry.centroids import write_centroids
+from forearm_sim.muscle import reconstruction as rc
 
 PITCH = 5.5  # mm
 

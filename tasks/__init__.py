@@ -10,7 +10,7 @@ controls); the electromechanical delay is applied by the task. Observations are 
 angles and velocities and, per muscle, force, activation, CC length and tendon strain.
 The environments step with ``legacy_step=False`` (the muscle step is taken inside
 ``mj_fwdActuation`` in any case, so a new stimulation reaches the first substep either
-way; see :mod:`forearm_sim.coupling`). The stimulations in flight (the delay line) are
+way; see :mod:`forearm_sim.coupling.callbacks`). The stimulations in flight (the delay line) are
 part of the physics state (``act`` of ``<muscle>_delay``), so ``get_state``/``set_state``
 and copies restore them. Importing the tasks leaves ``MUJOCO_GL`` alone.
 """
@@ -28,7 +28,7 @@ def load(task_name: str, task_kwargs=None, environment_kwargs=None, *, changes=N
 
     Args:
         changes: Muscle parameter name -> value (SI), applied to the task's muscle by
-            :func:`forearm_sim.variation.with_changes`.
+            :func:`forearm_sim.muscle.variation.with_changes`.
 
     Raises:
         ValueError: unknown task name, or an unknown or impossible parameter change.

@@ -11,9 +11,9 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from forearm_sim import coupling
-from forearm_sim.activation import check_stimulation
+from forearm_sim.coupling import callbacks
 from forearm_sim.errors import MujocoWarningError
+from forearm_sim.muscle.activation import check_stimulation
 
 SUITE: dict = {}
 CONTROL_TIMESTEP = 0.005  # s: 10 physics steps of 0.5 ms
@@ -28,7 +28,7 @@ def register(name):
 
 
 class MusclePhysics(mujoco.Physics):
-    """A Physics whose model carries Hill muscles (see :mod:`forearm_sim.coupling`).
+    """A Physics whose model carries Hill muscles (see :mod:`forearm_sim.coupling.callbacks`).
 
     The model describes its muscles, so copies (``copy()``, with or without
     ``share_model``), pickles and reloads step them too. :meth:`step` raises on a muscle
@@ -36,35 +36,35 @@ class MusclePhysics(mujoco.Physics):
     """
 
     def attach_muscles(self, muscles, reference_qpos):
-        coupling.attach(self.model.ptr, muscles, reference_qpos=reference_qpos)
+        callbacks.attach(self.model.ptr, muscles, reference_qpos=reference_qpos)
 
     def step(self, nstep=1):
-        coupling.install_callbacks()
+        callbacks.install_callbacks()
         t0 = float(self.data.time)
         try:
             super().step(nstep)
         except control.PhysicsError as exc:
-            coupling.check(self.model.ptr, self.data.ptr)  # a muscle's own failure first
+            callbacks.check(self.model.ptr, self.data.ptr)  # a muscle's own failure first
             raise MujocoWarningError(
-                f"model {coupling.model_name(self.model.ptr)!r}, step from t={t0!r} s "
+                f"model {callbacks.model_name(self.model.ptr)!r}, step from t={t0!r} s "
                 f"(dt={self.model.opt.timestep!r} s): {exc}"
             ) from exc
-        coupling.check(self.model.ptr, self.data.ptr)
+        callbacks.check(self.model.ptr, self.data.ptr)
 
     def muscles(self):
-        return coupling.muscles_of(self.model.ptr)
+        return callbacks.muscles_of(self.model.ptr)
 
     def muscle_reading(self, name):
-        return coupling.read(coupling.muscle(self.model.ptr, name), self.data.ptr)
+        return callbacks.read(callbacks.muscle(self.model.ptr, name), self.data.ptr)
 
     def muscle_force(self, name) -> float:
         return self.muscle_reading(name).force
 
     def set_stimulation(self, name, u) -> None:
-        self.data.ctrl[coupling.muscle(self.model.ptr, name).state_id] = u
+        self.data.ctrl[callbacks.muscle(self.model.ptr, name).state_id] = u
 
     def initialize_muscles(self, activation=0.0) -> None:
-        coupling.initialize(self.model.ptr, self.data.ptr, activation=activation)
+        callbacks.initialize(self.model.ptr, self.data.ptr, activation=activation)
         for h in self.muscles():
             self.data.ctrl[h.state_id] = activation
 
@@ -109,7 +109,7 @@ def add_delay_lines(spec, muscles, delay: float) -> None:
         a.trntype = mj.mjtTrn.mjTRN_TENDON
         a.gainprm = [0] * 10
         a.dyntype = mj.mjtDyn.mjDYN_USER
-        a.dynprm = [coupling.MARK, coupling.ROLE_DELAY] + [0] * 8
+        a.dynprm = [callbacks.MARK, callbacks.ROLE_DELAY] + [0] * 8
         a.actdim = n
 
 

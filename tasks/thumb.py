@@ -14,6 +14,13 @@ import math
 
 import numpy as np
 from dm_control.utils import rewards
+
+from forearm_sim import models as mjcf
+from forearm_sim import thesis
+from forearm_sim.coupling.simulation import THUMB_REFERENCE
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import fpl
+from forearm_sim.muscle.variation import with_changes
 from forearm_sim.tasks.common import (
     MusclePhysics,
     MuscleTask,
@@ -21,13 +28,6 @@ from forearm_sim.tasks.common import (
     environment,
     register,
 )
-
-from forearm_sim import models as mjcf
-from forearm_sim import thesis
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.parameters import fpl
-from forearm_sim.simulation import THUMB_REFERENCE
-from forearm_sim.variation import with_changes
 
 TARGET = math.radians(60.0)
 
@@ -53,7 +53,7 @@ class Physics(MusclePhysics):
 
 def make_physics(load: str, *, delay: float = 0.0, changes=None) -> Physics:
     """The thumb physics with a load and delay lines for ``delay`` s; ``changes``: FPL
-    parameter name -> value (:func:`forearm_sim.variation.with_changes`)."""
+    parameter name -> value (:func:`forearm_sim.muscle.variation.with_changes`)."""
     spec = mjcf.thumb_spec(load=load)
     add_delay_lines(spec, ("fpl",), delay)
     physics = Physics.from_xml_string(spec.to_xml())

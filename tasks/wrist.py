@@ -13,6 +13,14 @@ import math
 
 import numpy as np
 from dm_control.utils import rewards
+
+from forearm_sim import models as mjcf
+from forearm_sim.coupling.simulation import WRIST_REFERENCE
+from forearm_sim.geometry.modelgen import DEVIATION_TRANSDUCER, EXTENSION_TRANSDUCER
+from forearm_sim.muscle import reconstruction as rc
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.scaling import ecrb
+from forearm_sim.muscle.variation import with_changes
 from forearm_sim.tasks.common import (
     MusclePhysics,
     MuscleTask,
@@ -20,14 +28,6 @@ from forearm_sim.tasks.common import (
     environment,
     register,
 )
-
-from forearm_sim import models as mjcf
-from forearm_sim import reconstruction as rc
-from forearm_sim.modelgen import DEVIATION_TRANSDUCER, EXTENSION_TRANSDUCER
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.scaling import ecrb
-from forearm_sim.simulation import WRIST_REFERENCE
-from forearm_sim.variation import with_changes
 
 
 class Physics(MusclePhysics):
@@ -62,7 +62,7 @@ class Physics(MusclePhysics):
 
 def make_physics(*, delay: float = 0.0, changes=None) -> Physics:
     """The wrist physics with delay lines for ``delay`` s; ``changes``: ECRB parameter
-    name -> value (:func:`forearm_sim.variation.with_changes`)."""
+    name -> value (:func:`forearm_sim.muscle.variation.with_changes`)."""
     import mujoco
 
     spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.parameters import ForceLengthAxis, TendonModel, fpl
-from forearm_sim.scaling import ecrb
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import ForceLengthAxis, TendonModel, fpl
+from forearm_sim.muscle.scaling import ecrb
 
 
 @pytest.fixture(scope="session")
@@ -37,7 +37,7 @@ def any_muscle(request):
 
 def residuals(tr):
     """Force-balance residuals (CC, SECf, tendon vs the series force) at every sample."""
-    from forearm_sim import curves
+    from forearm_sim.muscle import curves
 
     p = tr.params
     muscle = Musculotendon(p)  # F-L on the muscle's own axis (activation plays no part)

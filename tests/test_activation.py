@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim.activation import activation_step, check_stimulation, response
-from forearm_sim.parameters import activation_preset
+from forearm_sim.muscle.activation import activation_step, check_stimulation, response
+from forearm_sim.muscle.parameters import activation_preset
 
 
 def crossing(t, y, level):

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim import centroids as c
 from forearm_sim.errors import InputFileError
-from forearm_sim.parameters import fpl
-from forearm_sim.scaling import ecrb, muscle_from_centroids
+from forearm_sim.geometry import centroids as c
+from forearm_sim.muscle.parameters import fpl
+from forearm_sim.muscle.scaling import ecrb, muscle_from_centroids
 
 DATA = resources.files("forearm_sim.data")
 

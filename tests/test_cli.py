@@ -11,7 +11,7 @@ from conftest import rerun_cli, run_cli
 from numpy.testing import assert_allclose
 
 from forearm_sim.cli import main
-from forearm_sim.parameters import fpl
+from forearm_sim.muscle.parameters import fpl
 
 REQUIRED = [
     "max_isometric_force",
@@ -122,7 +122,7 @@ def assert_png(path):
 
 
 def test_failed_experiment_leaves_the_earlier_run_whole(tmp_path):
-    from forearm_sim.output import read_manifest, write_experiment
+    from forearm_sim.io.output import read_manifest, write_experiment
 
     def broken(_directory):
         raise RuntimeError("figure failed")

@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim import coupling, thesis
 from forearm_sim import models as mjcf
-from forearm_sim.activation import activation_step
+from forearm_sim import thesis
+from forearm_sim.coupling import callbacks
+from forearm_sim.coupling.simulation import THUMB_REFERENCE, Rig, run, step_checked
 from forearm_sim.errors import MujocoWarningError, MuscleStateError
-from forearm_sim.musculotendon import N_PARAMS, Musculotendon
-from forearm_sim.parameters import fpl
-from forearm_sim.simulation import THUMB_REFERENCE, Rig, run, step_checked
+from forearm_sim.muscle.activation import activation_step
+from forearm_sim.muscle.musculotendon import N_PARAMS, Musculotendon
+from forearm_sim.muscle.parameters import fpl
 
 
 @pytest.fixture
@@ -36,7 +37,7 @@ def wrist():
 
 def steps(rig, n, u, name="fpl", data=None, model=None):
     model, data = model or rig.model, data or rig.data
-    sid = coupling.muscle(model, name).state_id
+    sid = callbacks.muscle(model, name).state_id
     for _ in range(n):
         data.ctrl[sid] = u
         step_checked(model, data)
@@ -69,7 +70,7 @@ def test_force_reaches_mujoco_and_torque_is_force_times_moment_arm(wrist):
     # and bias cancel); so do the sensor and the joint torques.
     assert_allclose(d.actuator_force[h.force_id], -f, rtol=1e-12)
     assert_allclose(d.sensordata[m.sensor("ecrb_force").adr[0]], -f, rtol=1e-12)
-    torques = coupling.joint_torques(m, d, h)
+    torques = callbacks.joint_torques(m, d, h)
     assert_allclose(d.qfrc_actuator, torques, rtol=1e-9, atol=1e-12)
     fe, dev = wrist.joint("flexion")[1], wrist.joint("deviation")[1]
     assert_allclose(torques[[fe, dev]], -f * np.array([15.0e-3, 11.7e-3]), rtol=1e-3)
@@ -135,13 +136,13 @@ def test_copies_of_a_model_step_its_muscles_as_the_original(how, tmp_path):
     # Loaded from XML, as mj_saveLastXML needs; attached with another activation preset
     # than the file's, which the copies must carry.
     model = mujoco.MjModel.from_xml_path(str(mjcf.path(mjcf.THUMB)))
-    (h,) = coupling.attach(
+    (h,) = callbacks.attach(
         model, {"fpl": Musculotendon(fpl(), "isometric")}, reference_qpos=THUMB_REFERENCE
     )
     data = mujoco.MjData(model)
     data.qpos[0] = 0.4
     mjcf.set_lock(model, data, "ip_lock", active=True)  # towards 0.52 rad, then isometric
-    coupling.initialize(model, data)
+    callbacks.initialize(model, data)
     steps(None, 100, 0.8, model=model, data=data)
     m, d = COPIES[how](model, data, tmp_path)
     steps(None, 300, 0.8, model=model, data=data)
@@ -151,7 +152,7 @@ def test_copies_of_a_model_step_its_muscles_as_the_original(how, tmp_path):
     tol = dict(rtol=0, atol=0) if exact else dict(rtol=1e-5, atol=1e-8)
     assert_allclose(d.act, data.act, **tol)
     assert_allclose(d.qpos, data.qpos, **tol)
-    hc = coupling.muscle(m, "fpl")
+    hc = callbacks.muscle(m, "fpl")
     np.testing.assert_array_equal(hc.packed, h.muscle.packed)
     assert_allclose(hc.force(d), h.force(data), rtol=1e-6)
     assert h.force(data) > 10.0
@@ -188,12 +189,12 @@ def test_attach_writes_the_muscle_into_the_model_and_the_layout_follows_n_params
     nid = thumb.model.numeric("forearm_sim:fpl").id
     adr = thumb.model.numeric_adr[nid]
     assert thumb.model.numeric_size[nid] == 2 + 4 * (N_PARAMS + 1)
-    data = thumb.model.numeric_data[adr : adr + coupling.NUMERIC_SIZE]
-    assert data[coupling.H_NPARAMS] == N_PARAMS
+    data = thumb.model.numeric_data[adr : adr + callbacks.NUMERIC_SIZE]
+    assert data[callbacks.H_NPARAMS] == N_PARAMS
     assert np.all(data == np.round(data)) and np.all((0 <= data[2:]) & (data[2:] < 2**16))
-    np.testing.assert_array_equal(coupling.decode(data[2:])[:-1], h.muscle.packed)
+    np.testing.assert_array_equal(callbacks.decode(data[2:])[:-1], h.muscle.packed)
     # The model described by its numeric alone (as a copy sees it) knows the same muscle.
-    assert coupling.muscle(copy.copy(thumb.model), "fpl").muscle is h.muscle
+    assert callbacks.muscle(copy.copy(thumb.model), "fpl").muscle is h.muscle
 
 
 # --- item 2: stepping never drifts ------------------------------------------------------------
@@ -220,20 +221,20 @@ def test_plain_mj_step_anywhere_steps_the_muscle_and_without_callbacks_it_is_ine
         np.testing.assert_array_equal(thumb.data.act, before)
         assert thumb.data.act[h.act_adr[0]] <= 1.0
         with pytest.raises(RuntimeError, match="native callbacks were not installed"):
-            coupling.check(thumb.model, thumb.data)
+            callbacks.check(thumb.model, thumb.data)
     finally:
-        coupling.install_callbacks()
-    assert coupling.callbacks_installed()
+        callbacks.install_callbacks()
+    assert callbacks.callbacks_installed()
 
 
 def test_another_callback_in_the_slot_is_refused():
     mujoco.set_mjcb_act_dyn(lambda m, d, i: 0.0)
     try:
         with pytest.raises(RuntimeError, match="need mujoco's mjcb_act_dyn, but another"):
-            coupling.install_callbacks()
+            callbacks.install_callbacks()
     finally:
         mujoco.set_mjcb_act_dyn(None)
-        coupling.install_callbacks()
+        callbacks.install_callbacks()
 
 
 # --- item 3: the registry -----------------------------------------------------------------------
@@ -241,32 +242,32 @@ def test_another_callback_in_the_slot_is_refused():
 
 def test_registry_holds_models_weakly_and_checks_the_model_at_an_address():
     gc.collect()
-    n0 = len(coupling._REGISTRY)
+    n0 = len(callbacks._REGISTRY)
     for _ in range(20):
         Rig.thumb()  # never closed
     gc.collect()
-    assert len(coupling._REGISTRY) == n0
+    assert len(callbacks._REGISTRY) == n0
     plain = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
-    assert coupling.muscles_of(plain) == []
+    assert callbacks.muscles_of(plain) == []
     model = mjcf.load_thumb()
-    assert [h.name for h in coupling.muscles_of(model)] == ["fpl"]
+    assert [h.name for h in callbacks.muscles_of(model)] == ["fpl"]
     # A different model object at a remembered address is looked up afresh.
-    entry = coupling._REGISTRY._entries[model._address]
-    coupling._REGISTRY._entries[plain._address] = entry
-    assert coupling.muscles_of(plain) == []
+    entry = callbacks._REGISTRY._entries[model._address]
+    callbacks._REGISTRY._entries[plain._address] = entry
+    assert callbacks.muscles_of(plain) == []
 
 
 def test_ids_out_of_range_are_refused_natively_and_raised(thumb):
     thumb.reset()
     act = thumb.muscles["fpl"].rate_ids[0]
-    thumb.model.actuator_dynprm[act, coupling.P_CC] = 99  # no actuator 99
+    thumb.model.actuator_dynprm[act, callbacks.P_CC] = 99  # no actuator 99
     thumb.data.ctrl[thumb.muscles["fpl"].state_id] = 1.0
     before = thumb.data.act.copy()
     mujoco.mj_step(thumb.model, thumb.data)
     np.testing.assert_array_equal(thumb.data.act, before)  # inert, nothing written out of range
     assert thumb.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL].lastinfo == act
     with pytest.raises(MuscleStateError, match="muscle fpl does not match its model"):
-        coupling.check(thumb.model, thumb.data)
+        callbacks.check(thumb.model, thumb.data)
 
 
 # --- item 4: resets and MuJoCo warnings --------------------------------------------------------
@@ -286,7 +287,7 @@ def test_a_zeroed_state_is_reinitialised_at_rest_not_left_dead(thumb):
     )
     fresh = copy.copy(thumb.data)
     mujoco.mj_resetData(thumb.model, fresh)
-    coupling.initialize(thumb.model, fresh, activation=0.0)
+    callbacks.initialize(thumb.model, fresh, activation=0.0)
     assert_allclose(h.state(thumb.data).cc_length, h.state(fresh).cc_length, rtol=1e-3)
     steps(thumb, 1200, 1.0)
     # Alive: flexed against its 100 deg stop (and settled after the bounce, 0.6 s), the
@@ -338,7 +339,7 @@ def test_rk4_is_refused_at_attach_and_at_the_step(thumb):
     model = mjcf.load_thumb()
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     with pytest.raises(ValueError, match="cannot be integrated with RK4.*use implicitfast"):
-        coupling.attach(model, {"fpl": Musculotendon(fpl())}, reference_qpos={})
+        callbacks.attach(model, {"fpl": Musculotendon(fpl())}, reference_qpos={})
     thumb.reset()
     thumb.model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     with pytest.raises(ValueError, match="cannot be integrated with RK4"):
@@ -412,10 +413,10 @@ def _wrist_with(names):
         spec.delete(spec.numeric("forearm_sim:ecrb"))
     for n in names:
         if n != "ecrb":
-            coupling.add_muscle(spec, n)
+            callbacks.add_muscle(spec, n)
     model = spec.compile()
     muscles = {n: Musculotendon(fpl(), "methods") for n in names if n != "ecrb"}
-    coupling.attach(model, muscles, reference_qpos={})
+    callbacks.attach(model, muscles, reference_qpos={})
     return model
 
 
@@ -428,8 +429,8 @@ def test_several_muscles_on_one_model_step_each_as_it_would_alone():
 
     def simulate(model):
         data = mujoco.MjData(model)
-        coupling.initialize(model, data)
-        hs = coupling.muscles_of(model)
+        callbacks.initialize(model, data)
+        hs = callbacks.muscles_of(model)
         for k in range(t.size):
             data.qpos[:], data.qvel[:] = qpos[k], qvel[k]  # the same tendon lengths for all
             for h in hs:
@@ -475,8 +476,8 @@ def test_mujoco_rollout_on_two_threads_equals_a_serial_loop(thumb):
 
 
 def _maximal_contraction(load, dt, duration=0.35):
+    from forearm_sim.coupling.simulation import stimulation_schedule
     from forearm_sim.experiments import mujoco_runs as X
-    from forearm_sim.simulation import stimulation_schedule
 
     time, stim = X.maximal_stimulation(duration)
     rig = Rig.thumb(load=load, activation="methods", timestep=dt)

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from forearm_sim import curves
-from forearm_sim.parameters import fpl
+from forearm_sim.muscle import curves
+from forearm_sim.muscle.parameters import fpl
 
 P = fpl()
 A, B, R, PO = P.hill_a, P.hill_b, P.eccentric_saturation, P.max_isometric_force

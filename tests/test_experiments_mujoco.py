@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim import signals
 from forearm_sim.experiments import mujoco_runs as X
 from forearm_sim.experiments import muscle as mx
 from forearm_sim.experiments import stiffness
+from forearm_sim.muscle import signals
 
 
 @pytest.fixture(scope="module")

@@ -7,11 +7,11 @@ import tempfile
 import numpy as np
 import pytest
 
-from forearm_sim import figures
 from forearm_sim.experiments import mujoco_runs as X
 from forearm_sim.experiments import muscle as mx
-from forearm_sim.parameters import fpl
-from forearm_sim.scaling import ecrb
+from forearm_sim.muscle.parameters import fpl
+from forearm_sim.muscle.scaling import ecrb
+from forearm_sim.reporting import figures
 
 
 @pytest.fixture
@@ -105,7 +105,7 @@ def test_inertia_acceleration_axis_is_scaled_to_the_contraction(captured, tmp_pa
 
 
 def test_user_stroke_figures_carry_no_thesis_figure_number(tmp_path):
-    from forearm_sim import report
+    from forearm_sim.reporting import report
 
     stroke = tmp_path / "mine.csv"
     t = np.arange(0, 1.5, 1 / 143)
@@ -149,7 +149,8 @@ def test_rise_times_count_from_a_steady_start():
 
 
 def test_every_recording_has_its_own_id_and_panels_do_not_mix_units(tmp_path):
-    from forearm_sim import models, recording
+    from forearm_sim import models
+    from forearm_sim.io import recording
 
     a = recording.RunRecorder(tmp_path / "a.rrd", models.load_thumb())
     b = recording.RunRecorder(tmp_path / "b.rrd", models.load_thumb())

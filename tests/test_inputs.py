@@ -10,10 +10,11 @@ import pytest
 from conftest import cli_in_process as cli
 from numpy.testing import assert_allclose
 
-from forearm_sim import io, signals
+from forearm_sim.coupling.simulation import stimulation_schedule
 from forearm_sim.errors import InputFileError
 from forearm_sim.experiments import backhand as bh
-from forearm_sim.simulation import stimulation_schedule
+from forearm_sim.io import tables
+from forearm_sim.muscle import signals
 
 
 def pulse(t0=0.0, n=1001, dt=1e-3):
@@ -132,7 +133,7 @@ def test_non_uniform_raw_emg_sampling_is_refused(tmp_path):
         match=r"emg.csv, line 502, column 'time_s': sampling is "
         r"not uniform",
     ):
-        io.read_stimulation(path)
+        tables.read_stimulation(path)
 
 
 def test_raw_emg_in_the_wrong_unit_is_refused(tmp_path):
@@ -140,7 +141,7 @@ def test_raw_emg_in_the_wrong_unit_is_refused(tmp_path):
     raw = np.random.default_rng(1).standard_normal(t.size) * 50.0  # mV written as V
     path = write_csv(tmp_path / "emg.csv", "time_s,emg_raw_V", t, raw)
     with pytest.raises(InputFileError, match=r"column 'emg_raw_V': raw EMG .* is beyond ±10 V"):
-        io.read_stimulation(path)
+        tables.read_stimulation(path)
 
 
 # --- Conflicting options --------------------------------------------------------------
@@ -319,8 +320,8 @@ def test_motion_with_its_emg_replays_as_the_csv(tmp_path):
 
 @pytest.fixture(scope="module")
 def fpl_muscle():
-    from forearm_sim.musculotendon import Musculotendon
-    from forearm_sim.parameters import fpl
+    from forearm_sim.muscle.musculotendon import Musculotendon
+    from forearm_sim.muscle.parameters import fpl
 
     m = Musculotendon(fpl())
     return m, m.equilibrium(m.reference_mtu_length(), 0.5), m.reference_mtu_length()
@@ -350,7 +351,7 @@ def test_muscle_step_names_the_bad_argument(fpl_muscle, change, message):
 
 
 def test_muscle_simulate_checks_its_initial_state(fpl_muscle):
-    from forearm_sim.musculotendon import MuscleState
+    from forearm_sim.muscle.musculotendon import MuscleState
 
     m, state, length = fpl_muscle
     t = np.arange(0, 0.01, 5e-4)
@@ -385,7 +386,7 @@ def test_centroid_files_that_cannot_define_a_muscle_are_refused(tmp_path, rows, 
     import sys
     from pathlib import Path
 
-    from forearm_sim.scaling import muscle_from_centroids
+    from forearm_sim.muscle.scaling import muscle_from_centroids
 
     path = tmp_path / "bad.csv"
     path.write_text(CENTROID_HEADER + CENTROID_COLS + rows)
@@ -419,7 +420,7 @@ def test_centroid_files_that_cannot_define_a_muscle_are_refused(tmp_path, rows, 
     ],
 )
 def test_centroid_magnitudes_out_of_a_forearm_are_refused(tmp_path, rows, message):
-    from forearm_sim.centroids import read_centroids
+    from forearm_sim.geometry.centroids import read_centroids
 
     path = tmp_path / "bad.csv"
     path.write_text(CENTROID_HEADER + CENTROID_COLS + rows)
@@ -446,14 +447,14 @@ def test_generate_models_does_not_overwrite_a_foreign_file(tmp_path):
 
 
 def test_reader_names_lines_across_chunks_comments_and_blanks(tmp_path, monkeypatch):
-    monkeypatch.setattr(io, "_CHUNK_ROWS", 4)  # many chunks, plain and not
+    monkeypatch.setattr(tables, "_CHUNK_ROWS", 4)  # many chunks, plain and not
     body = "".join(f"{k * 1e-3},0.5\n" for k in range(10)) + "\n# note: x\n0.0105,0.5\n0.0102,0\n"
     path = tmp_path / "s.csv"
     path.write_text("# a: b\ntime_s,stimulation\n" + body)
-    table = io.read_table(path, required=("time_s", "stimulation"))
+    table = tables.read_table(path, required=("time_s", "stimulation"))
     assert [table.line(r) for r in (0, 9, 10, 11)] == [3, 12, 15, 16]
     assert table.meta == {"a": ("b", 1), "note": ("x", 14)}
     with pytest.raises(InputFileError, match=r"s.csv, line 16, column 'time_s': time must "):
-        io.read_stimulation(path)
+        tables.read_stimulation(path)
     with pytest.raises(InputFileError, match=r"s.csv, line 8: has more than 5 data rows"):
-        io.read_table(path, required=("time_s",), max_rows=5)
+        tables.read_table(path, required=("time_s",), max_rows=5)

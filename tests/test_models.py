@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim import modelgen, thesis
 from forearm_sim import models as M
-from forearm_sim import reconstruction as rc
-from forearm_sim.centroids import read_centroids
+from forearm_sim import thesis
+from forearm_sim.geometry import modelgen
+from forearm_sim.geometry.centroids import read_centroids
+from forearm_sim.muscle import reconstruction as rc
 
 
 def forward(model, **qpos):

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from forearm_sim import curves
-from forearm_sim.musculotendon import (
+from forearm_sim.muscle import curves
+from forearm_sim.muscle.musculotendon import (
     N_OUT,
     OUT_FORCE,
     OUT_STATUS,
@@ -19,7 +19,7 @@ from forearm_sim.musculotendon import (
     Musculotendon,
     step_kernel,
 )
-from forearm_sim.parameters import ActivationParameters, ForceLengthAxis, fpl
+from forearm_sim.muscle.parameters import ActivationParameters, ForceLengthAxis, fpl
 
 NO_DELAY = ActivationParameters(0.045, 0.090, 0.0)
 
@@ -241,8 +241,8 @@ def test_compiled_step_equals_reference_python_step(which, a0, u, cc_offset, str
     """Over activations, stimulations, off-equilibrium CC lengths, stretches and steps from
     1 us to 20 ms (each muscle and tendon law), not at one point: same status, and every
     output within 1e-12 relative (the kernels differ only by compilation)."""
-    from forearm_sim.parameters import TendonModel
-    from forearm_sim.scaling import ecrb
+    from forearm_sim.muscle.parameters import TendonModel
+    from forearm_sim.muscle.scaling import ecrb
 
     params = {"fpl": fpl(), "ecrb": ecrb(), "fpl_curve": fpl(tendon_model=TendonModel.CURVE)}
     m = Musculotendon(params[which])
@@ -268,8 +268,8 @@ segments = st.lists(st.floats(0.0, 1.0), min_size=2, max_size=8)
 )
 @settings(max_examples=40, deadline=None)
 def test_random_trajectories_are_finite_nonnegative_and_balanced(u_levels, amps, freqs, dt, which):
-    from forearm_sim.parameters import TendonModel
-    from forearm_sim.scaling import ecrb
+    from forearm_sim.muscle.parameters import TendonModel
+    from forearm_sim.muscle.scaling import ecrb
 
     params = {
         "fpl": fpl(),

@@ -8,11 +8,11 @@ import sys
 from forearm_sim import _numba_cache
 
 SCRIPT = """
-import forearm_sim.curves
-from forearm_sim.musculotendon import Musculotendon, equilibrium_kernel
-from forearm_sim.parameters import fpl
+import forearm_sim.muscle.curves
+from forearm_sim.muscle.musculotendon import Musculotendon, equilibrium_kernel
+from forearm_sim.muscle.parameters import fpl
 
-assert forearm_sim.curves.__file__.startswith({root!r}), forearm_sim.curves.__file__
+assert forearm_sim.muscle.curves.__file__.startswith({root!r}), forearm_sim.muscle.curves.__file__
 m = Musculotendon(fpl())
 length, status = equilibrium_kernel(m.packed, m.reference_mtu_length(), 1.0)
 print(repr(float(length)))
@@ -53,7 +53,7 @@ def test_a_cached_kernel_is_recompiled_when_a_callee_in_another_module_changes(t
         return float(proc.stdout)
 
     before = equilibrium("cache")  # compiles and fills the cache
-    with open(root / "forearm_sim" / "curves.py", "a") as f:
+    with open(root / "forearm_sim" / "muscle" / "curves.py", "a") as f:
         f.write(EDIT)
     cached = equilibrium("cache")  # the same cache directory, after the edit
     fresh = equilibrium("fresh")  # an empty cache: a fresh compile

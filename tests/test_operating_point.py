@@ -15,9 +15,9 @@ from forearm_sim.cli import main
 from forearm_sim.experiments import backhand as bh
 from forearm_sim.experiments import mujoco_runs as X
 from forearm_sim.experiments import muscle as mx
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.parameters import ForceLengthAxis, fpl
-from forearm_sim.scaling import ecrb
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import ForceLengthAxis, fpl
+from forearm_sim.muscle.scaling import ecrb
 
 
 @pytest.mark.parametrize(("torque", "activation"), [(0.25, 0.18), (0.75, 0.54), (1.25, 0.90)])
@@ -147,18 +147,18 @@ def test_reference_posture_is_where_the_kinematic_length_is_1_01_lo():
 def test_cc_axis_through_the_mujoco_coupling_holds_act_fl_po():
     import mujoco
 
-    from forearm_sim import coupling
     from forearm_sim import models as mjcf
+    from forearm_sim.coupling import callbacks
 
     model = mjcf.load_thumb(load="none")
     muscle = Musculotendon(fpl(force_length_axis=ForceLengthAxis.CC), "isometric")
-    (h,) = coupling.attach(model, {"fpl": muscle}, reference_qpos={"ip": 0.52})
+    (h,) = callbacks.attach(model, {"fpl": muscle}, reference_qpos={"ip": 0.52})
     try:
         data = mujoco.MjData(model)
         data.qpos[0] = 0.52
-        coupling.initialize(model, data, activation=0.6)
+        callbacks.initialize(model, data, activation=0.6)
         mjcf.set_lock(model, data, "ip_lock", active=True, angle=0.52)
-        with coupling.hill_callbacks():
+        with callbacks.hill_callbacks():
             for _ in range(400):
                 data.ctrl[h.state_id] = 0.6
                 mujoco.mj_step(model, data)
@@ -183,7 +183,7 @@ def test_cc_axis_through_the_mujoco_coupling_holds_act_fl_po():
         # Started in equilibrium, held by the (slightly compliant) lock: within 1e-4.
         assert_allclose(h.force(data), 0.6 * fl * muscle.params.max_isometric_force, rtol=1e-4)
     finally:
-        coupling.detach(model)
+        callbacks.detach(model)
 
 
 def test_stiffness_rows_put_fig_2_6_and_the_law_beside_the_recovered_kf():

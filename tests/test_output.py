@@ -13,8 +13,8 @@ import time
 import pytest
 from conftest import cli_in_process as cli
 
-from forearm_sim import output
 from forearm_sim.errors import OutputFolderError
+from forearm_sim.io import output
 
 
 def snapshot(folder):
@@ -205,7 +205,7 @@ def test_an_interrupted_swap_is_put_back(tmp_path):
 
 
 def test_reproduce_over_an_older_one_replaces_it_whole_or_not_at_all(tmp_path, capsys, monkeypatch):
-    from forearm_sim import report
+    from forearm_sim.reporting import report
 
     out = tmp_path / "results"
     assert cli(capsys, "reproduce", "--quick", "--out", out)[0] == 0

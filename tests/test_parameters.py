@@ -6,7 +6,7 @@ import math
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim.parameters import (
+from forearm_sim.muscle.parameters import (
     ActivationParameters,
     Provenance,
     activation_preset,

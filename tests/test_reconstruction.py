@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim import reconstruction as rc
 from forearm_sim import thesis
 from forearm_sim.experiments.mujoco_runs import activation_for_torque
 from forearm_sim.experiments.muscle import mvc_torque_angle
-from forearm_sim.musculotendon import Musculotendon, fl_argument, series_force
-from forearm_sim.parameters import ForceLengthAxis, TendonModel, fpl
-from forearm_sim.scaling import ecrb
+from forearm_sim.muscle import reconstruction as rc
+from forearm_sim.muscle.musculotendon import Musculotendon, fl_argument, series_force
+from forearm_sim.muscle.parameters import ForceLengthAxis, TendonModel, fpl
+from forearm_sim.muscle.scaling import ecrb
 
 
 def test_tendon_stiffness_scaling_is_0_7026():

@@ -5,8 +5,8 @@ import subprocess
 import pytest
 from conftest import rerun_cli
 
-from forearm_sim import signals
 from forearm_sim.experiments import mujoco_runs as X
+from forearm_sim.muscle import signals
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from forearm_sim import thesis
-from forearm_sim.scaling import muscle, scale_muscle
+from forearm_sim.muscle.scaling import muscle, scale_muscle
 
 
 def test_ecrb_stated_values(ecrb_params, fpl_params):

@@ -7,11 +7,11 @@ import pytest
 from conftest import run_cli
 from numpy.testing import assert_allclose
 
-from forearm_sim import reconstruction, variation
 from forearm_sim.experiments import sensitivity as sa
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.parameters import fpl
-from forearm_sim.scaling import ecrb
+from forearm_sim.muscle import reconstruction, variation
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import fpl
+from forearm_sim.muscle.scaling import ecrb
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim import signals
+from forearm_sim.muscle import signals
 
 
 def test_envelope_recovers_slow_amplitude_modulation():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim.output import write_sto
+from forearm_sim.io.output import write_sto
 
 COLUMNS = {
     "time_s": np.array([0.0, 0.0005, 0.001]),

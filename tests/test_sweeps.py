@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from conftest import run_cli
 
-from forearm_sim import sweeps
 from forearm_sim.cli import main
+from forearm_sim.experiments import sweeps
 
 # Ishigami & Homma (1990), a = 7, b = 0.1: analytical first-order and total indices.
 ISHIGAMI_S1 = (0.3139, 0.4424, 0.0)
@@ -303,7 +303,7 @@ def test_the_coupling_imports_off_the_main_thread():
     code = (
         "import threading\n"
         "def f():\n"
-        "    import forearm_sim.coupling\n"
+        "    import forearm_sim.coupling.callbacks\n"
         "t = threading.Thread(target=f); t.start(); t.join(); print('ok')\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -29,11 +29,11 @@ import mujoco
 import numpy as np
 from scipy import interpolate
 
-from forearm_sim import reconstruction as rc
+from forearm_sim.coupling.simulation import WRIST_REFERENCE
 from forearm_sim.models import load_wrist, tendon_jacobian
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.scaling import ecrb
-from forearm_sim.simulation import WRIST_REFERENCE
+from forearm_sim.muscle import reconstruction as rc
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.scaling import ecrb
 
 DEFAULT_DT = 5e-4
 
@@ -394,20 +394,20 @@ def load_stroke(
     max_duration=None,
 ) -> Stroke:
     """A stroke from a CSV (angles and EMG in one file, or the EMG in ``emg``) or an
-    OpenSim .mot/.sto with the EMG in a second CSV (``emg``). See :mod:`forearm_sim.io`
-    for the formats and limits (``max_duration``, s; default ``io.MAX_DURATION_S``)."""
+    OpenSim .mot/.sto with the EMG in a second CSV (``emg``). See :mod:`forearm_sim.io.tables`
+    for the formats and limits (``max_duration``, s; default ``tables.MAX_DURATION_S``)."""
     from pathlib import Path
 
-    from forearm_sim import io
     from forearm_sim.errors import InputFileError
+    from forearm_sim.io import tables
 
     path = Path(str(path))
-    limit = {"max_duration": io.MAX_DURATION_S if max_duration is None else max_duration}
+    limit = {"max_duration": tables.MAX_DURATION_S if max_duration is None else max_duration}
     ranges = model_angle_ranges()
     if path.suffix.lower() in (".mot", ".sto"):
         if emg is None:
             raise InputFileError(path, "a motion file needs the EMG in a second file (--emg)")
-        kin = io.read_motion(
+        kin = tables.read_motion(
             path,
             flexion_column=flexion_column,
             deviation_column=deviation_column,
@@ -415,12 +415,12 @@ def load_stroke(
             **limit,
         )
     else:
-        kin = io.read_stroke_csv(
+        kin = tables.read_stroke_csv(
             path, emg_max=emg_max, angle_range=ranges, with_emg=emg is None, **limit
         )
     if emg is not None:
-        kin["emg_time"], kin["emg"] = io.read_emg(emg, emg_max=emg_max, **limit)
-        io.check_emg_covers_motion(emg, kin["emg_time"], kin["kin_time"])
+        kin["emg_time"], kin["emg"] = tables.read_emg(emg, emg_max=emg_max, **limit)
+        tables.check_emg_covers_motion(emg, kin["emg_time"], kin["kin_time"])
     shared = min(kin["kin_time"][-1], kin["emg_time"][-1]) - max(
         kin["kin_time"][0], kin["emg_time"][0]
     )
@@ -436,7 +436,7 @@ def load_stroke(
 def record(replays: dict[Variant, Replay], path, *, every: int = 4) -> None:
     """A rerun recording of the replay: the moving hand and ECRB path (dynamic variant,
     coloured by force) and every variant's series under ``muscles/ecrb/<variant>/``."""
-    from forearm_sim.recording import RunRecorder
+    from forearm_sim.io.recording import RunRecorder
 
     dyn = replays.get(Variant.DYNAMIC, next(iter(replays.values())))
     kin = WristKinematics()

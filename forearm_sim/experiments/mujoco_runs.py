@@ -15,14 +15,15 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize
 
-from forearm_sim import curves, signals, thesis
 from forearm_sim import models as mjcf
-from forearm_sim import reconstruction as rc
+from forearm_sim import thesis
+from forearm_sim.coupling.simulation import Rig, run, stimulation_schedule
 from forearm_sim.experiments.muscle import rise_times
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.parameters import ForceLengthAxis
-from forearm_sim.recording import RunRecorder
-from forearm_sim.simulation import Rig, run, stimulation_schedule
+from forearm_sim.io.recording import RunRecorder
+from forearm_sim.muscle import curves, signals
+from forearm_sim.muscle import reconstruction as rc
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import ForceLengthAxis
 
 MUSCLES = ("fpl", "ecrb")
 LOAD_NAMES = ("small", "medium", "large")
@@ -77,7 +78,7 @@ def isometric(
     angle), or ECRB with the wrist locked at neutral.
 
     ``changes`` (here and in the other experiments): muscle parameter name -> value, SI
-    (:func:`forearm_sim.variation.with_changes`).
+    (:func:`forearm_sim.muscle.variation.with_changes`).
 
     Args:
         time, stimulation: The stimulation trace (processed, in [0, 1]); the

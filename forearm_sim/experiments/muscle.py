@@ -12,10 +12,11 @@ import dataclasses
 
 import numpy as np
 
-from forearm_sim import curves, reconstruction, signals, thesis
-from forearm_sim.activation import check_stimulation
-from forearm_sim.musculotendon import Musculotendon, Trajectory
-from forearm_sim.parameters import MuscleParameters, fpl
+from forearm_sim import thesis
+from forearm_sim.muscle import curves, reconstruction, signals
+from forearm_sim.muscle.activation import check_stimulation
+from forearm_sim.muscle.musculotendon import Musculotendon, Trajectory
+from forearm_sim.muscle.parameters import MuscleParameters, fpl
 
 
 def fpl_mtu_length(muscle: Musculotendon, ip_angle):

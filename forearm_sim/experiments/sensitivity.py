@@ -6,8 +6,8 @@ minus 5, 10, 25 and 50 % of their initial value while every other parameter was 
 constant. The peak force predicted by the model during a single isometric contraction
 was compared." Here: FPL held at 0.52 rad (muscle alone: an isometric contraction needs
 no MuJoCo), driven by the reconstructed twitch-like contraction of
-:data:`forearm_sim.reconstruction.APPENDIX_A_TWITCH_AMPLITUDE` (base peak 0.557 Po) or
-any stimulation trace; parameters changed by :func:`forearm_sim.variation.with_changes`.
+:data:`forearm_sim.muscle.reconstruction.APPENDIX_A_TWITCH_AMPLITUDE` (base peak 0.557 Po) or
+any stimulation trace; parameters changed by :func:`forearm_sim.muscle.variation.with_changes`.
 ``k_secf`` scales both SECf terms (passive and activation-dependent).
 """
 
@@ -17,11 +17,11 @@ import dataclasses
 
 import numpy as np
 
-from forearm_sim import reconstruction, signals
 from forearm_sim.experiments.muscle import isometric_contraction
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.parameters import fpl
-from forearm_sim.variation import base_value, with_changes
+from forearm_sim.muscle import reconstruction, signals
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import fpl
+from forearm_sim.muscle.variation import base_value, with_changes
 
 PARAMETERS = ("tau_rise", "tau_fall", "k_secf", "hill_a", "hill_b")
 CHANGES_PCT = (5.0, 10.0, 25.0, 50.0)
@@ -77,7 +77,7 @@ def one_at_a_time(
         muscle: Base muscle; default :func:`base_muscle`.
         time, stimulation: Stimulation trace (processed, 0-1); default
             :func:`base_stimulation`.
-        parameters: Names from :data:`forearm_sim.variation.PARAMETERS`.
+        parameters: Names from :data:`forearm_sim.muscle.variation.PARAMETERS`.
         changes_pct: Positive changes, %; each is applied up and down.
 
     Returns:

@@ -9,13 +9,15 @@ from collections.abc import Callable, Mapping
 import mujoco
 import numpy as np
 
-from forearm_sim import coupling, io, thesis
 from forearm_sim import models as mjcf
-from forearm_sim.activation import check_stimulation, delayed
+from forearm_sim import thesis
+from forearm_sim.coupling import callbacks
 from forearm_sim.errors import MujocoWarningError
-from forearm_sim.musculotendon import Musculotendon
-from forearm_sim.parameters import fpl
-from forearm_sim.scaling import ecrb
+from forearm_sim.io import tables
+from forearm_sim.muscle.activation import check_stimulation, delayed
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import fpl
+from forearm_sim.muscle.scaling import ecrb
 
 THUMB_REFERENCE = {"ip": thesis.FPL_OPTIMAL_ANGLE}
 WRIST_REFERENCE = {"flexion": 0.0, "deviation": 0.0}
@@ -26,12 +28,12 @@ class Rig:
     """A compiled model, its data and the attached muscles.
 
     Use :meth:`thumb` or :meth:`wrist`. Any ``mj_step`` steps the muscles (see
-    :mod:`forearm_sim.coupling`); :func:`run` also checks muscles and MuJoCo warnings.
+    :mod:`forearm_sim.coupling.callbacks`); :func:`run` also checks muscles and MuJoCo warnings.
     """
 
     model: mujoco.MjModel
     data: mujoco.MjData
-    muscles: dict[str, coupling.HillActuator]
+    muscles: dict[str, callbacks.HillActuator]
 
     @classmethod
     def thumb(
@@ -43,12 +45,12 @@ class Rig:
         changes: Mapping[str, float] | None = None,
     ) -> Rig:
         """The thumb with FPL; ``changes``: parameter name -> value (SI, see
-        :func:`forearm_sim.variation.with_changes`)."""
+        :func:`forearm_sim.muscle.variation.with_changes`)."""
         model = mjcf.load_thumb(load=load)
         if timestep:
             model.opt.timestep = timestep
         muscle = _changed(Musculotendon(fpl(), activation), changes)
-        hs = coupling.attach(model, {"fpl": muscle}, reference_qpos=THUMB_REFERENCE)
+        hs = callbacks.attach(model, {"fpl": muscle}, reference_qpos=THUMB_REFERENCE)
         return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
 
     @classmethod
@@ -64,18 +66,18 @@ class Rig:
         if timestep:
             model.opt.timestep = timestep
         muscle = _changed(Musculotendon(ecrb(), activation), changes)
-        hs = coupling.attach(model, {"ecrb": muscle}, reference_qpos=WRIST_REFERENCE)
+        hs = callbacks.attach(model, {"ecrb": muscle}, reference_qpos=WRIST_REFERENCE)
         return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
 
     def close(self) -> None:
-        coupling.detach(self.model)
+        callbacks.detach(self.model)
 
     def reset(self, qpos: dict[str, float] | None = None, *, activation: float = 0.0) -> None:
         """Resets data, sets joint angles (rad) and puts the muscles at equilibrium."""
         mujoco.mj_resetData(self.model, self.data)
         for joint, value in (qpos or {}).items():
             self.data.qpos[self.model.joint(joint).qposadr[0]] = value
-        coupling.initialize(self.model, self.data, activation=activation)
+        callbacks.initialize(self.model, self.data, activation=activation)
         for h in self.muscles.values():
             self.data.ctrl[h.state_id] = activation
         mujoco.mj_forward(self.model, self.data)
@@ -102,7 +104,7 @@ class Rig:
             out[f"{name}_acceleration_rad_s2"] = float(d.qacc[m.jnt_dofadr[j]])
             out[f"{name}_constraint_torque_Nm"] = float(d.qfrc_constraint[m.jnt_dofadr[j]])
         for name, h in self.muscles.items():
-            r = coupling.read(h, d)
+            r = callbacks.read(h, d)
             out[f"{name}_stimulation"] = float(d.ctrl[h.state_id])
             out[f"{name}_activation"] = r.activation
             out[f"{name}_force_N"] = r.force
@@ -122,7 +124,7 @@ class Rig:
 def _changed(muscle: Musculotendon, changes: Mapping[str, float] | None) -> Musculotendon:
     if not changes:
         return muscle
-    from forearm_sim.variation import with_changes
+    from forearm_sim.muscle.variation import with_changes
 
     return with_changes(muscle, changes)
 
@@ -130,11 +132,11 @@ def _changed(muscle: Musculotendon, changes: Mapping[str, float] | None) -> Musc
 def stimulation_schedule(time, stimulation, delay: float) -> Callable[[float], float]:
     """u(t - delay) from samples, for the step ending at t (validated, held at ends).
 
-    ``time`` is simulation time, so it must start at 0 (see ``io.time_problem``): a trace
+    ``time`` is simulation time, so it must start at 0 (see ``tables.time_problem``): a trace
     from 10 to 11 s would otherwise be read as all-zero stimulation.
     """
     time = np.asarray(time, dtype=float)
-    problem = io.time_problem(time, from_zero=True, max_duration=math.inf)
+    problem = tables.time_problem(time, from_zero=True, max_duration=math.inf)
     if problem:
         raise ValueError(f"stimulation time[{problem[0]}]: {problem[1]}")
     u = delayed(time, check_stimulation(stimulation), delay)
@@ -156,7 +158,7 @@ def run(
         stimulation: Muscle name -> u(t) for the step ending at t (delay included).
         control: Called before each step with (rig, t_end) to drive motors or loads;
             stimulation and control are evaluated at the step's end time.
-        recorder: Optional :class:`forearm_sim.recording.RunRecorder`.
+        recorder: Optional :class:`forearm_sim.io.recording.RunRecorder`.
         stop: Optional predicate on the latest sample that ends the run early.
 
     Returns:
@@ -174,7 +176,7 @@ def run(
         if control is not None:
             control(rig, t_end)
 
-    coupling.install_callbacks()
+    callbacks.install_callbacks()
     for k in range(n + 1):
         # Each sample is the state at t with the inputs applied over [t, t + dt], so
         # forces, torques and accelerations in a row belong together.
@@ -206,18 +208,18 @@ def raise_new_warnings(model, data, before: np.ndarray, *, time: float) -> None:
     """Raises :class:`MujocoWarningError` for a warning raised since ``before``.
 
     A muscle's own failure (left as mjWARN_BADCTRL by the native callback) is raised first
-    as the muscle's error (see :func:`coupling.check`).
+    as the muscle's error (see :func:`callbacks.check`).
     """
     new = np.flatnonzero(warning_counts(data) > before)
     if new.size == 0:
         return
-    coupling.check(model, data)
+    callbacks.check(model, data)
     w = int(new[0])
     reset = " (MuJoCo reset the data)" if data.time < time else ""
     raise MujocoWarningError(
         WARNING_MESSAGE.format(
             warning=mujoco.mjtWarning(w).name,
-            model=coupling.model_name(model),
+            model=callbacks.model_name(model),
             time=time,
             dt=model.opt.timestep,
             text=mujoco.mju_warningText(w, data.warning[w].lastinfo),
@@ -231,14 +233,14 @@ def step_checked(model: mujoco.MjModel, data: mujoco.MjData, nstep: int = 1) -> 
 
     Raises:
         MujocoWarningError: MuJoCo raised a warning (instability, bad qacc ...).
-        MuscleStateError, ValueError: see :func:`coupling.check`.
+        MuscleStateError, ValueError: see :func:`callbacks.check`.
     """
     for _ in range(nstep):
         before = warning_counts(data)
         t0 = data.time
         mujoco.mj_step(model, data)
         raise_new_warnings(model, data, before, time=t0)
-        coupling.check(model, data)
+        callbacks.check(model, data)
 
 
 def _record(recorder, rig, row):

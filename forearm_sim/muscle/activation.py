@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from forearm_sim.parameters import ActivationParameters
+from forearm_sim.muscle.parameters import ActivationParameters
 
 STIMULATION_RANGE_MESSAGE = (
     "{name} must be finite and within [0, 1] (processed EMG normalised to maximum); "

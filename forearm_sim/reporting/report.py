@@ -7,19 +7,21 @@ from pathlib import Path
 
 import numpy as np
 
-from forearm_sim import figures, reconstruction, signals, thesis
+from forearm_sim import thesis
 from forearm_sim.experiments import mujoco_runs as X
 from forearm_sim.experiments import muscle as mx
-from forearm_sim.musculotendon import Musculotendon, reference_mtu_length
-from forearm_sim.output import (
+from forearm_sim.io.output import (
     run_output,
     write_csv,
     write_experiment,
     write_json,
     write_series,
 )
-from forearm_sim.parameters import ForceLengthAxis, fpl
-from forearm_sim.scaling import ecrb
+from forearm_sim.muscle import reconstruction, signals
+from forearm_sim.muscle.musculotendon import Musculotendon, reference_mtu_length
+from forearm_sim.muscle.parameters import ForceLengthAxis, fpl
+from forearm_sim.muscle.scaling import ecrb
+from forearm_sim.reporting import figures
 
 # How our number relates to the thesis's (the report's "agreement" column).
 BY_CONSTRUCTION = "by construction"  # a stated input, a reconstruction fitted to it, a calibration
@@ -128,8 +130,8 @@ def _stiffness_section(table: list[dict]) -> list[str]:
 
 def sensitivity(out: Path, *, stim=None, changes_pct=None, emg_max=None, max_duration=None):
     """Appendix A into ``out``: sensitivity.csv, summary.json, figures. Returns the rows."""
-    from forearm_sim import io
     from forearm_sim.experiments import sensitivity as sa
+    from forearm_sim.io import tables
 
     changes_pct = sa.CHANGES_PCT if changes_pct is None else changes_pct
     with run_output(out) as d:
@@ -137,7 +139,7 @@ def sensitivity(out: Path, *, stim=None, changes_pct=None, emg_max=None, max_dur
             if callable(emg_max):
                 emg_max = emg_max()
             kwargs = {} if max_duration is None else {"max_duration": max_duration}
-            t, u = io.read_stimulation(stim, emg_max=emg_max, **kwargs)
+            t, u = tables.read_stimulation(stim, emg_max=emg_max, **kwargs)
             rows = sa.one_at_a_time(time=t, stimulation=u, changes_pct=changes_pct)
         else:
             rows = sa.one_at_a_time(changes_pct=changes_pct)
@@ -210,8 +212,8 @@ def _sensitivity_section(rows) -> list[str]:
 
 def stiffness_protocol(out: Path, *, progress=None, quick: bool = False) -> list[dict]:
     """The series-stiffness protocol into ``out``: stiffness.csv, summary.json, figures."""
-    from forearm_sim import curves
     from forearm_sim.experiments import stiffness
+    from forearm_sim.muscle import curves
 
     kwargs = {"rotations": stiffness.ROTATIONS[:1]} if quick else {}
     p = fpl()

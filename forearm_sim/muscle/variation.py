@@ -1,9 +1,9 @@
 """Changing a muscle's parameters by name: the one way sweeps and sensitivity runs do it.
 
-:func:`with_changes` returns a new :class:`~forearm_sim.musculotendon.Musculotendon` with
+:func:`with_changes` returns a new :class:`~forearm_sim.muscle.musculotendon.Musculotendon` with
 named parameters changed, absolutely or relatively, and validated again. It changes
 exactly the named parameters — a perturbation, not a re-scaling (the scaling rule of
-:mod:`forearm_sim.scaling` builds a *new* muscle from morphometry and is not applied
+:mod:`forearm_sim.muscle.scaling` builds a *new* muscle from morphometry and is not applied
 here). What follows from the fields follows by itself, because it is computed from them
 and stored nowhere:
 
@@ -29,7 +29,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 
-from forearm_sim.musculotendon import Musculotendon
+from forearm_sim.muscle.musculotendon import Musculotendon
 
 # Musculotendon fields that enter the simulation (morphometry-only fields such as pcsa,
 # specific tension and pennation do not, so varying them would show nothing).

@@ -41,13 +41,14 @@ Facts and choices:
 5. ECRB moment arms, extension : radial deviation stated as 1.28 : 1, values unreadable:
    **15.0 mm and 11.7 mm** (ratio 1.282).
 6. ECRB musculotendon length at the neutral wrist: **0.296 m** (fig. 4.7 axes). The
-   tendon's slack length follows from it (:func:`forearm_sim.scaling.tendon_slack_length_for`).
+   tendon's slack length follows from it
+   (:func:`forearm_sim.muscle.scaling.tendon_slack_length_for`).
 7. ECRB tendon CSA: **11.5 mm^2** (derived in the digest from chapter 4's stress and force
    figures; no MRI value printed).
 8-10. Wrist apparatus and distal phalanx split: see the constants below.
 11. Appendix A's base contraction ("a single isometric contraction" of FPL, its EMG
     unpublished): a twitch-like processed-EMG bump
-    (:func:`forearm_sim.signals.twitch_stimulation`, a 100 ms burst through the 3 Hz
+    (:func:`forearm_sim.muscle.signals.twitch_stimulation`, a 100 ms burst through the 3 Hz
     filter) of amplitude **0.7274**, chosen so that the default FPL model (methods
     activation constants 45 / 90 ms, 50 ms delay, isometric at 0.52 rad) peaks at
     **0.557 Po**, the thesis's initial value. A calibration to a thesis output, like the

@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from forearm_sim import reconstruction as rc
+from forearm_sim.muscle import reconstruction as rc
 
 # --- CC force-length ----------------------------------------------------------------------
 
@@ -41,7 +41,7 @@ def force_length(x, width_short, width_long):
     """Active force-length factor FL and its slope at a normalised CC length.
 
     Asymmetric Gaussian exp(-((x - 1)/w)^2), reconstruction 4 of
-    :mod:`forearm_sim.reconstruction`: maximum 1 at x = 1, never negative.
+    :mod:`forearm_sim.muscle.reconstruction`: maximum 1 at x = 1, never negative.
 
     Args:
         x: CC length over optimal length, L_cc / Lo.

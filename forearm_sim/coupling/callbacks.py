@@ -2,7 +2,7 @@
 
 A model carries its muscles (see ``models/README.md``). Per muscle ``<name>`` it has a
 tendon ``<name>``, a custom numeric ``forearm_sim:<name>`` holding the packed parameters
-(:func:`forearm_sim.musculotendon.pack`) and the length offset, and four actuators on the
+(:func:`forearm_sim.muscle.musculotendon.pack`) and the length offset, and four actuators on the
 tendon:
 
 * ``<name>`` — the force: ``biastype="user"``, ``dyntype="user"`` and
@@ -76,9 +76,10 @@ from llvmlite import ir
 from numba import carray, cfunc, njit, types
 from numba.core.extending import intrinsic
 
-from forearm_sim import _native, curves
+from forearm_sim.coupling import native
 from forearm_sim.errors import MuscleStateError
-from forearm_sim.musculotendon import (
+from forearm_sim.muscle import curves
+from forearm_sim.muscle.musculotendon import (
     KF0,
     KF1,
     KFE,
@@ -354,7 +355,7 @@ def hill_bias(i, dynprm, biasprm, trnid, actadr, act, ctrl, ten_velocity):
 
 # --- native callbacks -------------------------------------------------------------------
 
-_OFF = _native.find_offsets()
+_OFF = native.find_offsets()
 _M_NU, _M_NA, _M_NTENDON = _OFF["m.nu"], _OFF["m.na"], _OFF["m.ntendon"]
 _M_NNUMERIC, _M_NNUMERICDATA = _OFF["m.nnumeric"], _OFF["m.nnumericdata"]
 _M_NADR, _M_NSIZE, _M_NDATA = _OFF["m.numeric_adr"], _OFF["m.numeric_size"], _OFF["m.numeric_data"]
@@ -926,7 +927,7 @@ class MuscleReading:
 
 def read(h: HillActuator, data: mujoco.MjData) -> MuscleReading:
     """Force, activation and element lengths of a muscle at the current state."""
-    from forearm_sim.musculotendon import L_SLACK
+    from forearm_sim.muscle.musculotendon import L_SLACK
 
     p = h.packed
     s = h.state(data)

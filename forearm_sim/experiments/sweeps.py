@@ -27,7 +27,7 @@ worker; only that batch is lost.
 
 Outcomes per experiment (:data:`OUTCOMES`): the isometric contraction is appendix A's
 (:mod:`forearm_sim.experiments.sensitivity`), the backhand is a shipped stroke's dynamic
-replay. Parameters are changed with :func:`forearm_sim.variation.with_changes`.
+replay. Parameters are changed with :func:`forearm_sim.muscle.variation.with_changes`.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from forearm_sim import variation
+from forearm_sim.muscle import variation
 
 METHODS = ("sobol", "morris")
 MAX_N = 2**16  # SALib's N; a Sobol design has N (D + 2) samples
@@ -319,8 +319,8 @@ def samples(spec: Spec) -> np.ndarray:
 @functools.lru_cache(maxsize=4)
 def _base_muscle(experiment: str, muscle: str):
     from forearm_sim.experiments import sensitivity
-    from forearm_sim.musculotendon import Musculotendon
-    from forearm_sim.scaling import ecrb
+    from forearm_sim.muscle.musculotendon import Musculotendon
+    from forearm_sim.muscle.scaling import ecrb
 
     if experiment == "isometric" and muscle == "fpl":
         return sensitivity.base_muscle()
@@ -618,8 +618,8 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
 def write(result: SweepResult, out: Path) -> None:
     """``DIR/indices.csv``, ``DIR/samples.csv``, figures, ``DIR/report.md`` and, last,
     ``DIR/summary.json`` (the store stays for resuming)."""
-    from forearm_sim import figures
-    from forearm_sim.output import write_json
+    from forearm_sim.io.output import write_json
+    from forearm_sim.reporting import figures
 
     out = Path(out)
     columns = SOBOL_COLUMNS if result.spec.method == "sobol" else MORRIS_COLUMNS

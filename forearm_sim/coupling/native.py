@@ -1,6 +1,6 @@
 """Where the MuJoCo structs keep what the native Hill callbacks read.
 
-The callbacks of :mod:`forearm_sim.coupling` are numba ``@cfunc``\\ s that MuJoCo calls
+The callbacks of :mod:`forearm_sim.coupling.callbacks` are numba ``@cfunc``\\ s that MuJoCo calls
 with raw ``mjModel*``/``mjData*`` pointers, without the GIL. They need the byte offsets
 of a few fields. These are found at import by probing live structs through the Python
 bindings, never assumed: a pointer field's offset is where the struct holds the address

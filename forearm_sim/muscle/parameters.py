@@ -1,9 +1,9 @@
 """Muscle and activation parameters, with units and provenance.
 
 Every number the muscle model uses lives in a frozen dataclass here (FPL, measured) or is
-computed from them by :mod:`forearm_sim.scaling` (ECRB and any other muscle). Each field
+computed from them by :mod:`forearm_sim.muscle.scaling` (ECRB and any other muscle). Each field
 has a :class:`Note` giving its unit, provenance (stated / derived / reconstructed) and
-source. Values the thesis lost are computed or chosen in :mod:`forearm_sim.reconstruction`,
+source. Values the thesis lost are computed or chosen in :mod:`forearm_sim.muscle.reconstruction`,
 the single place for reconstructions.
 
 SI units throughout: N, m, s, Pa, rad.
@@ -24,8 +24,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from forearm_sim import reconstruction as rc
 from forearm_sim import thesis
+from forearm_sim.muscle import reconstruction as rc
 
 
 class Provenance(str, enum.Enum):
@@ -144,7 +144,7 @@ ACTIVATION_NOTES: Mapping[str, Note] = {
 class MuscleParameters:
     """Parameters of the three-element Hill musculotendon (CC - SECf - SECt in series).
 
-    Build one with :func:`fpl` or :func:`forearm_sim.scaling.scale_muscle`; ``notes`` maps
+    Build one with :func:`fpl` or :func:`forearm_sim.muscle.scaling.scale_muscle`; ``notes`` maps
     every numeric field to its :class:`Note`.
 
     Attributes:
@@ -169,11 +169,12 @@ class MuscleParameters:
         fl_width_long: Width of the descending (L > Lo) limb of the F-L Gaussian, in Lo.
         force_length_axis: Which length F-L is read at (:class:`ForceLengthAxis`).
         fl_reference_length: With the kinematic axis, L_k / Lo at the reference posture
-            (the musculotendon length :func:`forearm_sim.musculotendon.reference_mtu_length`),
+            (the musculotendon length
+            :func:`forearm_sim.muscle.musculotendon.reference_mtu_length`),
             dimensionless: 1.01, the thesis's resting length (ch.2 §3.2).
         mtu_reference_length: Musculotendon length at the reference posture, m — geometry,
             not muscle. ``None`` (the built-in muscles): anchored, i.e. the length at which
-            the CC is at Lo carrying Po. :func:`forearm_sim.variation.with_changes` fixes it
+            the CC is at Lo carrying Po. :func:`forearm_sim.muscle.variation.with_changes` fixes it
             at the original muscle's value, so a changed muscle sits in the same body.
         notes: Unit, provenance and source of each numeric field.
     """

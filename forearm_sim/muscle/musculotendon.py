@@ -52,10 +52,10 @@ import math
 import numpy as np
 from numba import njit
 
-from forearm_sim import curves
-from forearm_sim.activation import activation_step, check_stimulation, delayed
 from forearm_sim.errors import MuscleStateError
-from forearm_sim.parameters import (
+from forearm_sim.muscle import curves
+from forearm_sim.muscle.activation import activation_step, check_stimulation, delayed
+from forearm_sim.muscle.parameters import (
     ActivationParameters,
     ForceLengthAxis,
     MuscleParameters,
@@ -87,7 +87,7 @@ def reference_mtu_length(params: MuscleParameters) -> float:
     """Musculotendon length at the reference posture, m.
 
     ``params.mtu_reference_length`` where it is set (a muscle changed by
-    :func:`forearm_sim.variation.with_changes` keeps its body's geometry); otherwise the
+    :func:`forearm_sim.muscle.variation.with_changes` keeps its body's geometry); otherwise the
     anchoring (digest: "anchoring"): the length at which the CC is at Lo carrying Po
     (activation 1) — L_cc = Lo, SECf stretched by Po / k_f(1), tendon at its length under
     Po. A model's reference posture (FPL: 0.52 rad of IP flexion; ECRB: the neutral
@@ -445,11 +445,11 @@ class Musculotendon:
     """A Hill musculotendon: parameters, activation dynamics and the implicit step.
 
     Args:
-        params: Muscle parameters (e.g. :func:`forearm_sim.parameters.fpl`).
+        params: Muscle parameters (e.g. :func:`forearm_sim.muscle.parameters.fpl`).
         activation: Activation dynamics or a preset name; default ``"methods"``.
 
     Example:
-        >>> from forearm_sim.parameters import fpl
+        >>> from forearm_sim.muscle.parameters import fpl
         >>> m = Musculotendon(fpl())
         >>> L = m.reference_mtu_length()  # FPL at 0.52 rad of IP flexion
         >>> round(m.steady_force(L, activation=1.0), 1)  # FL(1.01) Po

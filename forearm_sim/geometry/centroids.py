@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from forearm_sim.errors import InputFileError
-from forearm_sim.io import read_text
+from forearm_sim.io.tables import read_text
 
 DEFAULT_PITCH_MM = 5.5
 CENTROID_COLUMNS = (

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 
-from forearm_sim import curves, reconstruction, thesis
-from forearm_sim.parameters import MuscleParameters, Note, Provenance, fpl
+from forearm_sim import thesis
+from forearm_sim.muscle import curves, reconstruction
+from forearm_sim.muscle.parameters import MuscleParameters, Note, Provenance, fpl
 
 
 def tendon_slack_length_for(
@@ -216,14 +217,14 @@ def muscle_from_centroids(
     lumped model has no aponeurosis, so the belly's extra length goes to the tendon).
 
     Args:
-        centroid_file: Path of a centroid CSV (:mod:`forearm_sim.centroids`).
+        centroid_file: Path of a centroid CSV (:mod:`forearm_sim.geometry.centroids`).
         name: Muscle name; default the file's ``muscle`` header.
         fiber_to_muscle: Fibre : muscle length ratio (FPL 0.24, ECRB 0.38, Lieber).
         pennation: rad.
         reference: Muscle to scale from; default FPL.
         anchor_at_path_length: See above.
     """
-    from forearm_sim import centroids
+    from forearm_sim.geometry import centroids
 
     if not 0 < fiber_to_muscle <= 1:
         raise ValueError(f"fiber_to_muscle must be in (0, 1], got {fiber_to_muscle!r}")

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from forearm_sim import signals
 from forearm_sim.errors import InputFileError
+from forearm_sim.muscle import signals
 
 MAX_DURATION_S = 60.0
 MAX_ROWS = 20_000_000

@@ -1,0 +1,2 @@
+"""The Hill muscle inside MuJoCo: native callbacks, struct offsets, and the rigs that step
+a model."""

@@ -1,0 +1,1 @@
+"""Files in and out: the table reader, the output folder writer, rerun recordings."""

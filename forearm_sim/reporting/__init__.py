@@ -1,0 +1,1 @@
+"""Figures and the report that set results beside the thesis's."""
