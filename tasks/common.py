@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+from collections.abc import Mapping
 
 import mujoco as mj
 import numpy as np
@@ -13,7 +14,8 @@ from dm_env import specs
 
 from forearm_sim.coupling import callbacks
 from forearm_sim.errors import MujocoWarningError
-from forearm_sim.muscle.activation import check_stimulation
+from forearm_sim.muscle.activation import DelayLine, check_stimulation
+from forearm_sim.muscle.musculotendon import Musculotendon
 
 SUITE: dict = {}
 CONTROL_TIMESTEP = 0.005  # s: 10 physics steps of 0.5 ms
@@ -80,29 +82,20 @@ class MusclePhysics(mujoco.Physics):
         return self.data.act[adr : adr + num]
 
 
-def delay_steps(delay: float) -> int:
-    """Entries of the delay line: the delay in control steps.
-
-    Raises:
-        ValueError: the delay is negative or not a whole number of control steps.
-    """
-    n = int(round(delay / CONTROL_TIMESTEP))
-    if delay < 0 or abs(n * CONTROL_TIMESTEP - delay) > 1e-9:
-        raise ValueError(
-            f"delay must be a non-negative multiple of the control timestep "
-            f"{CONTROL_TIMESTEP} s, got {delay!r}"
-        )
-    return n
-
-
-def add_delay_lines(spec, muscles, delay: float) -> None:
+def add_delay_lines(spec, muscles: Mapping[str, Musculotendon]) -> None:
     """Adds to a spec, per muscle, an actuator ``<name>_delay`` without force whose
     ``act`` (one entry per control step, constant between them) holds the stimulations
-    in flight, so that physics state, copies and checkpoints carry them."""
-    n = delay_steps(delay)
-    if n == 0:
-        return
-    for name in muscles:
+    in flight: the muscle's own delay line (:class:`~forearm_sim.muscle.activation.DelayLine`
+    of its ``activation.delay``), kept in the physics state so that copies and
+    checkpoints carry it.
+
+    Raises:
+        ValueError: a muscle's delay is not a whole number of control steps.
+    """
+    for name, muscle in muscles.items():
+        n = muscle.delay_line.entries(CONTROL_TIMESTEP)
+        if n == 0:
+            continue
         a = spec.add_actuator()
         a.name = f"{name}_delay"
         a.target = name
@@ -114,15 +107,11 @@ def add_delay_lines(spec, muscles, delay: float) -> None:
 
 
 class MuscleTask(base.Task):
-    """Actions are stimulations (delayed here); observations include muscle states."""
+    """Actions are stimulations, delayed here by each muscle's delay line (the physics
+    holds it: :func:`add_delay_lines`); observations include muscle states."""
 
     muscles: tuple[str, ...] = ()
     joints: tuple[str, ...] = ()
-
-    def __init__(self, *, delay: float = 0.050, random=None):
-        super().__init__(random=random)
-        self.delay = delay
-        self.delay_steps = delay_steps(delay)
 
     def action_spec(self, physics):
         n = len(self.muscles)
@@ -141,25 +130,20 @@ class MuscleTask(base.Task):
 
     def _line(self, physics, name):
         line = physics.delay_line(name)
-        if line.size != self.delay_steps:
+        muscle = callbacks.muscle(physics.model.ptr, name).muscle
+        if muscle is not None and line.size != muscle.delay_line.entries(CONTROL_TIMESTEP):
             raise ValueError(
-                f"the physics holds {line.size} delayed stimulations of {name}, the task's "
-                f"delay of {self.delay!r} s needs {self.delay_steps}: build the physics with "
-                "add_delay_lines(spec, muscles, task.delay)"
+                f"the physics holds {line.size} delayed stimulations of {name}, the muscle's "
+                f"delay of {muscle.delay_line.delay!r} s needs "
+                f"{muscle.delay_line.entries(CONTROL_TIMESTEP)}: build the physics with "
+                "add_delay_lines(spec, muscles)"
             )
         return line
 
     def before_step(self, action, physics):
         action = check_stimulation(np.asarray(action, dtype=float), name="action")
         for name, u in zip(self.muscles, action):
-            line = self._line(physics, name)
-            if line.size:
-                delayed = float(line[0])
-                line[:-1] = line[1:].copy()
-                line[-1] = u
-            else:
-                delayed = float(u)
-            physics.set_stimulation(name, delayed)
+            physics.set_stimulation(name, DelayLine.push(self._line(physics, name), u))
 
     def get_observation(self, physics):
         obs = collections.OrderedDict()

@@ -51,15 +51,15 @@ class Physics(MusclePhysics):
         return float(np.ravel(self.named.data.actuator_force["ip_motor"])[0])
 
 
-def make_physics(load: str, *, delay: float = 0.0, changes=None) -> Physics:
-    """The thumb physics with a load and delay lines for ``delay`` s; ``changes``: FPL
-    parameter name -> value (:func:`forearm_sim.muscle.variation.with_changes`)."""
-    spec = mjcf.thumb_spec(load=load)
-    add_delay_lines(spec, ("fpl",), delay)
-    physics = Physics.from_xml_string(spec.to_xml())
+def make_physics(load: str, *, changes=None) -> Physics:
+    """The thumb physics with a load and FPL's delay line; ``changes``: FPL parameter
+    name -> value (:func:`forearm_sim.muscle.variation.with_changes`)."""
     muscle = Musculotendon(fpl(), "methods")
     if changes:
         muscle = with_changes(muscle, changes)
+    spec = mjcf.thumb_spec(load=load)
+    add_delay_lines(spec, {"fpl": muscle})
+    physics = Physics.from_xml_string(spec.to_xml())
     physics.attach_muscles({"fpl": muscle}, THUMB_REFERENCE)
     return physics
 
@@ -124,7 +124,7 @@ class Stretch(MuscleTask):
 def _inertia(load):
     def factory(task_kwargs, environment_kwargs, changes=None):
         task = Inertia(**task_kwargs)
-        physics = make_physics(load, delay=task.delay, changes=changes)
+        physics = make_physics(load, changes=changes)
         return environment(physics, task, environment_kwargs, time_limit=0.5)
 
     return factory
@@ -137,5 +137,5 @@ for _load in ("small", "medium", "large"):
 @register("thumb_stretch")
 def stretch(task_kwargs, environment_kwargs, changes=None):
     task = Stretch(**task_kwargs)
-    physics = make_physics("medium", delay=task.delay, changes=changes)
+    physics = make_physics("medium", changes=changes)
     return environment(physics, task, environment_kwargs, time_limit=2.0)

@@ -60,17 +60,17 @@ class Physics(MusclePhysics):
         return self.muscle_force("ecrb") * rc.ECRB_EXTENSION_MOMENT_ARM
 
 
-def make_physics(*, delay: float = 0.0, changes=None) -> Physics:
-    """The wrist physics with delay lines for ``delay`` s; ``changes``: ECRB parameter
-    name -> value (:func:`forearm_sim.muscle.variation.with_changes`)."""
+def make_physics(*, changes=None) -> Physics:
+    """The wrist physics with ECRB's delay line; ``changes``: ECRB parameter name ->
+    value (:func:`forearm_sim.muscle.variation.with_changes`)."""
     import mujoco
 
-    spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
-    add_delay_lines(spec, ("ecrb",), delay)
-    physics = Physics.from_xml_string(spec.to_xml())
     muscle = Musculotendon(ecrb(), "isometric")
     if changes:
         muscle = with_changes(muscle, changes)
+    spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
+    add_delay_lines(spec, {"ecrb": muscle})
+    physics = Physics.from_xml_string(spec.to_xml())
     physics.attach_muscles({"ecrb": muscle}, WRIST_REFERENCE)
     return physics
 
@@ -134,12 +134,12 @@ class Stimulation(MuscleTask):
 @register("wrist_stretch")
 def stretch(task_kwargs, environment_kwargs, changes=None):
     task = Stretch(**task_kwargs)
-    physics = make_physics(delay=task.delay, changes=changes)
+    physics = make_physics(changes=changes)
     return environment(physics, task, environment_kwargs, time_limit=2.0)
 
 
 @register("wrist_stimulation")
 def stimulation(task_kwargs, environment_kwargs, changes=None):
     task = Stimulation(**task_kwargs)
-    physics = make_physics(delay=task.delay, changes=changes)
+    physics = make_physics(changes=changes)
     return environment(physics, task, environment_kwargs, time_limit=1.5)

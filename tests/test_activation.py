@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from forearm_sim.muscle.activation import activation_step, check_stimulation, response
+from forearm_sim.muscle.activation import DelayLine, activation_step, check_stimulation, response
 from forearm_sim.muscle.parameters import activation_preset
 
 
@@ -55,3 +55,30 @@ def test_stimulation_rule(bad, shown):
         rf"{shown} at index 2",
     ):
         check_stimulation([0.0, 0.5, bad])
+
+
+def test_the_delay_line_gives_u_t_minus_delay_for_traces_and_for_held_inputs():
+    line = DelayLine(0.02)
+    t = np.arange(0.0, 0.2, 0.005)  # the delay is 4 sample intervals
+    u = np.random.default_rng(0).uniform(0, 1, t.size)
+    assert_allclose(line.delayed(t, u), np.interp(t - 0.02, t, u), rtol=0, atol=0)
+    assert np.all(line.delayed(t, u)[t < 0.02] == u[0])  # the first sample held before t0
+    # A schedule asked for many times at once gives the numbers it gives one at a time.
+    s = line.schedule(t, u)
+    times = np.linspace(0.0, 0.25, 101)
+    np.testing.assert_array_equal(s(times), [s(float(x)) for x in times])
+    # Inputs held over control steps of 5 ms: the line returns each one 4 steps later.
+    fifo = np.zeros(line.entries(0.005))
+    out = [DelayLine.push(fifo, x) for x in u]
+    np.testing.assert_array_equal(out[4:], u[:-4])
+    assert out[:4] == [0.0] * 4
+    assert DelayLine.push(np.zeros(0), 0.3) == 0.3
+
+
+def test_the_delay_line_refuses_delays_it_cannot_hold():
+    with pytest.raises(ValueError, match=r"delay must be a finite number >= 0 s, got -0.01"):
+        DelayLine(-0.01)
+    with pytest.raises(
+        ValueError, match=r"delay 0.012 s is not a whole number of control steps of 0.005 s"
+    ):
+        DelayLine(0.012).entries(0.005)

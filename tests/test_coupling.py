@@ -314,6 +314,69 @@ def test_a_mujoco_warning_during_a_run_raises_naming_model_time_and_warning(thum
         run(thumb, 0.05, stimulation={"fpl": lambda t: 1.0}, control=control)
 
 
+@pytest.mark.parametrize("which", ["thumb", "wrist"])
+def test_the_run_loop_records_what_a_forward_before_each_step_reads(which):
+    # run() reads its samples between steps from the data's memory, with no forward of its
+    # own; every series must equal, bit for bit, what the bindings read after a forward
+    # with the step's inputs (the loop run() replaced), over a run that moves, activates
+    # and drives a motor.
+    from forearm_sim.muscle.activation import DelayLine
+
+    name, joint = ("fpl", "ip") if which == "thumb" else ("ecrb", "flexion")
+
+    def rig():
+        r = Rig.thumb(load="medium") if which == "thumb" else Rig.wrist()
+        r.reset({joint: 0.3}, activation=0.2)
+        if which == "wrist":
+            mjcf.set_servo(r.model, "flexion_motor", kp=50.0, inertia=1e-3)
+            mjcf.enable_motor(r.model)
+        return r
+
+    t = np.linspace(0.0, 0.2, 41)
+    u = DelayLine(0.01).schedule(t, 0.2 + 0.7 * np.sin(20 * t) ** 2)
+    motor = "flexion_motor" if which == "wrist" else None
+
+    def control(r, t_end):
+        if motor:
+            r.data.ctrl[r.model.actuator(motor).id] = 0.3 - t_end
+
+    fast = rig()
+    cols = run(fast, 0.1, stimulation={name: u}, control=control)
+    fast.close()
+    ref, expected = rig(), []
+    m, d = ref.model, ref.data
+    h = ref.muscles[name]
+    q, v = ref.joint(joint)
+    for k in range(201):
+        t_end = d.time + m.opt.timestep
+        d.ctrl[h.state_id] = u(t_end)
+        control(ref, t_end)
+        mujoco.mj_forward(m, d)
+        r = callbacks.read(h, d)
+        row = [d.time, d.qpos[q], d.qvel[v], d.qacc[v], d.qfrc_constraint[v]]
+        row += [d.ctrl[h.state_id], r.activation, r.force, r.cc_length, r.mtu_length]
+        expected.append(row)
+        if k < 200:
+            step_checked(m, d)
+    ref.close()
+    keys = ["time_s", f"{joint}_angle_rad", f"{joint}_velocity_rad_s"]
+    keys += [f"{joint}_acceleration_rad_s2", f"{joint}_constraint_torque_Nm"]
+    keys += [f"{name}_{k}" for k in ("stimulation", "activation", "force_N", "cc_length_m")]
+    keys += [f"{name}_mtu_length_m"]
+    got = np.column_stack([cols[k] for k in keys])
+    np.testing.assert_array_equal(got, np.array(expected))
+    assert np.ptp(cols[f"{joint}_angle_rad"]) > 0.01 and np.ptp(cols[f"{name}_force_N"]) > 1.0
+
+
+def test_the_run_loop_raises_when_a_muscle_fails_mid_run(thumb):
+    thumb.reset({"ip": 0.3})
+    with pytest.raises(
+        ValueError, match=r"stimulation of fpl must be finite and within \[0, 1\], got 1.5"
+    ):
+        run(thumb, 0.05, stimulation={"fpl": lambda t: 1.5 if t > 0.02 else 0.5})
+    assert 0.02 < thumb.data.time < 0.0211  # it stopped at the step, did not carry on
+
+
 def test_a_bad_stimulation_raises_after_the_step(thumb):
     thumb.reset()
     h = thumb.muscles["fpl"]

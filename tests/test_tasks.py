@@ -80,6 +80,22 @@ def test_stimulation_is_delayed_by_the_electromechanical_delay():
     assert ts.observation["activation"][0] > 0.0
 
 
+def test_the_task_delay_is_the_muscles_own():
+    # The delay line belongs to the muscle's activation parameters: change the delay and
+    # the task's line follows (30 ms = 6 control steps).
+    env = tasks.load("thumb_inertia_medium", task_kwargs={"random": 1}, changes={"delay": 0.03})
+    env.reset()
+    assert env.physics.delay_line("fpl").size == 6
+    for _ in range(5):  # 25 ms < 30 ms
+        ts = env.step(np.array([1.0]))
+    assert ts.observation["activation"][0] == 0.0
+    ts = env.step(np.array([1.0]))
+    ts = env.step(np.array([1.0]))
+    assert ts.observation["activation"][0] > 0.0
+    with pytest.raises(ValueError, match=r"delay 0.032 s is not a whole number of control"):
+        tasks.load("thumb_inertia_medium", changes={"delay": 0.032})
+
+
 def test_importing_the_tasks_leaves_mujoco_gl_alone():
     code = "import os, forearm_sim.tasks; print(os.environ.get('MUJOCO_GL', '<unset>'))"
     env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}

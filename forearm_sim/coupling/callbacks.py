@@ -78,11 +78,12 @@ from numba.core.extending import intrinsic
 
 from forearm_sim.coupling import native
 from forearm_sim.errors import MuscleStateError
-from forearm_sim.muscle import curves
 from forearm_sim.muscle.musculotendon import (
-    KF0,
-    KF1,
-    KFE,
+    EL_FORCE,
+    EL_SECF_STRETCH,
+    EL_TENDON_LENGTH,
+    EL_TENDON_STRAIN,
+    N_ELEMENTS,
     N_OUT,
     N_PARAMS,
     OUT_ACT,
@@ -92,8 +93,9 @@ from forearm_sim.muscle.musculotendon import (
     STATUS_OK,
     MuscleState,
     Musculotendon,
+    elements_kernel,
     equilibrium_kernel,
-    series_force,
+    force_kernel,
     step_kernel,
 )
 
@@ -178,13 +180,6 @@ def _decode(ndata, adr):
             b |= np.int64(ndata[adr + H_PARAMS + CHUNKS * j + c]) << np.int64(16 * c)
         bits[j] = b
     return out
-
-
-@njit(cache=True)
-def force_kernel(p, a, l_cc, l_mtu):
-    """Series force at a state and musculotendon length, N."""
-    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
-    return series_force(l_mtu - l_cc, kf, p)[0]
 
 
 @njit(cache=True)
@@ -318,8 +313,7 @@ def hill_rate(
     if probe[OUT_STATUS] == STATUS_OK:
         stiffness = (probe[OUT_FORCE] - out[OUT_FORCE]) / _PROBE_LENGTH
         act[iv] = -_IMPLICIT_SHARE * max(stiffness, 0.0) * dt
-    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
-    ctrl[fid] = -series_force(l_mtu - l_cc, kf, p)[0]  # the force, for hill_bias
+    ctrl[fid] = -force_kernel(p, a, l_cc, l_mtu)  # the force, for hill_bias
     ctrl[cid] = (out[OUT_LCC] - l_cc) / dt
     ctrl[i] = ACT_OK
     return (out[OUT_ACT] - a) / dt, ACT_OK
@@ -500,6 +494,41 @@ def hill_callbacks():
     """
     install_callbacks()
     yield
+
+
+# --- run loops: reading and writing mjData by address -----------------------------------
+
+TIME_OFFSET = _OFF["d.time"]  # bytes from an mjData's address to its time
+WARNING_OFFSET = _D_WARNING  # ... to its warnings: mjNWARNING {int lastinfo, int number}
+
+
+@njit(cache=True)
+def exchange(k, sources, rows, targets, values, codes, warnings, nwarning):
+    """What a run loop does between two steps, in one compiled call.
+
+    Copies the float64 at each address of ``sources`` (n,) into ``rows[k]``, then writes
+    ``values[k]`` to the addresses ``targets`` (the next step's inputs; nothing when k is
+    past the last row of ``values``).
+
+    Returns:
+        -1 if a float64 at an address of ``codes`` (the muscles' ACT_* codes) is not
+        ACT_OK, else the sum of the ``nwarning`` warning counters at ``warnings`` (a
+        run compares it with the sum before the run).
+    """
+    row = rows[k]
+    for j in range(sources.shape[0]):
+        row[j] = _f64p(sources[j])[0]
+    if k < values.shape[0]:
+        for j in range(targets.shape[0]):
+            _f64p(targets[j])[0] = values[k, j]
+    for j in range(codes.shape[0]):
+        if _f64p(codes[j])[0] != ACT_OK:
+            return -1
+    w = _i32p(warnings)
+    total = 0
+    for j in range(nwarning):
+        total += w[2 * j + 1]
+    return total
 
 
 # --- the Python view of a model's muscles -----------------------------------------------
@@ -910,7 +939,8 @@ def initialize(model: mujoco.MjModel, data: mujoco.MjData, *, activation: float 
 
 @dataclasses.dataclass(frozen=True)
 class MuscleReading:
-    """What one muscle is doing at a data's state (SI units)."""
+    """What one muscle is doing at a data's state (SI units); from :func:`read_series`
+    each field is an array of shape (n,)."""
 
     force: float
     activation: float
@@ -927,23 +957,30 @@ class MuscleReading:
 
 def read(h: HillActuator, data: mujoco.MjData) -> MuscleReading:
     """Force, activation and element lengths of a muscle at the current state."""
-    from forearm_sim.muscle.musculotendon import L_SLACK
-
-    p = h.packed
     s = h.state(data)
-    l_mtu = h.mtu_length(data)
-    kf = curves.secf_stiffness(s.activation, p[KF0], p[KF1], p[KFE])
-    f, _, xf, lt = series_force(l_mtu - s.cc_length, kf, p)
-    if s.activation == 0.0 and s.cc_length == 0.0:
-        f, xf, lt = 0.0, 0.0, l_mtu
+    r = read_series(
+        h, np.array([s.activation]), np.array([s.cc_length]), data.ten_length[[h.tendon_id]]
+    )
+    return MuscleReading(*(float(getattr(r, f.name)[0]) for f in dataclasses.fields(r)))
+
+
+def read_series(h: HillActuator, activation, cc_length, ten_length) -> MuscleReading:
+    """:func:`read` over samples of a run: the muscle's state (activation, CC length m)
+    and its MuJoCo tendon length (m), arrays of shape (n,); the reading's fields are
+    arrays of shape (n,)."""
+    a = np.ascontiguousarray(activation, dtype=np.float64)
+    l_cc = np.ascontiguousarray(cc_length, dtype=np.float64)
+    l_mtu = h.length_offset + np.ascontiguousarray(ten_length, dtype=np.float64)
+    out = np.empty((a.shape[0], N_ELEMENTS))
+    elements_kernel(h.packed, a, l_cc, l_mtu, out)
     return MuscleReading(
-        force=float(f),
-        activation=s.activation,
-        cc_length=s.cc_length,
-        secf_stretch=float(xf),
-        tendon_length=float(lt),
-        tendon_strain=float(lt / p[L_SLACK] - 1.0),
-        mtu_length=float(l_mtu),
+        force=out[:, EL_FORCE],
+        activation=a,
+        cc_length=l_cc,
+        secf_stretch=out[:, EL_SECF_STRETCH],
+        tendon_length=out[:, EL_TENDON_LENGTH],
+        tendon_strain=out[:, EL_TENDON_STRAIN],
+        mtu_length=l_mtu,
     )
 
 

@@ -14,7 +14,7 @@ from forearm_sim import thesis
 from forearm_sim.coupling import callbacks
 from forearm_sim.errors import MujocoWarningError
 from forearm_sim.io import tables
-from forearm_sim.muscle.activation import check_stimulation, delayed
+from forearm_sim.muscle.activation import DelayLine, Schedule, check_stimulation
 from forearm_sim.muscle.musculotendon import Musculotendon
 from forearm_sim.muscle.parameters import fpl
 from forearm_sim.muscle.scaling import ecrb
@@ -94,31 +94,9 @@ class Rig:
         return float(self.data.qfrc_constraint[self.joint(joint)[1]])
 
     def sample(self) -> dict[str, float]:
-        """The standard series at the current state, SI units in the names."""
-        m, d = self.model, self.data
-        out = {"time_s": float(d.time)}
-        for j in range(m.njnt):
-            name = m.joint(j).name
-            out[f"{name}_angle_rad"] = float(d.qpos[m.jnt_qposadr[j]])
-            out[f"{name}_velocity_rad_s"] = float(d.qvel[m.jnt_dofadr[j]])
-            out[f"{name}_acceleration_rad_s2"] = float(d.qacc[m.jnt_dofadr[j]])
-            out[f"{name}_constraint_torque_Nm"] = float(d.qfrc_constraint[m.jnt_dofadr[j]])
-        for name, h in self.muscles.items():
-            r = callbacks.read(h, d)
-            out[f"{name}_stimulation"] = float(d.ctrl[h.state_id])
-            out[f"{name}_activation"] = r.activation
-            out[f"{name}_force_N"] = r.force
-            out[f"{name}_cc_length_m"] = r.cc_length
-            out[f"{name}_secf_stretch_m"] = r.secf_stretch
-            out[f"{name}_fiber_length_m"] = r.fiber_length
-            out[f"{name}_tendon_length_m"] = r.tendon_length
-            out[f"{name}_tendon_strain"] = r.tendon_strain
-            out[f"{name}_tendon_stress_Pa"] = r.force / h.muscle.params.tendon_csa
-            out[f"{name}_mtu_length_m"] = r.mtu_length
-        for i in range(m.nu):
-            if m.actuator(i).name.endswith("_motor"):
-                out[f"{m.actuator(i).name}_torque_Nm"] = float(d.actuator_force[i])
-        return out
+        """The standard series at the current state, SI units in the names (the data as
+        the last forward left them; :func:`run` records the same series every step)."""
+        return _Series(self).sample()
 
 
 def _changed(muscle: Musculotendon, changes: Mapping[str, float] | None) -> Musculotendon:
@@ -129,8 +107,10 @@ def _changed(muscle: Musculotendon, changes: Mapping[str, float] | None) -> Musc
     return with_changes(muscle, changes)
 
 
-def stimulation_schedule(time, stimulation, delay: float) -> Callable[[float], float]:
-    """u(t - delay) from samples, for the step ending at t (validated, held at ends).
+def stimulation_schedule(time, stimulation, delay: float) -> Schedule:
+    """u(t - delay) from samples, for the step ending at t (validated, held at ends; the
+    delay is the muscle's, ``muscle.activation.delay``: see
+    :class:`forearm_sim.muscle.activation.DelayLine`).
 
     ``time`` is simulation time, so it must start at 0 (see ``tables.time_problem``): a trace
     from 10 to 11 s would otherwise be read as all-zero stimulation.
@@ -139,56 +119,193 @@ def stimulation_schedule(time, stimulation, delay: float) -> Callable[[float], f
     problem = tables.time_problem(time, from_zero=True, max_duration=math.inf)
     if problem:
         raise ValueError(f"stimulation time[{problem[0]}]: {problem[1]}")
-    u = delayed(time, check_stimulation(stimulation), delay)
-    return lambda t: float(np.interp(t, time, u))
+    return DelayLine(delay).schedule(time, check_stimulation(stimulation))
+
+
+class _Series:
+    """The standard series of a rig, read between steps straight from the data's memory.
+
+    A sample is the state at t with the inputs applied over [t, t + dt], so forces,
+    torques and accelerations in a row belong together. After a step from t the data
+    hold both halves of that sample: time, qpos, qvel and act are already at t + dt,
+    while the step's forward at t left the accelerations, constraint and actuator forces,
+    tendon lengths and the inputs it used. So a run reads ``sources`` (the addresses of
+    those float64s: :attr:`n_state` state values, then the step's) into one row before
+    the first step and after each step, and row k of a series takes its state part from
+    read k and its step part from read k + 1; the muscle readings are computed from
+    them afterwards, for all rows at once.
+    """
+
+    def __init__(self, rig: Rig):
+        m, d = rig.model, rig.data
+        self.rig = rig
+        joints = [
+            (m.joint(j).name, int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])) for j in range(m.njnt)
+        ]
+        muscles = list(rig.muscles.values())
+        self.motors = [
+            (m.actuator(i).name, i) for i in range(m.nu) if m.actuator(i).name.endswith("_motor")
+        ]
+
+        def at(array, i):
+            return array.ctypes.data + array.itemsize * int(i)
+
+        state = [d._address + callbacks.TIME_OFFSET]
+        state += [at(d.qpos, q) for _, q, _ in joints] + [at(d.qvel, v) for _, _, v in joints]
+        state += [at(d.act, h.act_adr[0]) for h in muscles] + [
+            at(d.act, h.act_adr[1]) for h in muscles
+        ]
+        step = [at(d.qacc, v) for _, _, v in joints] + [
+            at(d.qfrc_constraint, v) for _, _, v in joints
+        ]
+        step += [at(d.ctrl, h.state_id) for h in muscles] + [
+            at(d.ten_length, h.tendon_id) for h in muscles
+        ]
+        step += [at(d.actuator_force, i) for _, i in self.motors]
+        self.joints, self.muscles = joints, muscles
+        self.n_state = len(state)
+        self.sources = np.array(state + step, dtype=np.int64)
+        self.width = self.sources.size
+        self.codes = np.array([at(d.ctrl, h.rate_ids[0]) for h in muscles], dtype=np.int64)
+        self.warnings = d._address + callbacks.WARNING_OFFSET
+        self.nwarning = len(d.warning)
+
+    def read(self, rows, k=0, targets=None, values=None) -> int:
+        """Reads the sources into ``rows[k]`` and writes ``values[k]`` to ``targets``
+        (see :func:`callbacks.exchange`, whose status it returns)."""
+        if targets is None:
+            targets, values = np.zeros(0, dtype=np.int64), np.zeros((0, 0))
+        return callbacks.exchange(
+            k, self.sources, rows, targets, values, self.codes, self.warnings, self.nwarning
+        )
+
+    def sample(self) -> dict[str, float]:
+        """The series at the data as they are (state and step part from one read)."""
+        row = np.empty((1, self.width))
+        self.read(row)
+        return {key: float(value[0]) for key, value in self.columns(row, row).items()}
+
+    def columns(self, state_rows, step_rows) -> dict[str, np.ndarray]:
+        """The named series from reads: state part from ``state_rows``, step part from
+        ``step_rows`` (shape (n, width) each)."""
+        nj, nm = len(self.joints), len(self.muscles)
+        state = state_rows[:, : self.n_state]
+        step = step_rows[:, self.n_state :]
+        out = {"time_s": state[:, 0].copy()}
+        for j, (name, _, _) in enumerate(self.joints):
+            out[f"{name}_angle_rad"] = state[:, 1 + j].copy()
+            out[f"{name}_velocity_rad_s"] = state[:, 1 + nj + j].copy()
+            out[f"{name}_acceleration_rad_s2"] = step[:, j].copy()
+            out[f"{name}_constraint_torque_Nm"] = step[:, nj + j].copy()
+        for i, h in enumerate(self.muscles):
+            a, l_cc = state[:, 1 + 2 * nj + i], state[:, 1 + 2 * nj + nm + i]
+            r = callbacks.read_series(h, a, l_cc, step[:, 2 * nj + nm + i])
+            out[f"{h.name}_stimulation"] = step[:, 2 * nj + i].copy()
+            out[f"{h.name}_activation"] = r.activation
+            out[f"{h.name}_force_N"] = r.force
+            out[f"{h.name}_cc_length_m"] = r.cc_length
+            out[f"{h.name}_secf_stretch_m"] = r.secf_stretch
+            out[f"{h.name}_fiber_length_m"] = r.fiber_length
+            out[f"{h.name}_tendon_length_m"] = r.tendon_length
+            out[f"{h.name}_tendon_strain"] = r.tendon_strain
+            out[f"{h.name}_tendon_stress_Pa"] = r.force / h.muscle.params.tendon_csa
+            out[f"{h.name}_mtu_length_m"] = r.mtu_length
+        for j, (name, _) in enumerate(self.motors):
+            out[f"{name}_torque_Nm"] = step[:, 2 * nj + 2 * nm + j].copy()
+        return out
+
+
+def _step_ends(time: float, dt: float, n: int) -> np.ndarray:
+    """End times of the next ``n`` steps from ``time``, summed as MuJoCo advances time
+    (``time += timestep``), so they equal the data's time after each step bit for bit."""
+    out = np.empty(n)
+    for k in range(n):
+        time += dt
+        out[k] = time
+    return out
+
+
+def _inputs(u: Callable, times: np.ndarray) -> np.ndarray:
+    if isinstance(u, Schedule):
+        return u(times)
+    return np.array([u(float(t)) for t in times], dtype=float)
 
 
 def run(
     rig: Rig,
     duration: float,
     *,
-    stimulation: dict[str, Callable[[float], float]],
+    stimulation: Mapping[str, Callable[[float], float]],
     control: Callable[[Rig, float], None] | None = None,
     recorder=None,
-    stop: Callable[[dict], bool] | None = None,
 ) -> dict[str, np.ndarray]:
     """Steps the rig for ``duration`` s, recording :meth:`Rig.sample` after every step.
 
+    The loop is a bare ``mj_step`` loop plus one compiled call between steps that reads
+    the samples into preallocated rows, writes the next stimulation and checks the
+    muscles' codes and MuJoCo's warning counters; it raises at the step where a muscle
+    fails or MuJoCo warns (instability, NaN/Inf, bad control), and if the native
+    callbacks were not installed.
+
     Args:
-        stimulation: Muscle name -> u(t) for the step ending at t (delay included).
+        stimulation: Muscle name -> u(t) for the step ending at t (delay included): a
+            :class:`forearm_sim.muscle.activation.Schedule` (evaluated for all steps at
+            once) or a function of time only (called once per step, before the run).
         control: Called before each step with (rig, t_end) to drive motors or loads;
             stimulation and control are evaluated at the step's end time.
-        recorder: Optional :class:`forearm_sim.io.recording.RunRecorder`.
-        stop: Optional predicate on the latest sample that ends the run early.
+        recorder: Optional :class:`forearm_sim.io.recording.RunRecorder`: it needs the
+            whole data at t, so each step is preceded by a forward (same results).
 
     Returns:
         Each series as an array of shape (n + 1,), the first row the initial state.
+
+    Raises:
+        MujocoWarningError, MuscleStateError, ValueError, RuntimeError: see
+        :func:`step_checked`.
     """
     m, d = rig.model, rig.data
     dt = m.opt.timestep
     n = int(round(duration / dt))
-    rows = []
-
-    def apply_inputs():
-        t_end = d.time + dt
-        for name, u in stimulation.items():
-            d.ctrl[rig.muscles[name].state_id] = u(t_end)
-        if control is not None:
-            control(rig, t_end)
-
+    series = _Series(rig)
+    t_end = _step_ends(float(d.time), dt, n + 1)
+    names = list(stimulation)
+    targets = np.array(
+        [d.ctrl.ctypes.data + 8 * rig.muscles[name].state_id for name in names], dtype=np.int64
+    )
+    values = np.empty((n + 1, len(names)))
+    for j, name in enumerate(names):
+        values[:, j] = _inputs(stimulation[name], t_end)
+    rows = np.empty((n + 2, series.width))
     callbacks.install_callbacks()
+    before = warning_counts(d)
+    expected = int(before.sum())
+    series.read(rows, 0, targets, values)  # the initial state; the first step's inputs
+    # Bound once: the loop is a bare mj_step loop plus one compiled call per step.
+    step, exchange = mujoco.mj_step, callbacks.exchange
+    fixed = (series.sources, rows, targets, values, series.codes, series.warnings)
+    nwarning = series.nwarning
     for k in range(n + 1):
-        # Each sample is the state at t with the inputs applied over [t, t + dt], so
-        # forces, torques and accelerations in a row belong together.
-        apply_inputs()
-        mujoco.mj_forward(m, d)
-        row = rig.sample()
-        rows.append(row)
-        _record(recorder, rig, row)
-        if k == n or (stop is not None and stop(row)):
-            break
-        step_checked(m, d)
-    return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        if control is not None:
+            control(rig, float(t_end[k]))
+        if recorder is not None or k == n:
+            mujoco.mj_forward(m, d)
+            if recorder is not None:
+                _record(recorder, rig, series.sample())
+            if k == n:
+                break
+        step(m, d)
+        if exchange(k + 1, *fixed, nwarning) != expected:
+            _raise_step_failure(m, d, before, time=float(rows[k, 0]))
+    if series.read(rows, n + 1) != expected:
+        _raise_step_failure(m, d, before, time=float(rows[n, 0]))
+    callbacks.check(m, d)  # raises if the callbacks were not installed throughout
+    return series.columns(rows[: n + 1], rows[1 : n + 2])
+
+
+def _raise_step_failure(model, data, before, *, time):
+    raise_new_warnings(model, data, before, time=time)
+    callbacks.check(model, data)
+    raise RuntimeError(f"the step from t={time!r} s failed without a code or warning")
 
 
 WARNING_MESSAGE = (

@@ -20,6 +20,7 @@ References:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -64,27 +65,108 @@ def check_stimulation(u, name: str = "stimulation") -> np.ndarray:
     return arr
 
 
-def delayed(time: np.ndarray, stimulation: np.ndarray, delay: float) -> np.ndarray:
-    """Stimulation seen by the muscle, u(t - delay), linearly interpolated.
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """The stimulation a muscle sees as a function of time: linear between delayed
+    samples, held at the ends (see :meth:`DelayLine.schedule`).
 
-    Before the first sample the first value is held.
-
-    Args:
-        time: Sample times, s, shape (n,), increasing.
-        stimulation: Samples, shape (n,).
-        delay: Electromechanical delay, s.
-
-    Returns:
-        Delayed stimulation at ``time``, shape (n,).
+    Attributes:
+        time: Sample times, s, shape (n,).
+        stimulation: The delayed stimulation at ``time``, shape (n,).
     """
-    return np.interp(np.asarray(time) - delay, time, stimulation)
+
+    time: np.ndarray
+    stimulation: np.ndarray
+
+    def __call__(self, t):
+        """u at time(s) ``t``: a float for a float, an array of the shape of an array
+        (elementwise the same numbers)."""
+        u = np.interp(t, self.time, self.stimulation)
+        return float(u) if np.ndim(t) == 0 else u
+
+
+@dataclasses.dataclass(frozen=True)
+class DelayLine:
+    """The electromechanical delay: the muscle sees the stimulation u(t - delay).
+
+    The one implementation of the delay (the muscle's ``ActivationParameters.delay``;
+    :class:`forearm_sim.muscle.musculotendon.Musculotendon` carries its line), for the
+    two forms a stimulation takes:
+
+    * a sampled trace (muscle simulations, MuJoCo experiments, the backhand replay):
+      :meth:`delayed` gives u(t_i - delay) at the trace's samples t_i (linear between
+      samples, the first sample held before the trace starts); :meth:`schedule` the
+      same for a run loop at any time (linear between the delayed samples — exactly
+      u(t - delay) where the delay is a whole number of sample intervals);
+    * inputs held over control steps of a fixed length (the dm-control tasks): a line of
+      :meth:`entries` stimulations in flight, oldest first, that :meth:`push` advances
+      by one control step. The caller owns the line's array: the tasks keep it in the
+      physics state (``act`` of an actuator), so checkpoints and copies carry it.
+
+    For an input held over control steps both forms give u(t - delay).
+
+    Attributes:
+        delay: s, finite and >= 0.
+    """
+
+    delay: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.delay) and self.delay >= 0):
+            raise ValueError(f"delay must be a finite number >= 0 s, got {self.delay!r}")
+
+    @classmethod
+    def of(cls, params: ActivationParameters) -> DelayLine:
+        return cls(params.delay)
+
+    def delayed(self, time, stimulation) -> np.ndarray:
+        """The stimulation the muscle sees at the samples of a trace.
+
+        Args:
+            time: Sample times, s, shape (n,), increasing.
+            stimulation: Samples, shape (n,).
+
+        Returns:
+            u(time - delay), shape (n,).
+        """
+        return np.interp(np.asarray(time) - self.delay, time, stimulation)
+
+    def schedule(self, time, stimulation) -> Schedule:
+        """:meth:`delayed` as a function of time, for a loop that asks at step ends."""
+        time = np.asarray(time, dtype=float)
+        return Schedule(time, self.delayed(time, stimulation))
+
+    def entries(self, step: float) -> int:
+        """Length of the line for inputs held over control steps of ``step`` s.
+
+        Raises:
+            ValueError: the delay is not a whole number of control steps.
+        """
+        n = int(round(self.delay / step))
+        if abs(n * step - self.delay) > 1e-9:
+            raise ValueError(
+                f"delay {self.delay!r} s is not a whole number of control steps of {step!r} s"
+            )
+        return n
+
+    @staticmethod
+    def push(line: np.ndarray, u: float) -> float:
+        """Advances a line (shape (entries,), oldest first) by one control step: ``u``
+        goes in, the stimulation that has waited out the delay comes out (``u`` itself
+        for a line without entries)."""
+        if line.size == 0:
+            return float(u)
+        out = float(line[0])
+        line[:-1] = line[1:].copy()
+        line[-1] = u
+        return out
 
 
 def response(
     time: np.ndarray, stimulation: np.ndarray, params: ActivationParameters, *, a0: float = 0.0
 ) -> np.ndarray:
     """Activation over time for a stimulation trace (delay applied), shape (n,)."""
-    u = delayed(time, check_stimulation(stimulation), params.delay)
+    u = DelayLine.of(params).delayed(time, check_stimulation(stimulation))
     a = np.empty_like(u)
     a[0] = a0
     for i in range(1, len(u)):

@@ -54,7 +54,7 @@ from numba import njit
 
 from forearm_sim.errors import MuscleStateError
 from forearm_sim.muscle import curves
-from forearm_sim.muscle.activation import activation_step, check_stimulation, delayed
+from forearm_sim.muscle.activation import DelayLine, activation_step, check_stimulation
 from forearm_sim.muscle.parameters import (
     ActivationParameters,
     ForceLengthAxis,
@@ -201,6 +201,38 @@ def series_force(x, kf, p):
         k = 0.0
     strain = curves.tendon_strain(sig, model, e_line)
     return f, k, f / kf, lts * (1.0 + strain)
+
+
+@njit(cache=True)
+def force_kernel(p, a, l_cc, l_mtu):
+    """Series force at a state (activation, CC length m) and musculotendon length m, N."""
+    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
+    return series_force(l_mtu - l_cc, kf, p)[0]
+
+
+# Columns of :func:`elements_kernel`'s output.
+EL_FORCE, EL_SECF_STRETCH, EL_TENDON_LENGTH, EL_TENDON_STRAIN = range(4)
+N_ELEMENTS = 4
+
+
+@njit(cache=True)
+def elements_kernel(p, a, l_cc, l_mtu, out):
+    """What the elements carry at states given as arrays of shape (n,): ``out`` (n, 4) gets
+    force N, SECf stretch m, tendon length m and tendon strain (``EL_*`` columns).
+
+    A state of activation 0 and CC length 0 is one a reset zeroed and the muscle has not
+    stepped since: no force, the whole musculotendon counted as tendon.
+    """
+    for i in range(a.shape[0]):
+        if a[i] == 0.0 and l_cc[i] == 0.0:
+            f, xf, lt = 0.0, 0.0, l_mtu[i]
+        else:
+            kf = curves.secf_stiffness(a[i], p[KF0], p[KF1], p[KFE])
+            f, _, xf, lt = series_force(l_mtu[i] - l_cc[i], kf, p)
+        out[i, EL_FORCE] = f
+        out[i, EL_SECF_STRETCH] = xf
+        out[i, EL_TENDON_LENGTH] = lt
+        out[i, EL_TENDON_STRAIN] = lt / p[L_SLACK] - 1.0
 
 
 @njit(cache=True)
@@ -448,6 +480,10 @@ class Musculotendon:
         params: Muscle parameters (e.g. :func:`forearm_sim.muscle.parameters.fpl`).
         activation: Activation dynamics or a preset name; default ``"methods"``.
 
+    Attributes:
+        delay_line: The electromechanical delay every simulation of this muscle applies
+            (:class:`forearm_sim.muscle.activation.DelayLine` of ``activation.delay``).
+
     Example:
         >>> from forearm_sim.muscle.parameters import fpl
         >>> m = Musculotendon(fpl())
@@ -465,6 +501,7 @@ class Musculotendon:
             activation = activation_preset(activation)
         self.params = params
         self.activation = activation
+        self.delay_line = DelayLine.of(activation)
         self.packed = pack(params, activation)
         self._out = np.zeros(N_OUT)
 
@@ -507,13 +544,9 @@ class Musculotendon:
 
     def force(self, state: MuscleState, mtu_length: float) -> float:
         """Series force at a state and musculotendon length, N."""
-        kf = curves.secf_stiffness(
-            state.activation,
-            self.params.secf_stiffness_passive,
-            self.params.secf_stiffness_gain,
-            self.params.secf_activation_exponent,
+        return float(
+            force_kernel(self.packed, state.activation, state.cc_length, float(mtu_length))
         )
-        return float(series_force(mtu_length - state.cc_length, kf, self.packed)[0])
 
     def step(self, state: MuscleState, stimulation: float, mtu_length: float, dt: float):
         """One implicit step. ``stimulation`` is the (already delayed) u over the step.
@@ -602,7 +635,7 @@ class Musculotendon:
                 f"mtu_length must be finite, > 0 and <= {MAX_MTU_LENGTH_M:g} m; "
                 f"got {float(lmtu[i])!r} at index {i}"
             )
-        u_del = delayed(time, u, self.activation.delay)
+        u_del = self.delay_line.delayed(time, u)
         if initial_state is None:
             initial_state = self.equilibrium(lmtu[0], 0.0 if relaxed_start else float(u_del[0]))
         _check_state(initial_state, "initial_state")
