@@ -22,12 +22,14 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 
 @functools.lru_cache(maxsize=1)
 def source_hash() -> str:
-    """SHA-256 of the package's ``.py`` files (paths and contents), numba and MuJoCo."""
+    """SHA-256 of the package's ``.py`` and ``.npy`` files (paths and contents), numba and
+    MuJoCo."""
     import mujoco
     import numba
 
     h = hashlib.sha256(f"numba {numba.__version__} mujoco {mujoco.__version__}".encode())
-    for path in sorted(PACKAGE_DIR.rglob("*.py")):
+    # The .npy tables are read into module globals, which numba compiles in as constants.
+    for path in sorted([*PACKAGE_DIR.rglob("*.py"), *PACKAGE_DIR.rglob("*.npy")]):
         h.update(str(path.relative_to(PACKAGE_DIR)).encode())
         h.update(path.read_bytes())
     return h.hexdigest()

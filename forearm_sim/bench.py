@@ -129,6 +129,50 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
     return out
 
 
+def run_over_bare_loop(seconds: float = 1.0, repeats: int = 7) -> dict:
+    """``simulation.run`` (samples every step, warning and muscle checks) against a bare
+    ``mj_step`` loop on the same rig: the Imed thumb at 0.5 ms steps flexing from
+    0.3 rad under the maximal contraction's stimulation (a delayed schedule, as the
+    experiments run it). Measured in one process, the two interleaved, so that load from
+    other processes falls on both alike; the figure is the median of the per-pair ratios.
+    """
+    import mujoco
+
+    from forearm_sim.coupling.simulation import Rig, run, stimulation_schedule
+    from forearm_sim.experiments.mujoco_runs import maximal_stimulation
+
+    rig = Rig.thumb(load="medium", activation="methods", timestep=5e-4)
+    stim = rig.muscles["fpl"].state_id
+    n = int(round(seconds / rig.model.opt.timestep))
+    u = stimulation_schedule(
+        *maximal_stimulation(seconds), rig.muscles["fpl"].muscle.activation.delay
+    )
+
+    def bare():
+        rig.reset({"ip": 0.3})
+        rig.data.ctrl[stim] = 0.6
+        t0 = time.perf_counter()
+        for _ in range(n):
+            mujoco.mj_step(rig.model, rig.data)
+        return (time.perf_counter() - t0) * 1e3 / seconds
+
+    def loop():
+        rig.reset({"ip": 0.3})
+        t0 = time.perf_counter()
+        run(rig, seconds, stimulation={"fpl": u})
+        return (time.perf_counter() - t0) * 1e3 / seconds
+
+    bare(), loop()  # warm up (compilation, caches)
+    pairs = [(bare(), loop()) for _ in range(repeats)]
+    rig.close()
+    b, r = np.array(pairs).T
+    return {
+        "bare_loop_ms_per_sim_s": float(np.median(b)),
+        "run_ms_per_sim_s": float(np.median(r)),
+        "run_over_bare_loop": float(np.median(r / b)),
+    }
+
+
 def rollout_speedup(trials: int = 64, seconds: float = 1.0, repeats: int = 3) -> dict:
     """``mujoco.rollout`` of ``trials`` maximal FPL contractions (u = 1 for ``seconds`` s
     at 0.5 ms steps on the Imed thumb, starting angles 0-0.5 rad) on one and on two
@@ -268,6 +312,7 @@ def sweep_figures(repeats: int = 50) -> dict:
 def run() -> dict:
     result = muscle_step_us()
     result.update(mujoco_coupling())
+    result.update(run_over_bare_loop())
     result.update(rollout_speedup())
     result.update(replay_ms_per_stroke())
     result.update(sweep_figures())

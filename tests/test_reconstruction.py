@@ -162,3 +162,28 @@ def test_ecrb_element_lengths_at_neutral_are_on_fig_4_7_axes():
     tr = m.simulate(np.arange(0, 0.2, 5e-4), np.full(400, 0.05), 0.296)
     assert 0.196 <= tr.tendon_length[-1] <= 0.206
     assert 0.085 <= tr.fiber_length[-1] <= 0.105
+
+
+def test_the_stored_tendon_curve_is_the_reconstructions_and_curves_import_nothing_above():
+    # curves (the lowest layer) reads the Rack & Ross nodes from a file instead of
+    # importing reconstruction; the file must be what reconstruction computes now
+    # (regenerate it with scripts/generate_tendon_curve.py).
+    import subprocess
+    import sys
+    import tempfile
+
+    from forearm_sim.muscle import curves
+
+    np.testing.assert_array_equal(np.load(curves.TENDON_CURVE_FILE), rc.tendon_curve_table())
+    code = (
+        "import sys, forearm_sim.muscle.curves; "
+        "print(sorted(m for m in sys.modules if m.startswith('forearm_sim.')))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True,
+        cwd=tempfile.gettempdir(),  # the installed package, not the source tree
+    )  # fmt: skip
+    assert (
+        out.stdout.strip()
+        == "['forearm_sim._numba_cache', 'forearm_sim.muscle', 'forearm_sim.muscle.curves']"
+    )

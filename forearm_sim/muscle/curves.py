@@ -27,11 +27,10 @@ References:
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 from numba import njit
-
-from forearm_sim.muscle import reconstruction as rc
 
 # --- CC force-length ----------------------------------------------------------------------
 
@@ -130,22 +129,15 @@ def secf_stiffness(act, k_passive, k_gain, exponent):
 # --- SECt tendon material -------------------------------------------------------------------
 
 
-def _tendon_curve_table(n=600, max_stress=200e6):
-    """Nodes (strain, stress, modulus) of the integrated Rack & Ross curve.
-
-    Strain is measured from the curve model's slack length (zero force), i.e. the thesis
-    axis shifted by the toe strain. Between nodes the stress is a cubic Hermite
-    interpolant using the exact modulus at each node (C1, error < 1e-6 relative).
-    """
-    s_ref = rc.REFERENCE_STRESS
-    stress = np.concatenate(([0.0], s_ref + (max_stress - s_ref) * np.linspace(0, 1, n) ** 3))
-    strain = rc.thesis_strain(stress) + rc.toe_strain()
-    modulus = np.where(stress <= s_ref, rc.tendon_modulus(s_ref), rc.tendon_modulus(stress))
-    modulus = np.maximum(modulus, rc.tendon_modulus(s_ref))
-    return strain, stress, modulus
-
-
-_CURVE_STRAIN, _CURVE_STRESS, _CURVE_MODULUS = _tendon_curve_table()
+# Nodes (strain from slack, stress Pa, modulus Pa) of the integrated Rack & Ross curve:
+# computed by :func:`forearm_sim.muscle.reconstruction.tendon_curve_table` (reconstructions
+# 1-2 choose its constants) and stored by scripts/generate_tendon_curve.py, so that the
+# laws here depend on no layer above them and importing them integrates nothing;
+# ``tests/test_reconstruction.py`` checks the stored table against a fresh computation.
+# Between nodes the stress is a cubic Hermite interpolant using the exact modulus at each
+# node (C1, error < 1e-6 relative).
+TENDON_CURVE_FILE = Path(__file__).resolve().parents[1] / "data" / "tendon_curve.npy"
+_CURVE_STRAIN, _CURVE_STRESS, _CURVE_MODULUS = np.load(TENDON_CURVE_FILE)
 
 
 @njit(cache=True)

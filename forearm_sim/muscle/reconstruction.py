@@ -128,6 +128,22 @@ def toe_strain() -> float:
     return REFERENCE_STRESS / float(tendon_modulus(REFERENCE_STRESS))
 
 
+def tendon_curve_table(n: int = 600, max_stress: float = 200e6) -> np.ndarray:
+    """Nodes of the integrated Rack & Ross curve that :mod:`forearm_sim.muscle.curves`
+    interpolates, shape (3, n + 1): strain, stress (Pa) and tangent modulus (Pa).
+
+    Strain is measured from the curve model's slack length (zero force), i.e. the thesis
+    axis shifted by the toe strain. Stored in ``forearm_sim/data/tendon_curve.npy`` by
+    ``scripts/generate_tendon_curve.py`` (run it after changing reconstructions 1-2).
+    """
+    s_ref = REFERENCE_STRESS
+    stress = np.concatenate(([0.0], s_ref + (max_stress - s_ref) * np.linspace(0, 1, n) ** 3))
+    strain = thesis_strain(stress) + toe_strain()
+    modulus = np.where(stress <= s_ref, tendon_modulus(s_ref), tendon_modulus(stress))
+    modulus = np.maximum(modulus, tendon_modulus(s_ref))
+    return np.array([strain, stress, modulus])
+
+
 @dataclasses.dataclass(frozen=True)
 class LineFit:
     """Straight-line stress-strain fit, in the thesis's units (fig. 2.5).
