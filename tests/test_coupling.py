@@ -2,6 +2,7 @@
 callbacks, resets, warnings, integrators, several muscles."""
 
 import copy
+import functools
 import gc
 import math
 import pickle
@@ -569,3 +570,31 @@ def test_2_ms_steps_are_stable_under_a_maximal_contraction(load):
     assert np.max(np.abs(angle[free] - np.interp(t[free], t_ref, angle_ref))) < 0.1
     assert math.radians(80) < angle[~free].min() and angle.max() < math.radians(105)
     assert angle[-1] > math.radians(90)
+
+
+@functools.cache
+def _reference_contraction(load):
+    return _maximal_contraction(load, 5e-5)
+
+
+# Largest force error at 1 ms until the reference reaches 90 deg (before the range-limit
+# impact), as a share of the reference's peak force; measured 0.39 / 9.2 / 7.0 / 4.9 %.
+# The 1 % goal is met on the bare phalanx only. Half of the loaded error is the stimulation
+# held over a step at its end value (a lead of dt / 2 on the rising ramp: evaluated at the
+# step's middle, the errors measured 0.39 / 4.9 / - / 2.2 %); the rest is first order in
+# the backward-Euler CC step and MuJoCo's Euler step (the force coupling's variants --
+# end-of-step force, trapezoidal force, implicit share 1 -- moved it by < 1.5 points).
+ONE_MS_FORCE_ERROR = {"none": 0.006, "small": 0.10, "medium": 0.08, "large": 0.06}
+
+
+@pytest.mark.parametrize("load", ["none", "small", "medium", "large"])
+def test_force_error_at_1_ms_against_a_fine_reference_and_first_order(load):
+    t_ref, angle_ref, f_ref = _reference_contraction(load)
+    stop = t_ref[np.argmax(angle_ref >= math.radians(90.0))]
+    errors = []
+    for dt in (1e-3, 5e-4):
+        t, _, force = _maximal_contraction(load, dt)
+        sel = t <= stop
+        errors.append(np.max(np.abs(force[sel] - np.interp(t[sel], t_ref, f_ref))) / f_ref.max())
+    assert errors[0] < ONE_MS_FORCE_ERROR[load]
+    assert 1.8 < errors[0] / errors[1] < 4.5  # first order (second on the bare phalanx)

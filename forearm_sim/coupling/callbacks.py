@@ -54,8 +54,9 @@ A native callback cannot raise. A failing muscle (stimulation outside [0, 1], im
 state, step that did not converge, a model whose ids or parameter layout do not match,
 RK4) is inert for that step, its code is left in the ``ctrl`` of its activation actuator
 and MuJoCo's ``mjWARN_BADCTRL`` counter is raised (``lastinfo`` = that actuator);
-:func:`check` turns it into an exception that names the muscle, time and cause (the run
-loop and the tasks call it after every step).
+:func:`check` turns it into an exception that names the muscle, time and cause (the tasks
+call it after every step; the run loop reads the codes and warning counters after every
+step with :func:`exchange` and calls it when one is set).
 RK4 is refused: it would combine four secant slopes of the implicit step.
 
 The muscle sees its musculotendon length as the model's reference length plus the change

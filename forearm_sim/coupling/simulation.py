@@ -138,35 +138,34 @@ class _Series:
 
     def __init__(self, rig: Rig):
         m, d = rig.model, rig.data
-        self.rig = rig
-        joints = [
-            (m.joint(j).name, int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])) for j in range(m.njnt)
-        ]
-        muscles = list(rig.muscles.values())
-        self.motors = [
-            (m.actuator(i).name, i) for i in range(m.nu) if m.actuator(i).name.endswith("_motor")
-        ]
+        state, step = {}, {}  # key -> address of a float64 in d (valid while d lives)
 
         def at(array, i):
             return array.ctypes.data + array.itemsize * int(i)
 
-        state = [d._address + callbacks.TIME_OFFSET]
-        state += [at(d.qpos, q) for _, q, _ in joints] + [at(d.qvel, v) for _, _, v in joints]
-        state += [at(d.act, h.act_adr[0]) for h in muscles] + [
-            at(d.act, h.act_adr[1]) for h in muscles
-        ]
-        step = [at(d.qacc, v) for _, _, v in joints] + [
-            at(d.qfrc_constraint, v) for _, _, v in joints
-        ]
-        step += [at(d.ctrl, h.state_id) for h in muscles] + [
-            at(d.ten_length, h.tendon_id) for h in muscles
-        ]
-        step += [at(d.actuator_force, i) for _, i in self.motors]
-        self.joints, self.muscles = joints, muscles
+        state["time"] = d._address + callbacks.TIME_OFFSET
+        self.joints = [m.joint(j).name for j in range(m.njnt)]
+        for j, name in enumerate(self.joints):
+            q, v = int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
+            state[f"{name}_angle_rad"] = at(d.qpos, q)
+            state[f"{name}_velocity_rad_s"] = at(d.qvel, v)
+            step[f"{name}_acceleration_rad_s2"] = at(d.qacc, v)
+            step[f"{name}_constraint_torque_Nm"] = at(d.qfrc_constraint, v)
+        self.muscles = list(rig.muscles.values())
+        for h in self.muscles:
+            state[f"{h.name}_activation"] = at(d.act, h.act_adr[0])
+            state[f"{h.name}_cc_length_m"] = at(d.act, h.act_adr[1])
+            step[f"{h.name}_stimulation"] = at(d.ctrl, h.state_id)
+            step[f"{h.name}_ten_length"] = at(d.ten_length, h.tendon_id)
+        self.motors = [m.actuator(i).name for i in range(m.nu)]
+        self.motors = [name for name in self.motors if name.endswith("_motor")]
+        for name in self.motors:
+            step[f"{name}_torque_Nm"] = at(d.actuator_force, m.actuator(name).id)
         self.n_state = len(state)
-        self.sources = np.array(state + step, dtype=np.int64)
+        self.index = {key: i for i, key in enumerate([*state, *step])}
+        self.sources = np.array([*state.values(), *step.values()], dtype=np.int64)
         self.width = self.sources.size
-        self.codes = np.array([at(d.ctrl, h.rate_ids[0]) for h in muscles], dtype=np.int64)
+        self.codes = np.array([at(d.ctrl, h.rate_ids[0]) for h in self.muscles], dtype=np.int64)
         self.warnings = d._address + callbacks.WARNING_OFFSET
         self.nwarning = len(d.warning)
 
@@ -188,19 +187,24 @@ class _Series:
     def columns(self, state_rows, step_rows) -> dict[str, np.ndarray]:
         """The named series from reads: state part from ``state_rows``, step part from
         ``step_rows`` (shape (n, width) each)."""
-        nj, nm = len(self.joints), len(self.muscles)
-        state = state_rows[:, : self.n_state]
-        step = step_rows[:, self.n_state :]
-        out = {"time_s": state[:, 0].copy()}
-        for j, (name, _, _) in enumerate(self.joints):
-            out[f"{name}_angle_rad"] = state[:, 1 + j].copy()
-            out[f"{name}_velocity_rad_s"] = state[:, 1 + nj + j].copy()
-            out[f"{name}_acceleration_rad_s2"] = step[:, j].copy()
-            out[f"{name}_constraint_torque_Nm"] = step[:, nj + j].copy()
-        for i, h in enumerate(self.muscles):
-            a, l_cc = state[:, 1 + 2 * nj + i], state[:, 1 + 2 * nj + nm + i]
-            r = callbacks.read_series(h, a, l_cc, step[:, 2 * nj + nm + i])
-            out[f"{h.name}_stimulation"] = step[:, 2 * nj + i].copy()
+
+        def col(key):
+            i = self.index[key]
+            return (state_rows if i < self.n_state else step_rows)[:, i].copy()
+
+        out = {"time_s": col("time")}
+        for name in self.joints:
+            for series in ("angle_rad", "velocity_rad_s", "acceleration_rad_s2"):
+                out[f"{name}_{series}"] = col(f"{name}_{series}")
+            out[f"{name}_constraint_torque_Nm"] = col(f"{name}_constraint_torque_Nm")
+        for h in self.muscles:
+            r = callbacks.read_series(
+                h,
+                col(f"{h.name}_activation"),
+                col(f"{h.name}_cc_length_m"),
+                col(f"{h.name}_ten_length"),
+            )
+            out[f"{h.name}_stimulation"] = col(f"{h.name}_stimulation")
             out[f"{h.name}_activation"] = r.activation
             out[f"{h.name}_force_N"] = r.force
             out[f"{h.name}_cc_length_m"] = r.cc_length
@@ -210,8 +214,8 @@ class _Series:
             out[f"{h.name}_tendon_strain"] = r.tendon_strain
             out[f"{h.name}_tendon_stress_Pa"] = r.force / h.muscle.params.tendon_csa
             out[f"{h.name}_mtu_length_m"] = r.mtu_length
-        for j, (name, _) in enumerate(self.motors):
-            out[f"{name}_torque_Nm"] = step[:, 2 * nj + 2 * nm + j].copy()
+        for name in self.motors:
+            out[f"{name}_torque_Nm"] = col(f"{name}_torque_Nm")
         return out
 
 
@@ -295,9 +299,9 @@ def run(
                 break
         step(m, d)
         if exchange(k + 1, *fixed, nwarning) != expected:
-            _raise_step_failure(m, d, before, time=float(rows[k, 0]))
+            _raise_step_failure(m, d, before, time=float(rows[k, series.index["time"]]))
     if series.read(rows, n + 1) != expected:
-        _raise_step_failure(m, d, before, time=float(rows[n, 0]))
+        _raise_step_failure(m, d, before, time=float(rows[n, series.index["time"]]))
     callbacks.check(m, d)  # raises if the callbacks were not installed throughout
     return series.columns(rows[: n + 1], rows[1 : n + 2])
 
