@@ -34,41 +34,103 @@ def _cmd_info(args) -> int:
     return 0
 
 
-def _progress(name: str, start: float) -> None:
-    print(f"[{time.perf_counter() - start:7.1f} s] {name}", file=sys.stderr, flush=True)
+def _steps(total: int):
+    """Progress of ``total`` named steps (``reproduce``), on stderr: on a terminal a tqdm
+    bar over the steps, described by the current one; otherwise (a log, CI, a pipe) one
+    plain ``[  20.5 s] step`` line per step, so captured output stays readable.
+
+    Returns:
+        ``step(name)``, called as each step starts; ``step(report.DONE)`` at the end.
+    """
+    from forearm_sim.reporting.report import DONE
+
+    start = time.perf_counter()
+    if not sys.stderr.isatty():
+
+        def line(name: str) -> None:
+            print(f"[{time.perf_counter() - start:7.1f} s] {name}", file=sys.stderr, flush=True)
+
+        return line
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="step", file=sys.stderr, dynamic_ncols=True)
+    begun = [False]
+
+    def advance(name: str) -> None:
+        if begun[0]:
+            bar.update(1)  # the previous step is done
+        begun[0] = True
+        if name == DONE:
+            bar.close()
+        else:
+            bar.set_description_str(name)
+
+    return advance
 
 
-def _output(args, *inputs):
-    """The run's output folder (whole or untouched, see :mod:`forearm_sim.io.output`)."""
-    from forearm_sim.io.output import run_output
+def _counter(label: str, unit: str):
+    """Progress of counted work, ``update(done, total)``, on stderr: on a terminal a tqdm
+    bar (nested under a running one, and then removed when done); otherwise a plain line
+    at every tenth, with the rate."""
+    from tqdm import tqdm
 
-    return run_output(
-        Path(args.out),
+    state = {"bar": None, "last": -1, "start": time.perf_counter(), "first": None}
+
+    def update(done: int, total: int) -> None:
+        if sys.stderr.isatty():
+            if state["bar"] is None:
+                state["bar"] = tqdm(
+                    total=total, initial=done, unit=unit, desc=label, file=sys.stderr, leave=None
+                )
+            else:
+                state["bar"].update(done - state["bar"].n)
+            if done == total:
+                state["bar"].close()
+            return
+        if state["first"] is None:
+            state["first"] = done  # work done before this run (a resumed sweep's store)
+        decile = 10 * done // total
+        if decile != state["last"]:
+            state["last"] = decile
+            rate = (done - state["first"]) / max(time.perf_counter() - state["start"], 1e-9)
+            print(
+                f"{label}: {done}/{total} {unit}s ({rate:.3g} {unit}s/s)",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    return update
+
+
+def _folder(args, *inputs) -> dict:
+    """The output-folder options of a command: its command line (for the manifest), the
+    input files it read (their hashes too) and --force."""
+    return dict(
         command=["forearm-sim", *args.argv],
         inputs=[p for p in inputs if p is not None],
         force=args.force,
     )
 
 
+def _output(args, *inputs):
+    """The run's output folder (whole or untouched, see :mod:`forearm_sim.io.output`)."""
+    from forearm_sim.io.output import run_output
+
+    return run_output(Path(args.out), **_folder(args, *inputs))
+
+
 def _cmd_reproduce(args) -> int:
     from forearm_sim.reporting import report
 
     with _output(args) as d:
-        report.reproduce(d, progress=_progress, quick=args.quick, bar=_bar)
+        report.reproduce(
+            d,
+            progress=_steps(len(report.REPRODUCE_STEPS)),
+            quick=args.quick,
+            trials=_counter("stiffness protocol", "trial"),
+        )
     print(f"wrote {args.out}/report.md")
     return 0
-
-
-def _bar(done: int, total: int) -> None:
-    width = 30
-    filled = int(width * done / total)
-    end = "\n" if done == total else ""
-    print(
-        f"\r  [{'#' * filled}{'.' * (width - filled)}] {done}/{total}",
-        end=end,
-        file=sys.stderr,
-        flush=True,
-    )
 
 
 def _print_summary(summary, out):
@@ -78,16 +140,14 @@ def _print_summary(summary, out):
     print(f"wrote {out}/summary.json, timeseries.csv, run.rrd")
 
 
-def _run_with_rrd(args, run, figures=(), inputs=()):
-    """Runs ``run(rrd_path)`` inside the output scratch so nothing half-done is left."""
-    from forearm_sim.io.output import write_json, write_series
+def _run(args, run, figures=(), inputs=()):
+    """One experiment into --out (:func:`forearm_sim.io.output.write_run`), then its
+    summary printed."""
+    from forearm_sim.io.output import write_run
 
-    with _output(args, *inputs) as d:
-        result = run(d / "run.rrd")
-        write_series(d, result.columns, name=result.name, formats=args.format)
-        for fig in figures:
-            fig(d, result)
-        write_json(d / "summary.json", result.summary)
+    result = write_run(
+        Path(args.out), run, figures=figures, formats=args.format, **_folder(args, *inputs)
+    )
     _print_summary(result.summary, args.out)
     return result
 
@@ -112,7 +172,7 @@ def _cmd_isometric(args) -> int:
             t, u, muscle=args.muscle, name=name, rrd=rrd, relaxed_start=args.relaxed_start
         )
 
-    _run_with_rrd(
+    _run(
         args,
         run,
         [lambda d, r: figures.contraction(r.columns, args.muscle, name, d / "contraction.png")],
@@ -125,7 +185,7 @@ def _cmd_inertia(args) -> int:
     from forearm_sim.experiments import mujoco_runs as X
     from forearm_sim.reporting import figures
 
-    _run_with_rrd(
+    _run(
         args,
         lambda rrd: X.inertia(args.load, rrd=rrd, relaxed_start=args.relaxed_start),
         [lambda d, r: figures.inertia_kinematics([r], d / "kinematics.png")],
@@ -137,7 +197,7 @@ def _cmd_stretch(args) -> int:
     from forearm_sim.experiments import mujoco_runs as X
     from forearm_sim.reporting import figures
 
-    _run_with_rrd(
+    _run(
         args,
         lambda rrd: X.stretch(
             muscle=args.muscle,
@@ -157,7 +217,7 @@ def _cmd_stimulate(args) -> int:
     from forearm_sim.experiments import mujoco_runs as X
     from forearm_sim.reporting import figures
 
-    _run_with_rrd(
+    _run(
         args,
         lambda rrd: X.stimulate(rrd=rrd, relaxed_start=args.relaxed_start),
         [lambda d, r: figures.stimulation_torques(r, d / "torques.png")],
@@ -169,7 +229,7 @@ def _cmd_stiffness(args) -> int:
     from forearm_sim.reporting import report
 
     with _output(args) as d:
-        report.stiffness_protocol(d, progress=_bar)
+        report.stiffness_protocol(d, progress=_counter("stiffness protocol", "trial"))
     print(f"wrote {args.out}/stiffness.csv, summary.json and figures")
     return 0
 
@@ -178,8 +238,9 @@ def _cmd_backhand(args) -> int:
 
     if args.group is not None:
         _refuse_emg_options(args, "--group")
-        if args.emg is not None:
-            raise ValueError("--emg applies to --input; a built-in --group has its own EMG")
+        for option, value in (("--emg", args.emg), ("--emg-column", args.emg_column)):
+            if value is not None:
+                raise ValueError(f"{option} applies to --input; a built-in --group has its own EMG")
     variants = None if args.all_variants or args.variant is None else [args.variant]
     with _output(args, args.input, args.emg, args.mvc_emg) as d:
         _backhand(args, d, variants)
@@ -195,6 +256,7 @@ def _backhand(args, out, variants):
         group=args.group,
         input=args.input,
         emg=args.emg,
+        emg_column=args.emg_column,
         variants=variants,
         flexion_column=args.flexion_column,
         deviation_column=args.deviation_column,
@@ -259,7 +321,7 @@ def _cmd_sweep(args) -> int:
         out,
         workers=args.workers or 2,
         scheduler=args.scheduler,
-        progress=_sweep_progress(),
+        progress=_counter("sweep", "sample"),
     )
     sweeps.write(result, out)
     print(
@@ -267,34 +329,6 @@ def _cmd_sweep(args) -> int:
         f"({len(result.x)} samples, {result.evaluated} evaluated now, {result.wall_time_s:.1f} s)"
     )
     return 0
-
-
-def _sweep_progress():
-    """tqdm on a terminal; plain lines every 10 % otherwise (logs, CI)."""
-    from tqdm import tqdm
-
-    state = {"bar": None, "last": -1, "start": time.perf_counter(), "first": None}
-
-    def update(done: int, total: int) -> None:
-        if sys.stderr.isatty():
-            if state["bar"] is None:
-                state["bar"] = tqdm(total=total, initial=done, unit="sample", file=sys.stderr)
-            else:
-                state["bar"].update(done - state["bar"].n)
-            if done == total:
-                state["bar"].close()
-            return
-        if state["first"] is None:
-            state["first"] = done  # samples already in the store
-        decile = 10 * done // total
-        if decile != state["last"]:
-            state["last"] = decile
-            rate = (done - state["first"]) / max(time.perf_counter() - state["start"], 1e-9)
-            print(
-                f"sweep: {done}/{total} samples ({rate:.0f} samples/s)", file=sys.stderr, flush=True
-            )
-
-    return update
 
 
 def _cmd_bench(args) -> int:
@@ -475,7 +509,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="stroke CSV (time_s, emg|emg_raw_V, flexion_deg, "
         "deviation_deg) or OpenSim .mot/.sto (with --emg)",
     )
-    p.add_argument("--emg", help="EMG CSV (time_s, emg|emg_raw_V) for a motion file")
+    p.add_argument(
+        "--emg",
+        help="EMG file for --input: CSV (time_s, emg|emg_raw_V) or OpenSim .sto/.mot "
+        "(time, emg|emg_raw_V or the --emg-column)",
+    )
+    p.add_argument(
+        "--emg-column",
+        help="the EMG column of the --emg file (without --emg: of the --input file); a "
+        "name ending in _raw_V is raw EMG in V, any other a processed envelope 0-1 "
+        "(default: emg or emg_raw_V)",
+    )
     p.add_argument("--flexion-column", default="flexion", help="motion-file column (flexion +)")
     p.add_argument(
         "--deviation-column", default="deviation", help="motion-file column (ulnar deviation +)"

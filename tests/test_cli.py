@@ -1,9 +1,11 @@
 """The command line: info JSON schema, reproduce outputs, exit codes."""
 
+import io
 import json
 import math
 import re
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -67,9 +69,18 @@ def test_bad_option_exits_2():
     assert "invalid choice: 'xyz'" in proc.stderr
 
 
-def test_reproduce_writes_complete_experiments(tmp_path):
+def test_reproduce_writes_complete_experiments(tmp_path, capsys):
+    from forearm_sim.reporting.report import DONE, REPRODUCE_STEPS
+
     out = tmp_path / "results"
     assert main(["reproduce", "--out", str(out)]) == 0
+    # stderr is not a terminal here: one plain "[  t s] step" line per step, in order,
+    # and the stiffness trials at every tenth; no carriage-return bar.
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    steps = [ln.split("] ", 1)[1] for ln in err.splitlines() if ln.startswith("[")]
+    assert steps == [*REPRODUCE_STEPS, DONE]
+    assert "stiffness protocol: 18/18 trials" in err
     for name, duration in (("isometric_slow", 3.0), ("isometric_fast", 2.0)):
         summary = json.loads((out / name / "summary.json").read_text())
         cols = read_series(out / name / "timeseries.csv")
@@ -122,20 +133,23 @@ def assert_png(path):
 
 
 def test_failed_experiment_leaves_the_earlier_run_whole(tmp_path):
-    from forearm_sim.io.output import read_manifest, write_experiment
+    from forearm_sim.io.output import RunResult, read_manifest, write_run
 
-    def broken(_directory):
+    def broken(_directory, _result):
         raise RuntimeError("figure failed")
 
+    def run(summary, columns=None):
+        return lambda rrd: RunResult("exp", summary, columns)
+
     out = tmp_path / "exp"
-    write_experiment(out, {"x": 1.0}, {"t": [0.0, 1.0]})  # an earlier, complete run
+    write_run(out, run({"x": 1.0}, {"t": [0.0, 1.0]}), record=False)  # an earlier, complete run
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert set(before) == {"summary.json", "timeseries.csv", "manifest.json"}
     assert set(read_manifest(out)["files"]) == {"summary.json", "timeseries.csv"}
     with pytest.raises(RuntimeError):
-        write_experiment(out, {"x": 2.0}, {"t": [0.0, 1.0]}, figures=[broken])
+        write_run(out, run({"x": 2.0}, {"t": [0.0, 1.0]}), record=False, figures=[broken])
     with pytest.raises(ValueError, match="non-finite"):
-        write_experiment(out, {"x": float("nan")})
+        write_run(out, run({"x": float("nan")}), record=False)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exp"]  # no scratch, no lock
 
@@ -354,3 +368,36 @@ def test_bad_options_exit_2(tmp_path, args, message):
     assert proc.returncode == 2
     assert message in proc.stderr
     assert not (tmp_path / "o" / "summary.json").exists()
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere(monkeypatch, capsys):
+    from forearm_sim import cli as c
+    from forearm_sim.reporting.report import DONE
+
+    step = c._steps(2)  # pytest's stderr is not a terminal
+    for name in ("first", "second", DONE):
+        step(name)
+    lines = capsys.readouterr().err.splitlines()
+    assert [ln.split("] ")[1] for ln in lines] == ["first", "second", DONE]
+    assert all(re.fullmatch(r"\[ *\d+\.\d s\] \w+", ln) for ln in lines), lines
+
+    update = c._counter("stiffness protocol", "trial")
+    for k in range(1, 21):
+        update(k, 20)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 11 and lines[-1].startswith("stiffness protocol: 20/20 trials (")
+
+    term = _Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    step = c._steps(2)
+    step("first")
+    step("second")
+    assert "first" in term.getvalue() and "1/2" in term.getvalue()
+    step(DONE)
+    bar = term.getvalue()
+    assert "\r" in bar and "2/2" in bar and not re.search(r"^\[ *\d+\.\d s\]", bar, re.M)

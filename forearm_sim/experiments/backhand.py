@@ -388,39 +388,32 @@ def load_stroke(
     path,
     *,
     emg=None,
+    emg_column=None,
     flexion_column="flexion",
     deviation_column="deviation",
     emg_max=None,
     max_duration=None,
 ) -> Stroke:
     """A stroke from a CSV (angles and EMG in one file, or the EMG in ``emg``) or an
-    OpenSim .mot/.sto with the EMG in a second CSV (``emg``). See :mod:`forearm_sim.io.tables`
-    for the formats and limits (``max_duration``, s; default ``tables.MAX_DURATION_S``)."""
+    OpenSim .mot/.sto (the EMG in ``emg``, a CSV or .sto/.mot, or in its own column
+    ``emg_column``). See :func:`forearm_sim.io.tables.read_stroke` for the formats and
+    limits (``max_duration``, s; default ``tables.MAX_DURATION_S``)."""
     from pathlib import Path
 
     from forearm_sim.errors import InputFileError
     from forearm_sim.io import tables
 
     path = Path(str(path))
-    limit = {"max_duration": tables.MAX_DURATION_S if max_duration is None else max_duration}
-    ranges = model_angle_ranges()
-    if path.suffix.lower() in (".mot", ".sto"):
-        if emg is None:
-            raise InputFileError(path, "a motion file needs the EMG in a second file (--emg)")
-        kin = tables.read_motion(
-            path,
-            flexion_column=flexion_column,
-            deviation_column=deviation_column,
-            angle_range=ranges,
-            **limit,
-        )
-    else:
-        kin = tables.read_stroke_csv(
-            path, emg_max=emg_max, angle_range=ranges, with_emg=emg is None, **limit
-        )
-    if emg is not None:
-        kin["emg_time"], kin["emg"] = tables.read_emg(emg, emg_max=emg_max, **limit)
-        tables.check_emg_covers_motion(emg, kin["emg_time"], kin["kin_time"])
+    kin = tables.read_stroke(
+        path,
+        emg=emg,
+        emg_column=emg_column,
+        flexion_column=flexion_column,
+        deviation_column=deviation_column,
+        emg_max=emg_max,
+        angle_range=model_angle_ranges(),
+        max_duration=tables.MAX_DURATION_S if max_duration is None else max_duration,
+    )
     shared = min(kin["kin_time"][-1], kin["emg_time"][-1]) - max(
         kin["kin_time"][0], kin["emg_time"][0]
     )

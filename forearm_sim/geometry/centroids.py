@@ -35,7 +35,6 @@ centroids of the slices distal to the last muscle slice.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 from pathlib import Path
@@ -43,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from forearm_sim.errors import InputFileError
-from forearm_sim.io.tables import read_text
+from forearm_sim.io.tables import read_table
 
 DEFAULT_PITCH_MM = 5.5
 CENTROID_COLUMNS = (
@@ -54,6 +53,7 @@ CENTROID_COLUMNS = (
     "tendon_y_mm",
     "tendon_area_mm2",
 )
+SLICE_COLUMNS = ("slice", "position_mm")
 REQUIRED_HEADER = ("muscle", "posture")
 
 
@@ -142,121 +142,55 @@ def path_length(c: CentroidSet) -> float:
 
 
 def read_centroids(path) -> CentroidSet:
-    """Reads and validates a centroid file (format in the module docstring).
+    """Reads and validates a centroid file (format in the module docstring) with the
+    package's table reader (:func:`forearm_sim.io.tables.read_table`).
 
     Raises:
         InputFileError: naming the file, line and column of the first problem.
     """
     path = Path(path)
-    text = read_text(path)
-    header: dict[str, str] = {}
-    rows: list[tuple[int, list[str]]] = []
-    names: list[str] | None = None
-    for lineno, line in enumerate(text.splitlines(), start=1):
-        stripped = line.strip()
-        if not stripped:
-            continue
-        if stripped.startswith("#"):
-            if names is not None:
-                continue  # comments after the column names are ignored
-            body = stripped[1:].strip()
-            if ":" in body:
-                key, value = body.split(":", 1)
-                header[key.strip().lower()] = value.strip()
-            continue
-        cells = next(csv.reader([line]))
-        if names is None:
-            names = [n.strip() for n in cells]
-            header_line = lineno
-        else:
-            rows.append((lineno, [cell.strip() for cell in cells]))
-    for key in REQUIRED_HEADER:
-        if key not in header:
-            raise InputFileError(path, f"header entry '# {key}: ...' is missing", line=1)
-    if names is None:
-        raise InputFileError(path, "no column names and no data")
-    slice_cols = [n for n in ("slice", "position_mm") if n in names]
-    if len(slice_cols) != 1:
-        raise InputFileError(
-            path, "needs exactly one of the columns 'slice' or 'position_mm'", line=header_line
-        )
-    expected = {slice_cols[0], *CENTROID_COLUMNS}
-    unknown = [n for n in names if n not in expected]
-    if unknown:
-        raise InputFileError(
-            path,
-            f"unknown column; expected {', '.join(sorted(expected))}",
-            line=header_line,
-            column=unknown[0],
-        )
-    missing = [n for n in CENTROID_COLUMNS if n not in names]
-    if missing:
-        raise InputFileError(
-            path, "required column is missing", line=header_line, column=missing[0]
-        )
-    if not rows:
-        raise InputFileError(path, "no data rows", line=header_line)
-    pitch_mm = _header_float(path, header, "pitch_mm", DEFAULT_PITCH_MM)
-    origin = header.get("joint_origin_mm", "0 0 0").split()
-    try:
-        origin_mm = np.array([float(v) for v in origin])
-        if origin_mm.shape != (3,) or not np.all(np.isfinite(origin_mm)):
-            raise ValueError
-    except ValueError:
-        raise InputFileError(
-            path, "header joint_origin_mm must be three numbers (x y z)", line=1
-        ) from None
-
-    index = {n: i for i, n in enumerate(names)}
-    n = len(rows)
-    pos = np.empty(n)
-    vals = np.full((n, 6), np.nan)
-    for r, (lineno, cells) in enumerate(rows):
-        if len(cells) != len(names):
-            raise InputFileError(
-                path, f"has {len(cells)} cells, expected {len(names)}", line=lineno
-            )
-        pos[r] = _cell_float(path, lineno, slice_cols[0], cells[index[slice_cols[0]]])
-        if slice_cols[0] == "slice":
+    table = read_table(
+        path,
+        required=CENTROID_COLUMNS,
+        one_of=(SLICE_COLUMNS,),
+        allowed=frozenset((*SLICE_COLUMNS, *CENTROID_COLUMNS)),
+        blank=CENTROID_COLUMNS,
+        required_meta=REQUIRED_HEADER,
+        repeatable=("note",),
+    )
+    header = {k: v for k, (v, _) in table.meta.items()}
+    pitch_mm = _header_float(table, "pitch_mm", DEFAULT_PITCH_MM)
+    origin_mm = _header_origin(table)
+    slice_col = next(c for c in SLICE_COLUMNS if c in table.columns)
+    pos = table.columns[slice_col].copy()
+    vals = np.column_stack([table.columns[c] for c in CENTROID_COLUMNS])
+    for r in range(len(pos)):
+        if slice_col == "slice":
             if pos[r] != int(pos[r]):
-                raise InputFileError(
-                    path, "slice index must be an integer", line=lineno, column="slice"
-                )
+                raise table.error("slice index must be an integer", row=r, column="slice")
             pos[r] *= pitch_mm
         for group in (0, 3):
-            triple = [cells[index[c]] for c in CENTROID_COLUMNS[group : group + 3]]
-            filled = [t != "" for t in triple]
-            if not any(filled):
-                continue
-            if not all(filled):
-                col = CENTROID_COLUMNS[group + filled.index(False)]
-                raise InputFileError(
-                    path,
+            filled = [not math.isnan(v) for v in vals[r, group : group + 3]]
+            if any(filled) and not all(filled):
+                raise table.error(
                     "missing value (a structure present in a slice needs x, y and area)",
-                    line=lineno,
-                    column=col,
+                    row=r,
+                    column=CENTROID_COLUMNS[group + filled.index(False)],
                 )
-            for k, cell in enumerate(triple):
-                vals[r, group + k] = _cell_float(path, lineno, CENTROID_COLUMNS[group + k], cell)
-            area_col = CENTROID_COLUMNS[group + 2]
-            if vals[r, group + 2] <= 0:
-                raise InputFileError(
-                    path,
+            if all(filled) and vals[r, group + 2] <= 0:
+                raise table.error(
                     f"area must be > 0 mm^2, got {vals[r, group + 2]!r}",
-                    line=lineno,
-                    column=area_col,
+                    row=r,
+                    column=CENTROID_COLUMNS[group + 2],
                 )
         if np.all(np.isnan(vals[r])):
-            raise InputFileError(path, "slice shows neither muscle nor tendon", line=lineno)
+            raise table.error("slice shows neither muscle nor tendon", row=r)
         if r > 0 and pos[r] <= pos[r - 1]:
-            raise InputFileError(
-                path,
-                "slices must increase strictly (proximal to distal)",
-                line=lineno,
-                column=slice_cols[0],
+            raise table.error(
+                "slices must increase strictly (proximal to distal)", row=r, column=slice_col
             )
 
-    _check_magnitudes(path, pos, vals, origin_mm, [ln for ln, _ in rows], slice_cols[0])
+    _check_magnitudes(table, pos, vals, origin_mm, slice_col)
 
     def to_model(x, y):
         mri = np.column_stack([x, y, pos]) - origin_mm
@@ -301,7 +235,7 @@ def check_defines_a_muscle(c: CentroidSet) -> CentroidSet:
     return c
 
 
-def _check_magnitudes(path, pos, vals, origin_mm, lines, slice_column):
+def _check_magnitudes(table, pos, vals, origin_mm, slice_column):
     coords = {
         slice_column: pos,
         "muscle_x_mm": vals[:, 0],
@@ -312,47 +246,60 @@ def _check_magnitudes(path, pos, vals, origin_mm, lines, slice_column):
     for column, v in coords.items():
         big = np.flatnonzero(np.abs(v) > MAX_COORDINATE_MM)
         if big.size:
-            raise InputFileError(
-                path,
+            raise table.error(
                 f"{v[big[0]]:g} mm is beyond ±{MAX_COORDINATE_MM:g} mm (not a forearm in mm)",
-                line=lines[big[0]],
+                row=int(big[0]),
                 column=column,
             )
     if np.any(np.abs(origin_mm) > MAX_COORDINATE_MM):
-        raise InputFileError(path, "joint_origin_mm is beyond ±1000 mm", line=1)
+        raise InputFileError(
+            table.path,
+            "joint_origin_mm is beyond ±1000 mm",
+            line=_meta_line(table, "joint_origin_mm"),
+        )
     for column, v in (("muscle_area_mm2", vals[:, 2]), ("tendon_area_mm2", vals[:, 5])):
         big = np.flatnonzero(v > MAX_AREA_MM2)
         if big.size:
-            raise InputFileError(
-                path,
+            raise table.error(
                 f"{v[big[0]]:g} mm^2 is beyond {MAX_AREA_MM2:g} mm^2 (not a forearm muscle)",
-                line=lines[big[0]],
+                row=int(big[0]),
                 column=column,
             )
 
 
-def _header_float(path, header, key, default):
-    if key not in header:
+def _meta_line(table, key):
+    return table.meta[key][1] if key in table.meta else None
+
+
+def _header_float(table, key, default):
+    if key not in table.meta:
         return default
+    text, line = table.meta[key]
     try:
-        value = float(header[key])
+        value = float(text)
     except ValueError:
         value = math.nan
     if not (math.isfinite(value) and value > 0):
         raise InputFileError(
-            path, f"header {key} must be a number > 0, got {header[key]!r}", line=1
+            table.path, f"header {key} must be a number > 0, got {text!r}", line=line
         )
     return value
 
 
-def _cell_float(path, lineno, column, cell):
+def _header_origin(table) -> np.ndarray:
+    """The joint centre in MRI coordinates, mm, shape (3,)."""
+    text = table.meta.get("joint_origin_mm", ("0 0 0", None))[0]
     try:
-        value = float(cell)
+        origin_mm = np.array([float(v) for v in text.split()])
+        if origin_mm.shape != (3,) or not np.all(np.isfinite(origin_mm)):
+            raise ValueError
     except ValueError:
-        raise InputFileError(path, f"not a number: {cell!r}", line=lineno, column=column) from None
-    if not math.isfinite(value):
-        raise InputFileError(path, f"not a finite number: {cell!r}", line=lineno, column=column)
-    return value
+        raise InputFileError(
+            table.path,
+            "header joint_origin_mm must be three numbers (x y z)",
+            line=_meta_line(table, "joint_origin_mm"),
+        ) from None
+    return origin_mm
 
 
 def write_centroids(path, *, header: dict, position_mm, muscle, tendon) -> None:

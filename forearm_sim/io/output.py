@@ -1,4 +1,6 @@
-"""Writing experiment results: summary.json and timeseries.csv, never half-written.
+"""Writing experiment results: summary.json, time series, figures, recordings, never
+half-written. :func:`write_run` runs one experiment into its folder; every command uses it
+or, for outputs of another shape, the folder context :func:`run_output` beneath it.
 
 An output folder OUT is whole or untouched (:func:`run_output`):
 
@@ -20,6 +22,7 @@ An output folder OUT is whole or untouched (:func:`run_output`):
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import fcntl
 import hashlib
@@ -257,25 +260,58 @@ def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
         raise
 
 
-def write_experiment(
-    out: Path, summary: dict, columns: dict | None = None, *, figures=(), rrd=None
-) -> Path:
-    """Writes ``out/{summary.json,timeseries.csv,run.rrd}`` and figures, whole or not at
-    all (:func:`run_output`).
+RECORDING = "run.rrd"
+SUMMARY = "summary.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    """What :func:`write_run` writes of a run; experiments' results have these fields.
+
+    Attributes:
+        name: The run's name (the ``.sto`` header's first line).
+        summary: The run's numbers, written as ``summary.json``.
+        columns: Time series, name -> shape (n,), with ``time_s``; None writes none.
+    """
+
+    name: str
+    summary: dict
+    columns: dict | None = None
+
+
+def write_run(
+    out: Path,
+    run,
+    *,
+    figures=(),
+    record: bool = True,
+    formats=("csv",),
+    command=None,
+    inputs=(),
+    force: bool = False,
+):
+    """Runs one experiment into ``out``, whole or not at all (:func:`run_output`): its
+    recording, time series, figures and summary.json.
 
     Args:
-        figures: Callables ``f(directory) -> None`` that save figures into the directory.
-        rrd: Callable ``f(path) -> None`` that writes the recording to ``path``.
+        run: ``run(rrd)`` -> a result with ``name``, ``summary`` and ``columns`` (see
+            :class:`RunResult`); ``rrd`` is the recording's path in the scratch folder
+            (``run.rrd``), or None without ``record``.
+        figures: Callables ``f(directory, result)`` that save figures into the directory.
+        formats: Time-series files to write: ``"csv"`` (timeseries.csv) and/or ``"sto"``.
+        command, inputs, force: As for :func:`run_output`.
+
+    Returns:
+        The result of ``run``.
     """
-    with run_output(out) as d:
-        if columns is not None:
-            write_csv(d / "timeseries.csv", columns)
-        if rrd is not None:
-            rrd(d / "run.rrd")
+    with run_output(out, command=command, inputs=inputs, force=force) as d:
+        result = run(d / RECORDING if record else None)
+        if result.columns is not None:
+            write_series(d, result.columns, name=result.name, formats=formats)
         for fig in figures:
-            fig(d)
-        write_json(d / "summary.json", summary)
-    return Path(out)
+            fig(d, result)
+        write_json(d / SUMMARY, result.summary)
+    return result
 
 
 def write_sto(path: Path, columns: dict[str, np.ndarray], *, name: str) -> None:

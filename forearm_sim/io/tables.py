@@ -1,8 +1,11 @@
-"""Reading user files: stimulation and stroke CSVs, OpenSim motion files.
+"""Reading user files: one table reader, and the stimulation, EMG, stroke and motion
+files built on it.
 
-One table reader (:func:`read_table`) serves every CSV; every rule a time column or a
-signal obeys lives here, once, and runs before any simulation work. Every problem is an
-:class:`InputFileError` naming the file, line and column.
+One table reader (:func:`read_table`) parses every numeric file the package reads — CSVs
+(stimulation, strokes, EMG, centroids) and OpenSim ``.mot``/``.sto`` (motion, EMG) —
+and every rule a time column or a signal obeys lives here, once, and runs before any
+simulation work. Every problem is an :class:`InputFileError` naming the file, line and
+column.
 
 Limits, stated so a run's work and memory are bounded before anything is allocated:
 
@@ -18,6 +21,7 @@ from __future__ import annotations
 import bisect
 import csv
 import dataclasses
+import enum
 import itertools
 import math
 from pathlib import Path
@@ -44,18 +48,46 @@ MIN_EMG_COVERAGE = 0.9
 _CHUNK_ROWS = 1 << 16
 
 
+class TableFormat(enum.Enum):
+    """How a table file is laid out, chosen by its suffix."""
+
+    CSV = "csv"  # one header row of comma-separated names; ``# key: value`` comments
+    OPENSIM = "opensim"  # .mot/.sto: ``key=value`` header to ``endheader``, tab/space labels
+
+    @classmethod
+    def of(cls, path) -> TableFormat:
+        return cls.OPENSIM if Path(path).suffix.lower() in OPENSIM_SUFFIXES else cls.CSV
+
+    @property
+    def time_column(self) -> str:
+        """The time column's name (seconds): ``time_s`` in a CSV, OpenSim's ``time``."""
+        return "time" if self is TableFormat.OPENSIM else "time_s"
+
+
+OPENSIM_SUFFIXES = (".mot", ".sto")
+
+
+def time_column(path) -> str:
+    """The time column a table file of this name must have (see :class:`TableFormat`)."""
+    return TableFormat.of(path).time_column
+
+
 @dataclasses.dataclass(frozen=True)
 class Table:
-    """A parsed CSV.
+    """A parsed table file.
 
     Attributes:
         path: The file.
-        columns: Column name -> float array, shape (n,), for the columns asked for.
-        meta: ``# key: value`` comments: key (lower case) -> (value, line).
+        format: CSV or OpenSim.
+        columns: Column name -> float array, shape (n,), for the columns asked for; NaN
+            for an empty cell of a ``blank`` column.
+        meta: Key (lower case) -> (value, line): ``# key: value`` comments, and an OpenSim
+            header's ``key=value`` lines.
         header_line: Line of the column names.
     """
 
     path: Path
+    format: TableFormat
     columns: dict[str, np.ndarray]
     meta: dict[str, tuple[str, int]]
     header_line: int
@@ -72,15 +104,6 @@ class Table:
         return InputFileError(self.path, message, line=line, column=column)
 
 
-def read_text(path) -> str:
-    """A user file's text (a byte-order mark dropped), or an InputFileError naming it."""
-    with _open_text(Path(path)) as f:
-        try:
-            return f.read()
-        except UnicodeDecodeError:
-            raise InputFileError(path, "not UTF-8 text") from None
-
-
 def _open_text(path: Path):
     try:
         # utf-8-sig drops a byte-order mark; newline="" keeps CRLF for strip() to remove.
@@ -92,18 +115,35 @@ def _open_text(path: Path):
 def read_table(
     path,
     *,
-    required: tuple[str, ...],
+    required: tuple[str, ...] = (),
     optional: tuple[str, ...] = (),
     exclusive: tuple[tuple[str, ...], ...] = (),
+    one_of: tuple[tuple[str, ...], ...] = (),
+    allowed: frozenset[str] | None = None,
+    blank: tuple[str, ...] = (),
+    required_meta: tuple[str, ...] = (),
+    repeatable: tuple[str, ...] = (),
     max_rows: int = MAX_ROWS,
 ) -> Table:
-    """Reads a numeric CSV with one header row; ``#`` lines are comments, ``# key: value``
-    comments are metadata. A byte-order mark and CRLF line ends are accepted.
+    """Reads a numeric table: a CSV, or an OpenSim ``.mot``/``.sto`` (by the suffix).
+
+    CSV: one header row of names; ``#`` lines are comments, ``# key: value`` comments
+    are metadata. OpenSim (version-1 storage or the older motion header): lines up to
+    ``endheader``, whose ``key=value`` lines are metadata (``inDegrees`` must be yes or
+    no), then the column labels (tab-separated, or space-separated in older files) and
+    rows of numbers. Either: a byte-order mark and CRLF line ends are accepted, blank
+    lines are skipped, the file is read in chunks (memory about twice the columns kept).
 
     Args:
         required: Columns that must be present.
         optional: Columns read when present.
         exclusive: Groups of columns of which at most one may be present.
+        one_of: Groups of columns of which exactly one must be present (and is read).
+        allowed: If given, every column must be one of these.
+        blank: Columns whose empty cells are missing values (NaN), not errors.
+        required_meta: Metadata keys the header (before the column names) must give.
+        repeatable: Metadata keys that may be given more than once (free text, joined by
+            newlines); any other key given twice with different values is refused.
         max_rows: Refuse files with more data rows.
 
     Raises:
@@ -112,71 +152,158 @@ def read_table(
     path = Path(path)
     with _open_text(path) as f:
         try:
-            return _read_table(f, path, required, optional, exclusive, max_rows)
+            return _read_table(
+                f,
+                path,
+                TableFormat.of(path),
+                _Columns(required, optional, exclusive, one_of, allowed, frozenset(blank)),
+                required_meta,
+                repeatable,
+                max_rows,
+            )
         except UnicodeDecodeError:
             raise InputFileError(path, "not UTF-8 text") from None
         except OSError as exc:
             raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
 
 
-def _meta(path, meta, s, lineno):
-    if ":" not in s:
-        return
-    k, v = s[1:].split(":", 1)
-    k, v = k.strip().lower(), v.strip()
-    if k in meta and meta[k][0] != v:
-        raise InputFileError(
-            path, f"'# {k}:' given twice ({meta[k][0]!r} on line {meta[k][1]})", line=lineno
-        )
-    meta[k] = (v, lineno)
+@dataclasses.dataclass(frozen=True)
+class _Columns:
+    """What a caller asks of a table's columns (see :func:`read_table`)."""
+
+    required: tuple[str, ...]
+    optional: tuple[str, ...]
+    exclusive: tuple[tuple[str, ...], ...]
+    one_of: tuple[tuple[str, ...], ...]
+    allowed: frozenset[str] | None
+    blank: frozenset[str]
+
+    def check(self, path, names: list[str], line: int) -> list[str]:
+        """The columns to read, in file order of the request, or an InputFileError."""
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise InputFileError(
+                    path,
+                    f"column name appears twice (columns {names.index(name) + 1} and {i + 1})",
+                    line=line,
+                    column=name,
+                )
+        for group in self.one_of:
+            if sum(c in names for c in group) != 1:
+                raise InputFileError(
+                    path,
+                    f"needs exactly one of the columns {' or '.join(map(repr, group))}",
+                    line=line,
+                )
+        if self.allowed is not None:
+            unknown = [n for n in names if n not in self.allowed]
+            if unknown:
+                raise InputFileError(
+                    path,
+                    f"unknown column; expected {', '.join(sorted(self.allowed))}",
+                    line=line,
+                    column=unknown[0],
+                )
+        for col in self.required:
+            if col not in names:
+                raise InputFileError(
+                    path,
+                    f"required column {col!r} is missing (columns: {', '.join(names)})",
+                    line=line,
+                )
+        for group in self.exclusive:
+            present = [c for c in group if c in names]
+            if len(present) > 1:
+                raise InputFileError(
+                    path,
+                    f"has both {present[0]!r} and {present[1]!r} columns; give only one",
+                    line=line,
+                )
+        chosen = [c for group in self.one_of for c in group]
+        wanted = (*self.required, *self.optional, *chosen)
+        return [c for c in dict.fromkeys(wanted) if c in names]
 
 
-def _read_table(f, path, required, optional, exclusive, max_rows) -> Table:
-    meta: dict[str, tuple[str, int]] = {}
-    names = None
+class _Meta(dict):
+    """Metadata key (lower case) -> (value, line), refusing conflicting repeats."""
+
+    def __init__(self, path, repeatable):
+        super().__init__()
+        self.path, self.repeatable = path, repeatable
+
+    def add(self, key: str, value: str, line: int) -> None:
+        key, value = key.strip().lower(), value.strip()
+        if key in self and key in self.repeatable:
+            self[key] = (f"{self[key][0]}\n{value}", self[key][1])
+        elif key in self and self[key][0] != value:
+            first, at = self[key]
+            raise InputFileError(
+                self.path, f"{key!r} given twice ({first!r} on line {at})", line=line
+            )
+        else:
+            self[key] = (value, line)
+
+    def comment(self, s: str, line: int) -> None:
+        """A ``#`` line: ``# key: value`` is metadata, anything else a comment."""
+        if ":" in s:
+            self.add(*s[1:].split(":", 1), line)
+
+
+def _csv_header(f, path, meta):
     for lineno, raw in enumerate(f, start=1):
         s = raw.strip()
         if not s:
             continue
         if s.startswith("#"):
-            _meta(path, meta, s, lineno)
+            meta.comment(s, lineno)
             continue
-        names, header_line = [c.strip() for c in next(csv.reader([s]))], lineno
-        break
+        return [c.strip() for c in next(csv.reader([s]))], lineno, ","
+    return None, None, ","
+
+
+def _opensim_header(f, path, meta):
+    """Reads to the column labels; returns (labels, their line, cell separator)."""
+    for lineno, raw in enumerate(f, start=1):
+        s = raw.strip()
+        if s.lower() == "endheader":
+            break
+        key, eq, value = s.partition("=")
+        if key.strip().lower() == "indegrees":
+            if not eq or value.strip().lower() not in ("yes", "no"):
+                raise InputFileError(path, f"inDegrees must be yes or no, got {s!r}", line=lineno)
+            value = value.lower()
+        if eq:
+            meta.add(key, value, lineno)
+    else:
+        raise InputFileError(path, "no 'endheader' line (not an OpenSim motion file)")
+    raw = next(f, "")
+    if not raw.strip():
+        raise InputFileError(path, "no column labels after 'endheader'", line=lineno + 1)
+    # OpenSim separates labels by tabs; older motion files by spaces.
+    sep = "\t" if "\t" in raw.strip() else None
+    return [c.strip() for c in raw.strip().split(sep)], lineno + 1, sep
+
+
+def _read_table(f, path, fmt, request, required_meta, repeatable, max_rows) -> Table:
+    meta = _Meta(path, repeatable)
+    header = _opensim_header if fmt is TableFormat.OPENSIM else _csv_header
+    names, header_line, sep = header(f, path, meta)
+    for key in required_meta:  # the header block describes the file: check it first
+        if key not in meta:
+            form = f"{key}=..." if fmt is TableFormat.OPENSIM else f"# {key}: ..."
+            raise InputFileError(path, f"header entry '{form}' is missing")
     if names is None:
         raise InputFileError(path, "no header row")
-    for i, name in enumerate(names):
-        if name in names[:i]:
-            raise InputFileError(
-                path,
-                f"column name appears twice (columns {names.index(name) + 1} and {i + 1})",
-                line=header_line,
-                column=name,
-            )
-    for col in required:
-        if col not in names:
-            raise InputFileError(
-                path,
-                f"required column {col!r} is missing (columns: {', '.join(names)})",
-                line=header_line,
-            )
-    for group in exclusive:
-        present = [c for c in group if c in names]
-        if len(present) > 1:
-            raise InputFileError(
-                path,
-                f"has both {present[0]!r} and {present[1]!r} columns; give only one",
-                line=header_line,
-            )
-    wanted = [c for c in (*required, *optional) if c in names]
+    wanted = request.check(path, names, header_line)
     idx = [names.index(c) for c in wanted]
+    blank = [c in request.blank for c in wanted]
     ncells = len(names)
 
     blocks, segments, nrows = [], [], 0
     last_line, lineno = None, header_line
     while batch := list(itertools.islice(f, _CHUNK_ROWS)):
         first, lineno = lineno + 1, lineno + len(batch)
-        block = _plain_block(batch, idx, ncells)
+        block = None if any(blank) else _plain_block(batch, idx, ncells, sep)
         if block is not None:  # every line a plain row: one run of lines first..lineno
             runs = [(first, len(batch))]
         else:
@@ -186,11 +313,11 @@ def _read_table(f, path, required, optional, exclusive, max_rows) -> Table:
                 if not s:
                     continue
                 if s.startswith("#"):
-                    _meta(path, meta, s, k)
+                    meta.comment(s, k)
                     continue
                 kept.append(k)
                 rows.append(s)
-            block = _parse_rows(path, rows, kept, idx, wanted, ncells)
+            block = _parse_rows(path, rows, kept, idx, wanted, blank, ncells, sep)
             runs = [(k, 1) for k in kept]
         if nrows + len(block) > max_rows:  # name the first row beyond the limit
             over = max_rows - nrows
@@ -208,20 +335,26 @@ def _read_table(f, path, required, optional, exclusive, max_rows) -> Table:
     data = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
     blocks.clear()  # free the chunks before the columns are copied out
     columns = {c: np.ascontiguousarray(data[:, j]) for j, c in enumerate(wanted)}
-    return Table(path, columns, meta, header_line, tuple(segments))
+    return Table(path, fmt, columns, dict(meta), header_line, tuple(segments))
 
 
-def _plain_block(lines, idx, ncells) -> np.ndarray | None:
+def _plain_block(lines, idx, ncells, sep) -> np.ndarray | None:
     """The rows of ``lines`` as floats, shape (len(lines), len(idx)), by numpy's C parser,
     or None unless every line is a plain row (no comment, quote or blank line, exactly
     ``ncells`` cells, finite numbers): then the exact path finds what is wrong."""
     text = "".join(lines)
-    if "#" in text or '"' in text or text.count(",") != (ncells - 1) * len(lines):
+    if "#" in text or '"' in text:
         return None
-    if not np.all(np.char.count(np.asarray(lines), ",") == ncells - 1):
-        return None
+    if sep is None:  # runs of spaces: count cells line by line
+        if any(len(s.split()) != ncells for s in lines):
+            return None
+    else:
+        if text.count(sep) != (ncells - 1) * len(lines):
+            return None
+        if not np.all(np.char.count(np.asarray(lines), sep) == ncells - 1):
+            return None
     try:
-        block = np.loadtxt(lines, delimiter=",", usecols=idx, ndmin=2, dtype=float)
+        block = np.loadtxt(lines, delimiter=sep, usecols=idx, ndmin=2, dtype=float)
     except ValueError:
         return None
     if block.shape != (len(lines), len(idx)) or not np.isfinite(block).all():
@@ -229,15 +362,20 @@ def _plain_block(lines, idx, ncells) -> np.ndarray | None:
     return block
 
 
-def _parse_rows(path, rows, linenos, idx, wanted, ncells) -> np.ndarray:
+def _cells(s: str, sep) -> list[str]:
+    return next(csv.reader([s])) if sep == "," else s.split(sep)
+
+
+def _parse_rows(path, rows, linenos, idx, wanted, blank, ncells, sep) -> np.ndarray:
     """``rows`` (stripped data lines) parsed one by one, for an exact message."""
     block = np.empty((len(rows), len(idx)))
     for r, (s, lineno) in enumerate(zip(rows, linenos)):
-        cells = next(csv.reader([s]))
+        cells = _cells(s, sep)
         if len(cells) != ncells:
             raise InputFileError(path, f"has {len(cells)} cells, expected {ncells}", line=lineno)
-        for j, (i, c) in enumerate(zip(idx, wanted)):
-            block[r, j] = _number(path, cells[i].strip(), lineno, c)
+        for j, (i, c, empty_ok) in enumerate(zip(idx, wanted, blank)):
+            cell = cells[i].strip()
+            block[r, j] = math.nan if empty_ok and not cell else _number(path, cell, lineno, c)
     return block
 
 
@@ -322,124 +460,220 @@ def _check_range(table, column, lo, hi, message):
 
 # --- Stimulation and EMG --------------------------------------------------------------
 
+RAW_EMG_COLUMN = "emg_raw_V"
+# A column named by the user holds raw EMG (V) when its name says so, as ours do (units
+# in the names); any other a processed envelope in [0, 1].
+RAW_SUFFIX = "_raw_V"
 
-def _envelope(table: Table, column: str, emg_max, from_zero: bool, max_duration: float):
-    """(time, processed signal in [0, 1]) from ``column`` (processed, 0-1) or
-    ``emg_raw_V`` (raw EMG processed by the thesis pipeline, see :mod:`signals`)."""
-    cols = table.columns
-    if column in cols:
-        t = _check_time(table, "time_s", from_zero=from_zero, max_duration=max_duration)
+
+@dataclasses.dataclass(frozen=True)
+class _Signal:
+    """Which column of a table holds a signal: ``column`` if named, else ``default``
+    (processed, 0-1) or ``emg_raw_V`` (raw EMG, V), at most one of them."""
+
+    default: str
+    column: str | None = None
+
+    def request(self) -> dict:
+        if self.column is not None:
+            return dict(required=(self.column,))
+        pair = (self.default, RAW_EMG_COLUMN)
+        return dict(optional=pair, exclusive=(pair,))
+
+    def processed_and_raw(self, table: Table) -> tuple[str | None, str | None]:
+        if self.column is not None:
+            raw = self.column.endswith(RAW_SUFFIX)
+            return (None, self.column) if raw else (self.column, None)
+        if self.default in table.columns:
+            return self.default, None
+        if RAW_EMG_COLUMN in table.columns:
+            return None, RAW_EMG_COLUMN
+        raise InputFileError(
+            table.path,
+            f"needs a {self.default!r} or an {RAW_EMG_COLUMN!r} column",
+            line=table.header_line,
+        )
+
+
+def _envelope(table: Table, signal: _Signal, emg_max, from_zero: bool, max_duration: float):
+    """(time, processed signal in [0, 1]) from a processed column (0-1) or from raw EMG
+    (V), processed by the thesis pipeline (see :mod:`signals`)."""
+    time = table.format.time_column
+    processed, raw = signal.processed_and_raw(table)
+    if processed is not None:
+        t = _check_time(table, time, from_zero=from_zero, max_duration=max_duration)
         if emg_max is not None:
+            why = (
+                f"and no {RAW_EMG_COLUMN!r} column"
+                if signal.column is None
+                else f"(a raw EMG column's name ends in {RAW_SUFFIX!r})"
+            )
             raise table.error(
-                f"--emg-max/--mvc-emg normalise raw EMG, but the file has {column!r} "
-                "(processed) and no 'emg_raw_V' column",
+                f"--emg-max/--mvc-emg normalise raw EMG, but the file has {processed!r} "
+                f"(processed) {why}",
                 row=None,
             )
-        _check_range(table, column, 0.0, 1.0, f"{column} must be within [0, 1], got {{value!r}}")
-        return t, cols[column]
-    if "emg_raw_V" in cols:
-        t = _check_time(
-            table, "time_s", from_zero=from_zero, max_duration=max_duration, uniform=True
-        )
-        lim = signals.RAW_EMG_LIMIT_V
-        _check_range(
-            table,
-            "emg_raw_V",
-            -lim,
-            lim,
-            "raw EMG {value!r} V is beyond ±{hi:g} V (an amplifier's output range; "
-            "is it in mV or µV?)",
-        )
-        fs = 1.0 / float(np.median(np.diff(t)))
-        try:
-            return t, signals.stimulation_from_emg(cols["emg_raw_V"], fs=fs, maximum=emg_max)
-        except ValueError as exc:
-            raise table.error(str(exc), column="emg_raw_V") from None
-    raise InputFileError(
-        table.path, f"needs a {column!r} or an 'emg_raw_V' column", line=table.header_line
+        message = f"{processed} must be within [0, 1], got {{value!r}}"
+        _check_range(table, processed, 0.0, 1.0, message)
+        return t, table.columns[processed]
+    t = _check_time(table, time, from_zero=from_zero, max_duration=max_duration, uniform=True)
+    lim = signals.RAW_EMG_LIMIT_V
+    _check_range(
+        table,
+        raw,
+        -lim,
+        lim,
+        "raw EMG {value!r} V is beyond ±{hi:g} V (an amplifier's output range; is it in mV or µV?)",
     )
+    fs = 1.0 / float(np.median(np.diff(t)))
+    try:
+        return t, signals.stimulation_from_emg(table.columns[raw], fs=fs, maximum=emg_max)
+    except ValueError as exc:
+        raise table.error(str(exc), column=raw) from None
 
 
-def _read_envelope(path, column, emg_max, *, from_zero, max_duration):
-    table = read_table(
-        path,
-        required=("time_s",),
-        optional=(column, "emg_raw_V"),
-        exclusive=((column, "emg_raw_V"),),
-    )
-    return _envelope(table, column, emg_max, from_zero, max_duration)
+def _read_envelope(path, signal: _Signal, emg_max, *, from_zero, max_duration):
+    request = signal.request()
+    request["required"] = (time_column(path), *request.get("required", ()))
+    table = read_table(path, **request)
+    return _envelope(table, signal, emg_max, from_zero, max_duration)
 
 
-def read_stimulation(path, *, emg_max: float | None = None, max_duration=MAX_DURATION_S):
-    """A stimulation trace: CSV with ``time_s`` (from 0) and ``stimulation`` (processed,
-    0-1) or ``emg_raw_V`` (raw EMG, V, uniformly sampled; processed here).
+def read_stimulation(
+    path, *, column=None, emg_max: float | None = None, max_duration=MAX_DURATION_S
+):
+    """A stimulation trace: a CSV with ``time_s`` (from 0), or an OpenSim .sto/.mot with
+    ``time``, and ``stimulation`` (processed, 0-1) or ``emg_raw_V`` (raw EMG, V,
+    uniformly sampled; processed here), or the named ``column`` (raw EMG if its name
+    ends in ``_raw_V``).
 
     Returns:
         (time s, stimulation), arrays of shape (n,).
     """
-    return _read_envelope(path, "stimulation", emg_max, from_zero=True, max_duration=max_duration)
+    return _read_envelope(
+        path,
+        _Signal("stimulation", column),
+        emg_max,
+        from_zero=True,
+        max_duration=max_duration,
+    )
 
 
-def read_emg(path, *, emg_max: float | None = None, max_duration=MAX_DURATION_S):
-    """EMG of a stroke: CSV with ``time_s`` and ``emg`` (processed, 0-1) or ``emg_raw_V``.
+def read_emg(path, *, column=None, emg_max: float | None = None, max_duration=MAX_DURATION_S):
+    """EMG of a stroke: a CSV with ``time_s``, or an OpenSim .sto/.mot with ``time``, and
+    ``emg`` (processed, 0-1) or ``emg_raw_V`` (raw, V), or the named ``column`` (raw EMG
+    if its name ends in ``_raw_V``, else processed).
 
     Returns:
         (time s, processed EMG in [0, 1]).
     """
-    return _read_envelope(path, "emg", emg_max, from_zero=False, max_duration=max_duration)
+    signal = _Signal("emg", column)
+    return _read_envelope(path, signal, emg_max, from_zero=False, max_duration=max_duration)
 
 
 def mvc_from_file(path) -> float:
-    """Envelope peak (V) of a maximal contraction's raw EMG (CSV: time_s, emg_raw_V),
-    processed by the thesis pipeline; use it to normalise other EMG."""
-    table = read_table(path, required=("time_s", "emg_raw_V"))
-    t = _check_time(table, "time_s", uniform=True, max_duration=math.inf)
+    """Envelope peak (V) of a maximal contraction's raw EMG (CSV: time_s, emg_raw_V; or
+    an OpenSim file with time, emg_raw_V), processed by the thesis pipeline; use it to
+    normalise other EMG."""
+    time = time_column(path)
+    table = read_table(path, required=(time, RAW_EMG_COLUMN))
+    t = _check_time(table, time, uniform=True, max_duration=math.inf)
     try:
-        env = signals.linear_envelope(table.columns["emg_raw_V"], fs=1.0 / np.median(np.diff(t)))
+        env = signals.linear_envelope(table.columns[RAW_EMG_COLUMN], fs=1.0 / np.median(np.diff(t)))
         return signals.check_envelope_peak(float(env.max()))
     except ValueError as exc:
-        raise table.error(str(exc), column="emg_raw_V") from None
+        raise table.error(str(exc), column=RAW_EMG_COLUMN) from None
 
 
-# --- Strokes and motion files ---------------------------------------------------------
+# --- Strokes: kinematics, EMG, impact -------------------------------------------------
 
 _DEG_RANGE = "{value!r} deg is outside the model's range {lo:g}..{hi:g} deg"
+ANGLE_KEYS = ("flexion_deg", "deviation_deg")  # a stroke CSV's columns; angle_range's keys
 
 
-def read_stroke_csv(
-    path, *, emg_max=None, angle_range=None, with_emg=True, max_duration=MAX_DURATION_S
-):
-    """A stroke CSV: ``time_s``, ``emg`` or ``emg_raw_V`` (unless ``with_emg`` is False),
-    ``flexion_deg`` (flexion +), ``deviation_deg`` (ulnar +); impact from a
-    ``# impact_s: T`` comment or an ``impact`` column (1 at the impact sample).
+def read_stroke(
+    path,
+    *,
+    emg=None,
+    emg_column: str | None = None,
+    flexion_column: str = "flexion",
+    deviation_column: str = "deviation",
+    emg_max=None,
+    angle_range=None,
+    max_duration=MAX_DURATION_S,
+) -> dict:
+    """A stroke: wrist angles, EMG and impact time.
+
+    The angles come from a CSV (``time_s``, ``flexion_deg`` (flexion +),
+    ``deviation_deg`` (ulnar +)) or an OpenSim .mot/.sto (``time`` and the columns
+    ``flexion_column``, ``deviation_column``, in degrees or radians as its ``inDegrees``
+    says). The EMG from the file ``emg`` if given, else from ``path`` (see
+    :func:`read_emg`; a motion file holds it only in a named ``emg_column``). The impact
+    from a ``# impact_s: T`` comment (``impact_s=T`` in an OpenSim header) or an
+    ``impact`` column (1 at the impact sample).
 
     Args:
         angle_range: Optional {"flexion_deg": (lo, hi), "deviation_deg": (lo, hi)} in deg.
 
     Returns:
-        dict(kin_time, flexion, deviation (rad), emg_time, emg, impact).
+        dict(kin_time, flexion, deviation (rad), emg_time, emg, impact (s or None)).
     """
+    fmt = TableFormat.of(path)
+    opensim = fmt is TableFormat.OPENSIM
+    if opensim and emg is None and emg_column is None:
+        raise InputFileError(
+            path,
+            "a motion file needs the EMG in a second file (--emg), or its EMG column "
+            "named (--emg-column)",
+        )
+    angles = (flexion_column, deviation_column) if opensim else ANGLE_KEYS
+    signal = _Signal("emg", emg_column)
+    inside = signal.request() if emg is None else {}
     table = read_table(
         path,
-        required=("time_s", "flexion_deg", "deviation_deg"),
-        optional=("impact", "emg", "emg_raw_V"),
-        exclusive=(("emg", "emg_raw_V"),),
+        required=(fmt.time_column, *angles, *inside.get("required", ())),
+        optional=("impact", *inside.get("optional", ())),
+        exclusive=inside.get("exclusive", ()),
     )
-    cols = table.columns
-    t = _check_time(table, "time_s", max_duration=max_duration)
-    for c in ("flexion_deg", "deviation_deg"):
+    scale = 1.0
+    if opensim:
+        if "indegrees" not in table.meta:  # the endheader line: where it belongs
+            raise InputFileError(path, "header lacks inDegrees=yes|no", line=table.header_line - 1)
+        scale = 1.0 if table.meta["indegrees"][0] == "yes" else math.degrees(1.0)
+    t = _check_time(table, fmt.time_column, max_duration=max_duration)
+    out = dict(kin_time=t)
+    for name, column, key in zip(("flexion", "deviation"), angles, ANGLE_KEYS):
+        deg = table.columns[column] * scale if opensim else table.columns[column]
         if angle_range:
-            _check_range(table, c, *angle_range[c], _DEG_RANGE)
-    out = dict(
-        kin_time=t,
-        flexion=np.radians(cols["flexion_deg"]),
-        deviation=np.radians(cols["deviation_deg"]),
-    )
-    if with_emg:
-        out["emg_time"], out["emg"] = _envelope(table, "emg", emg_max, False, max_duration)
+            _check_angle(table, column, deg, angle_range[key], radians=scale != 1.0)
+        out[name] = np.radians(deg)
+    if emg is None:
+        out["emg_time"], out["emg"] = _envelope(table, signal, emg_max, False, max_duration)
+    else:
+        out["emg_time"], out["emg"] = read_emg(
+            emg, column=emg_column, emg_max=emg_max, max_duration=max_duration
+        )
+        check_emg_covers_motion(emg, out["emg_time"], t)
+    out["impact"] = _impact(table, t)
+    return out
+
+
+def _check_angle(table, column, deg, lo_hi, *, radians: bool):
+    lo, hi = lo_hi
+    bad = np.flatnonzero(~((deg >= lo) & (deg <= hi)))
+    if bad.size:
+        i = int(bad[0])
+        message = _DEG_RANGE.format(value=float(deg[i]), lo=lo, hi=hi)
+        if radians:  # the message gives the file's own value too
+            raw = float(table.columns[column][i])
+            message += f" (the file holds radians, inDegrees=no: {raw:.6g} rad)"
+        raise table.error(message, row=i, column=column)
+
+
+def _impact(table: Table, t: np.ndarray) -> float | None:
+    cols = table.columns
     if "impact_s" in table.meta and "impact" in cols:
         raise table.error("gives the impact twice ('# impact_s:' and an 'impact' column)")
-    impact = None
     if "impact_s" in table.meta:
         text, line = table.meta["impact_s"]
         try:
@@ -452,99 +686,10 @@ def read_stroke_csv(
                 f"impact_s must be a time within the stroke ({t[0]:g}..{t[-1]:g} s), got {text!r}",
                 line=line,
             )
-    elif "impact" in cols and np.any(cols["impact"] > 0):
-        impact = float(t[int(np.flatnonzero(cols["impact"] > 0)[0])])
-    out["impact"] = impact
-    return out
-
-
-def read_motion(
-    path,
-    *,
-    flexion_column: str,
-    deviation_column: str,
-    angle_range=None,
-    max_duration=MAX_DURATION_S,
-):
-    """OpenSim motion/storage file (.mot/.sto): header ending in ``endheader`` (with
-    ``inDegrees=yes|no``), then tab- or space-separated column labels with ``time``.
-
-    Returns:
-        dict(kin_time, flexion, deviation (rad), impact=None).
-    """
-    path = Path(path)
-    with _open_text(path) as f:
-        try:
-            lines = list(itertools.islice(f, MAX_ROWS + 1000))
-        except UnicodeDecodeError:
-            raise InputFileError(path, "not UTF-8 text") from None
-    in_degrees = None
-    end = None
-    for i, line in enumerate(lines):
-        s = line.strip()
-        if s.lower() == "endheader":
-            end = i
-            break
-        key, eq, value = s.partition("=")
-        if key.strip().lower() == "indegrees":
-            value = value.strip().lower()
-            if not eq or value not in ("yes", "no"):
-                raise InputFileError(path, f"inDegrees must be yes or no, got {s!r}", line=i + 1)
-            in_degrees = value == "yes"
-    if end is None:
-        raise InputFileError(path, "no 'endheader' line (not an OpenSim motion file)")
-    if in_degrees is None:
-        raise InputFileError(path, "header lacks inDegrees=yes|no", line=end + 1)
-    if end + 1 >= len(lines) or not lines[end + 1].strip():
-        raise InputFileError(path, "no column labels after 'endheader'", line=end + 2)
-    labels = lines[end + 1].split()
-    for i, name in enumerate(labels):
-        if name in labels[:i]:
-            raise InputFileError(path, "column label appears twice", line=end + 2, column=name)
-    names = ("time", flexion_column, deviation_column)
-    for c in names:
-        if c not in labels:
-            raise InputFileError(
-                path, f"column {c!r} not found (columns: {', '.join(labels)})", line=end + 2
-            )
-    idx = [labels.index(c) for c in names]
-    rows, numbers = [], []
-    for k, line in enumerate(lines[end + 2 :], start=end + 3):
-        if not line.strip():
-            continue
-        if len(rows) >= MAX_ROWS:
-            raise InputFileError(path, f"has more than {MAX_ROWS} data rows", line=k)
-        cells = line.split()
-        if len(cells) != len(labels):
-            raise InputFileError(path, f"has {len(cells)} cells, expected {len(labels)}", line=k)
-        numbers.append([_number(path, cells[j], k, name) for j, name in zip(idx, names)])
-        rows.append(k)
-    if not numbers:
-        raise InputFileError(path, "no data rows", line=end + 2)
-    data = np.array(numbers)
-    table = Table(
-        path, dict(zip(names, data.T)), {}, end + 2, tuple((r, ln) for r, ln in enumerate(rows))
-    )
-    t = _check_time(table, "time", max_duration=max_duration)
-    scale = 1.0 if in_degrees else math.degrees(1.0)
-    if angle_range:
-        # The message gives the file's own value when the file holds radians.
-        unit = "" if in_degrees else " (the file holds radians, inDegrees=no: {raw:.6g} rad)"
-        for c, key in ((flexion_column, "flexion_deg"), (deviation_column, "deviation_deg")):
-            lo, hi = angle_range[key]
-            deg = table.columns[c] * scale
-            bad = np.flatnonzero(~((deg >= lo) & (deg <= hi)))
-            if bad.size:
-                i = int(bad[0])
-                raw = float(table.columns[c][i])
-                raise table.error(
-                    _DEG_RANGE.format(value=float(deg[i]), lo=lo, hi=hi) + unit.format(raw=raw),
-                    row=i,
-                    column=c,
-                )
-    fe = np.radians(table.columns[flexion_column] * scale)
-    dev = np.radians(table.columns[deviation_column] * scale)
-    return dict(kin_time=t, flexion=fe, deviation=dev, impact=None)
+        return impact
+    if "impact" in cols and np.any(cols["impact"] > 0):
+        return float(t[int(np.flatnonzero(cols["impact"] > 0)[0])])
+    return None
 
 
 def check_emg_covers_motion(emg_path, emg_time, kin_time) -> None:

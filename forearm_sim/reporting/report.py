@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import time
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +11,11 @@ from forearm_sim import thesis
 from forearm_sim.experiments import mujoco_runs as X
 from forearm_sim.experiments import muscle as mx
 from forearm_sim.io.output import (
+    RunResult,
     run_output,
     write_csv,
-    write_experiment,
     write_json,
-    write_series,
+    write_run,
 )
 from forearm_sim.muscle import reconstruction, signals
 from forearm_sim.muscle.musculotendon import Musculotendon, reference_mtu_length
@@ -31,17 +31,6 @@ COMPARISON = "comparison only"  # no like-for-like thesis number (inputs or prot
 
 def _row(quantity, ours, thesis_value, agreement, note=""):
     return f"| {quantity} | {ours} | {thesis_value} | {agreement} | {note} |"
-
-
-def _run(out: Path, run, quick: bool, figs=()):
-    """Runs one experiment into ``out`` (summary, series, figures, recording unless quick)."""
-    with run_output(out) as d:
-        result = run(None if quick else d / "run.rrd")
-        write_csv(d / "timeseries.csv", result.columns)
-        for fig in figs:
-            fig(d, result)
-        write_json(d / "summary.json", result.summary)
-    return result
 
 
 def _stiffness_section(table: list[dict]) -> list[str]:
@@ -252,12 +241,24 @@ def stiffness_protocol(out: Path, *, progress=None, quick: bool = False) -> list
     return rows
 
 
+@dataclasses.dataclass(frozen=True)
+class _Backhand:
+    """A replay as :func:`forearm_sim.io.output.write_run` writes it, with its inputs."""
+
+    name: str
+    summary: dict
+    columns: dict
+    stroke: object  # backhand.Stroke
+    replays: dict  # Variant -> backhand.Replay
+
+
 def backhand(
     out: Path,
     *,
     group=None,
     input=None,
     emg=None,
+    emg_column=None,
     variants=None,
     flexion_column="flexion",
     deviation_column="deviation",
@@ -272,28 +273,32 @@ def backhand(
     from forearm_sim.experiments import backhand as bh
 
     variants = list(bh.Variant) if variants is None else [bh.Variant(v) for v in variants]
-    with run_output(out) as d:
-        if callable(emg_max):  # read inside the scratch: a bad file clears old results too
-            emg_max = emg_max()
+
+    def run(rrd):
+        # Files are read here, inside the scratch: a bad file clears old results too.
         stroke = (
             bh.builtin_stroke(group)
             if group is not None
             else bh.load_stroke(
                 input,
                 emg=emg,
+                emg_column=emg_column,
                 flexion_column=flexion_column,
                 deviation_column=deviation_column,
-                emg_max=emg_max,
+                emg_max=emg_max() if callable(emg_max) else emg_max,
                 max_duration=max_duration,
             )
         )
         replays = bh.replay(stroke, variants, relaxed_start=relaxed_start)
-        write_series(d, bh.columns(replays), name=f"backhand {group or stroke.source}",
-                     formats=formats)  # fmt: skip
-        if record:
-            bh.record(replays, d / "run.rrd")
-        name = group or stroke.source
+        if rrd is not None:
+            bh.record(replays, rrd)
+        name = f"backhand {group or stroke.source}"
+        return _Backhand(name, bh.summary(replays, stroke), bh.columns(replays), stroke, replays)
+
+    def draw(d: Path, r: _Backhand) -> None:
+        replays, name = r.replays, group or r.stroke.source
         first = next(iter(replays.values()))
+        dynamic = replays.get(bh.Variant.DYNAMIC, first)
         # Thesis figure numbers only for the thesis's (reconstructed) strokes.
         fig = "Fig. 4.{} " if group is not None else ""
         what = f"({name}, reconstructed)" if group is not None else f"({name})"
@@ -301,9 +306,7 @@ def backhand(
             {name: first}, d / "fig4_1_inputs.png", title=f"{fig.format(1)}backhand inputs {what}"
         )
         figures.backhand_force(
-            {name: replays.get(bh.Variant.DYNAMIC, first)},
-            d / "fig4_2_force.png",
-            title=f"{fig.format(2)}ECRB force {what}",
+            {name: dynamic}, d / "fig4_2_force.png", title=f"{fig.format(2)}ECRB force {what}"
         )
         figures.backhand_length_change(
             {name: first},
@@ -314,23 +317,44 @@ def backhand(
             replays, f"ECRB force by variant ({name})", d / "fig4_4_variants.png"
         )
         figures.backhand_elements(
-            replays.get(bh.Variant.DYNAMIC, first),
-            f"ECRB element lengths ({name})",
-            d / "fig4_6_elements.png",
+            dynamic, f"ECRB element lengths ({name})", d / "fig4_6_elements.png"
         )
-        write_json(d / "summary.json", bh.summary(replays, stroke))
-    return stroke, replays
+
+    r = write_run(out, run, figures=[draw], record=record, formats=formats)
+    return r.stroke, r.replays
 
 
-def reproduce(
-    out: Path, *, progress=lambda name, start: None, quick: bool = False, bar=None
-) -> Path:
+ISOMETRIC_SHAPES = ("slow", "fast")
+STRETCH_AMPLITUDES_DEG = (3.0, 10.0)
+BACKHAND_GROUPS = ("novice", "advanced")
+# reproduce's steps in the order it runs them, so a progress display knows the total.
+REPRODUCE_STEPS = (
+    "element curves (figs. 2.1, 2.3, 2.5, 2.9, 3.5)",
+    "MVC torque-angle (thumb)",
+    *(f"isometric contraction in MuJoCo, {s.upper()} (figs. 3.6, 3.7)" for s in ISOMETRIC_SHAPES),
+    *(f"inertial load {load} (figs. 3.12-3.14)" for load in X.LOAD_NAMES),
+    "sensitivity, one at a time (appendix A)",
+    "series-stiffness protocol (figs. 2.6, 2.10)",
+    "ECRB stimulation train (fig. 3.15)",
+    *(f"ECRB quick stretch {a:g} deg in 100 ms (fig. 3.16)" for a in STRETCH_AMPLITUDES_DEG),
+    *(f"backhand replay, {g} (figs. 4.1-4.7)" for g in BACKHAND_GROUPS),
+)
+DONE = "done"  # reproduce's last progress call
+
+
+def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, trials=None) -> Path:
     """Runs the muscle-level experiments into ``out`` and writes ``out/report.md``.
+
+    Args:
+        progress: ``progress(name)``, called as each of :data:`REPRODUCE_STEPS` starts,
+            and with :data:`DONE` at the end.
+        quick: Fewer stiffness trials, no recordings.
+        trials: ``trials(done, total)``, called as the stiffness protocol's trials end.
 
     Returns:
         The report path.
     """
-    start = time.perf_counter()
+    steps = iter(REPRODUCE_STEPS)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     report = out / "report.md"
@@ -339,7 +363,7 @@ def reproduce(
     p_fpl, p_ecrb = fpl(), ecrb()
     rows = []
 
-    progress("element curves (figs. 2.1, 2.3, 2.5, 2.9, 3.5)", start)
+    progress(next(steps))  # element curves
     curves = mx.element_curves(p_fpl, p_ecrb)
     fit = reconstruction.tendon_line_fit()
     curve_summary = {
@@ -356,16 +380,18 @@ def reproduce(
         "fl_width_short": p_fpl.fl_width_short,
         "fl_width_long": p_fpl.fl_width_long,
     }
-    write_experiment(
+    write_run(
         out / "element_curves",
-        curve_summary,
-        None,
+        lambda rrd: RunResult("element_curves", curve_summary),
+        record=False,
         figures=[
-            lambda d: figures.force_length(curves, d / "fig2_1_force_length.png"),
-            lambda d: figures.force_velocity(curves, d / "fig2_3_force_velocity.png"),
-            lambda d: figures.tendon_stress_strain(curves, d / "fig2_5_tendon_stress_strain.png"),
-            lambda d: figures.secf_stiffness(curves, d / "fig2_9_secf_stiffness.png"),
-            lambda d: figures.fv_ecrb_fpl(curves, d / "fig3_5_fv_ecrb_vs_fpl.png"),
+            lambda d, r: figures.force_length(curves, d / "fig2_1_force_length.png"),
+            lambda d, r: figures.force_velocity(curves, d / "fig2_3_force_velocity.png"),
+            lambda d, r: figures.tendon_stress_strain(
+                curves, d / "fig2_5_tendon_stress_strain.png"
+            ),
+            lambda d, r: figures.secf_stiffness(curves, d / "fig2_9_secf_stiffness.png"),
+            lambda d, r: figures.fv_ecrb_fpl(curves, d / "fig3_5_fv_ecrb_vs_fpl.png"),
         ],
     )
     ref = Musculotendon(p_fpl)
@@ -447,7 +473,7 @@ def reproduce(
         ),
     ]
 
-    progress("MVC torque-angle (thumb)", start)
+    progress(next(steps))  # MVC torque-angle
     ta = mx.mvc_torque_angle(Musculotendon(p_fpl))
     peak_angle = float(ta.angle[np.argmax(ta.torque)])
     ta_summary = {
@@ -456,16 +482,17 @@ def reproduce(
         "torque_rel_at_0deg": ta.at(0.0),
         "torque_rel_at_60deg": ta.at(np.radians(60.0)),
     }
-    write_experiment(
+    ta_columns = {
+        "angle_rad": ta.angle,
+        "force_N": ta.force,
+        "torque_Nm": ta.torque,
+        "cc_length_m": ta.cc_length,
+    }
+    write_run(
         out / "mvc_torque_angle",
-        ta_summary,
-        {
-            "angle_rad": ta.angle,
-            "force_N": ta.force,
-            "torque_Nm": ta.torque,
-            "cc_length_m": ta.cc_length,
-        },
-        figures=[lambda d: figures.torque_angle(ta, d / "torque_angle.png")],
+        lambda rrd: RunResult("mvc_torque_angle", ta_summary, ta_columns),
+        record=False,
+        figures=[lambda d, r: figures.torque_angle(ta, d / "torque_angle.png")],
     )
     lk_peak = (
         thesis.FPL_OPTIMAL_ANGLE
@@ -495,15 +522,15 @@ def reproduce(
         ),
     ]
 
-    for shape in ("slow", "fast"):
-        progress(f"isometric contraction in MuJoCo, {shape.upper()} (figs. 3.6, 3.7)", start)
+    for shape in ISOMETRIC_SHAPES:
+        progress(next(steps))  # isometric contraction
         t, u = signals.isometric_stimulation(shape)
         name = f"isometric_{shape}"
-        res = _run(
+        res = write_run(
             out / name,
             lambda rrd, t=t, u=u, name=name: X.isometric(t, u, name=name, rrd=rrd),
-            quick,
-            [
+            record=not quick,
+            figures=[
                 lambda d, r, name=name: figures.contraction(
                     r.columns, "fpl", name, d / f"{name}.png"
                 )
@@ -528,9 +555,13 @@ def reproduce(
 
     inertia_results = []
     for load in X.LOAD_NAMES:
-        progress(f"inertial load {load} (figs. 3.12-3.14)", start)
+        progress(next(steps))  # inertial load
         inertia_results.append(
-            _run(out / f"inertia_{load}", lambda rrd, load=load: X.inertia(load, rrd=rrd), quick)
+            write_run(
+                out / f"inertia_{load}",
+                lambda rrd, load=load: X.inertia(load, rrd=rrd),
+                record=not quick,
+            )
         )
     figures.inertia_kinematics(inertia_results, out / "fig3_12_14_inertia.png")
     rows += [
@@ -561,19 +592,19 @@ def reproduce(
         ),
     ]
 
-    progress("sensitivity, one at a time (appendix A)", start)
+    progress(next(steps))  # sensitivity
     sensitivity_lines = _sensitivity_section(sensitivity(out / "sensitivity"))
 
-    progress("series-stiffness protocol (figs. 2.6, 2.10)", start)
-    table = stiffness_protocol(out / "stiffness_protocol", progress=bar, quick=quick)
+    progress(next(steps))  # series-stiffness protocol
+    table = stiffness_protocol(out / "stiffness_protocol", progress=trials, quick=quick)
     stiffness_lines = _stiffness_section(table)
 
-    progress("ECRB stimulation train (fig. 3.15)", start)
-    stim = _run(
+    progress(next(steps))  # ECRB stimulation train
+    stim = write_run(
         out / "stimulate_ecrb",
         lambda rrd: X.stimulate(rrd=rrd),
-        quick,
-        [lambda d, r: figures.stimulation_torques(r, d / "fig3_15_torques.png")],
+        record=not quick,
+        figures=[lambda d, r: figures.stimulation_torques(r, d / "fig3_15_torques.png")],
     )
     rows.append(
         _row(
@@ -587,15 +618,15 @@ def reproduce(
     )
 
     stretches = []
-    for amp in (3.0, 10.0):
-        progress(f"ECRB quick stretch {amp:g} deg in 100 ms (fig. 3.16)", start)
+    for amp in STRETCH_AMPLITUDES_DEG:
+        progress(next(steps))  # ECRB quick stretch
         stretches.append(
-            _run(
+            write_run(
                 out / f"stretch_ecrb_{amp:g}deg",
                 lambda rrd, amp=amp: X.stretch(
                     muscle="ecrb", amplitude_deg=amp, duration_ms=100.0, torque_nm=0.3, rrd=rrd
                 ),
-                quick,
+                record=not quick,
             )
         )
     figures.quick_stretch(stretches, out / "fig3_16_quick_stretch.png")
@@ -610,8 +641,8 @@ def reproduce(
     )
 
     strokes = {}
-    for group in ("novice", "advanced"):
-        progress(f"backhand replay, {group} (figs. 4.1-4.7)", start)
+    for group in BACKHAND_GROUPS:
+        progress(next(steps))  # backhand replay
         _, replays = backhand(out / f"backhand_{group}", group=group, record=not quick)
         strokes[group] = replays
         s = {v.value: r.summary() for v, r in replays.items()}
@@ -696,5 +727,5 @@ def reproduce(
         "",
     ]
     report.write_text("\n".join(lines))
-    progress("done", start)
+    progress(DONE)
     return report

@@ -1,0 +1,197 @@
+"""The one table reader: CSV and OpenSim .mot/.sto, and EMG read from either."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import cli_in_process as cli
+from numpy.testing import assert_allclose
+
+from forearm_sim.errors import InputFileError
+from forearm_sim.experiments import backhand as bh
+from forearm_sim.io import output, tables
+
+T = np.arange(0.0, 0.2, 1e-3)
+EMG = 0.3 + 0.2 * np.sin(2 * np.pi * 5 * T)
+
+
+def sto_text(labels, rows, *, header=("inDegrees=no",), sep="\t"):
+    """An OpenSim version-1 storage file, as OpenSim writes one."""
+    head = ["Normalized EMG", "version=1", f"nRows={len(rows)}", f"nColumns={len(labels)}"]
+    lines = [*head, *header, "endheader", sep.join(labels)]
+    lines += [sep.join(f"{v:.10g}" for v in row) for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def test_a_storage_file_reads_as_the_same_csv(tmp_path):
+    rows = np.column_stack([T, EMG, 1 - EMG])
+    (tmp_path / "e.csv").write_text(
+        "time_s,ecrb,fcr\n" + "\n".join(",".join(f"{v:.10g}" for v in r) for r in rows) + "\n"
+    )
+    (tmp_path / "e.sto").write_text(sto_text(["time", "ecrb", "fcr"], rows))
+    # The older motion header (no version line, space-separated labels and numbers).
+    old = "emg\ndatacolumns 3\ndatarows 200\nrange 0 0.199\nendheader\ntime  ecrb  fcr\n"
+    old += "\n".join("  ".join(f"{v:.10g}" for v in r) for r in rows) + "\n"
+    (tmp_path / "e.mot").write_text(old)
+    csv = tables.read_table(tmp_path / "e.csv", required=("time_s", "ecrb", "fcr"))
+    for name in ("e.sto", "e.mot"):
+        t = tables.read_table(tmp_path / name, required=("time", "ecrb"), optional=("fcr",))
+        assert t.format is tables.TableFormat.OPENSIM
+        assert t.header_line == (7 if name == "e.sto" else 6)
+        assert_allclose(t.columns["time"], csv.columns["time_s"], rtol=0, atol=0)
+        for c in ("ecrb", "fcr"):
+            assert_allclose(t.columns[c], csv.columns[c], rtol=0, atol=0)
+        assert t.line(0) == t.header_line + 1 and t.line(199) == t.header_line + 200
+    assert tables.read_table(tmp_path / "e.sto").meta["indegrees"] == ("no", 5)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda s: s.replace("0.001\t", "0.001\tabc\t", 1), r", line 9: has 4 cells, expected 3"),
+        (
+            lambda s: s.replace("\n0.002\t", "\nx\t", 1),
+            r", line 10, column 'time': not a number: 'x'",
+        ),
+        (
+            lambda s: s.replace("time\tecrb\tfcr", "time\tecrb\tecrb"),
+            r", line 7, column 'ecrb': column name appears twice \(columns 2 and 3\)",
+        ),
+        (
+            lambda s: s.replace("time\tecrb", "time\tECRB_emg"),
+            r", line 7: required column 'ecrb' is missing \(columns: time, ECRB_emg, fcr\)",
+        ),
+        (
+            lambda s: s.replace("nRows=200", "nRows=200\nnRows=3"),
+            r", line 4: 'nrows' given twice \('200' on line 3\)",
+        ),
+        (lambda s: s.replace("endheader", "end"), r": no 'endheader' line"),
+        (lambda s: s.replace("inDegrees=no", "inDegrees=maybe"), r", line 5: inDegrees must be"),
+    ],
+)
+def test_storage_errors_name_the_file_line_and_column(tmp_path, edit, message):
+    path = tmp_path / "e.sto"
+    path.write_text(edit(sto_text(["time", "ecrb", "fcr"], np.column_stack([T, EMG, EMG]))))
+    with pytest.raises(InputFileError, match=rf"e.sto{message}"):
+        tables.read_table(path, required=("time", "ecrb"))
+
+
+def test_emg_round_trips_through_our_own_sto(tmp_path):
+    path = tmp_path / "emg.sto"
+    raw = np.random.default_rng(3).normal(0.0, 0.2, T.size) * EMG
+    output.write_sto(path, {"time_s": T, "ecrb_emg": EMG, "ecrb_emg_raw_V": raw}, name="emg")
+    t, emg = tables.read_emg(path, column="ecrb_emg")
+    assert_allclose(t, T, rtol=1e-9, atol=1e-15)
+    assert_allclose(emg, EMG, rtol=1e-9)  # 10 significant digits written
+    # A column whose name ends in _raw_V is raw EMG, processed as a CSV's emg_raw_V is.
+    csv = tmp_path / "emg.csv"
+    csv.write_text(
+        "time_s,emg_raw_V\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, raw))
+    )
+    _, from_csv = tables.read_emg(csv)
+    _, from_sto = tables.read_emg(path, column="ecrb_emg_raw_V")
+    assert_allclose(from_sto, from_csv, rtol=1e-7, atol=1e-9)
+    assert from_sto.max() > 0.5  # normalised to its own peak: a real envelope
+    with pytest.raises(InputFileError, match=r"emg.sto, line 7: required column 'fcr_emg'"):
+        tables.read_emg(path, column="fcr_emg")
+
+
+def _peak(out, variant="dynamic"):
+    return json.loads((out / "summary.json").read_text())[variant]["peak_force_N"]
+
+
+def test_backhand_replays_its_own_sto_with_the_emg_from_a_column(tmp_path, capsys):
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    one = ("--variant", "dynamic")
+    assert cli(capsys, "backhand", "--group", "novice", *one, "--format", "sto", "--out", a)[0] == 0
+    sto = a / "timeseries.sto"
+    angles = ("--flexion-column", "flexion_rad", "--deviation-column", "deviation_rad")
+    rc, err = cli(
+        capsys, "backhand", "--input", sto, *angles, "--emg", sto,
+        "--emg-column", "stimulation", *one, "--out", b,
+    )  # fmt: skip
+    assert rc == 0, err
+    # Without --emg, the named column of the motion file itself.
+    rc, err = cli(
+        capsys, "backhand", "--input", sto, *angles, "--emg-column", "stimulation", *one,
+        "--out", c,
+    )  # fmt: skip
+    assert rc == 0, err
+    # The replay of the replay's own kinematics and stimulation (on the same 0.5 ms grid,
+    # written to 10 significant digits) gives its force again: measured 4e-12 apart.
+    assert_allclose(_peak(b), _peak(a), rtol=1e-9)
+    assert _peak(c) == _peak(b)
+
+
+def test_emg_from_a_hand_written_opensim_mot(tmp_path, capsys):
+    stroke = bh.builtin_stroke("novice")
+    kin = tmp_path / "stroke.csv"
+    lines = ["time_s,flexion_deg,deviation_deg"]
+    lines += [
+        f"{float(t)!r},{float(np.degrees(f))!r},{float(np.degrees(d))!r}"
+        for t, f, d in zip(stroke.kin_time, stroke.flexion, stroke.deviation)
+    ]
+    kin.write_text("\n".join(lines) + "\n")
+    rows = np.column_stack([stroke.emg_time, stroke.emg, np.zeros_like(stroke.emg)])
+    mot = tmp_path / "emg.mot"
+    mot.write_text(sto_text(["time", "ECRB", "FCR"], rows, header=("inDegrees=yes",)))
+    csv = tmp_path / "emg.csv"
+    csv.write_text("time_s,emg\n" + "".join(f"{t:.10g},{e:.10g}\n" for t, e, _ in rows))
+    one = ("--variant", "dynamic")
+    rc, err = cli(
+        capsys, "backhand", "--input", kin, "--emg", mot, "--emg-column", "ECRB", *one,
+        "--out", tmp_path / "m",
+    )  # fmt: skip
+    assert rc == 0, err
+    rc, err = cli(capsys, "backhand", "--input", kin, "--emg", csv, *one, "--out", tmp_path / "c")
+    assert rc == 0, err
+    assert _peak(tmp_path / "m") == _peak(tmp_path / "c")  # the same numbers, the same run
+    assert 60.0 < _peak(tmp_path / "m") < 70.0  # the novice stroke's 65.3 N
+
+    rc, err = cli(
+        capsys, "backhand", "--input", kin, "--emg", mot, "--emg-column", "ecrb",
+        "--out", tmp_path / "x",
+    )  # fmt: skip
+    assert rc == 2
+    assert f"{mot}, line 7: required column 'ecrb' is missing (columns: time, ECRB, FCR)" in err
+    assert not (tmp_path / "x").exists()
+    rc, err = cli(
+        capsys, "backhand", "--input", kin, "--emg", mot, "--out", tmp_path / "x"
+    )  # no --emg-column and no 'emg' column
+    assert rc == 2 and f"{mot}, line 7: needs a 'emg' or an 'emg_raw_V' column" in err
+
+
+def test_emg_column_belongs_to_a_file(tmp_path, capsys):
+    rc, err = cli(
+        capsys, "backhand", "--group", "novice", "--emg-column", "x", "--out", tmp_path / "o"
+    )
+    assert rc == 2 and "--emg-column applies to --input" in err
+
+
+def test_stimulation_from_a_storage_file_runs_as_the_csv(tmp_path, capsys):
+    t = np.arange(0.0, 0.3, 1e-3)
+    u = np.where((t > 0.05) & (t < 0.2), 0.5, 0.0)
+    output.write_sto(tmp_path / "s.sto", {"time_s": t, "stimulation": u}, name="stim")
+    (tmp_path / "s.csv").write_text(
+        "time_s,stimulation\n" + "".join(f"{a:.10g},{b:.10g}\n" for a, b in zip(t, u))
+    )
+    for name in ("s.sto", "s.csv"):
+        rc, err = cli(capsys, "isometric", "--stim", tmp_path / name, "--out", tmp_path / name[2:])
+        assert rc == 0, err
+    sto, csv = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("sto", "csv"))
+    assert sto["peak_force_N"] == csv["peak_force_N"] > 20.0
+
+
+def test_centroid_notes_may_span_lines_and_other_keys_may_not_repeat(tmp_path):
+    from forearm_sim.geometry.centroids import read_centroids
+
+    body = "slice,muscle_x_mm,muscle_y_mm,muscle_area_mm2,tendon_x_mm,tendon_y_mm,tendon_area_mm2\n"
+    body += "0,0,0,10,,,\n1,0,1,10,,,\n2,,,,0,2,3\n"
+    path = tmp_path / "c.csv"
+    path.write_text("# muscle: fpl\n# posture: p\n# note: one\n# note: two\n" + body)
+    assert read_centroids(path).header["note"] == "one\ntwo"
+    path.write_text("# muscle: fpl\n# posture: p\n# muscle: ecrb\n" + body)
+    with pytest.raises(InputFileError, match=r"c.csv, line 3: 'muscle' given twice \('fpl'"):
+        read_centroids(path)
