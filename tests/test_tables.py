@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
@@ -195,3 +196,26 @@ def test_centroid_notes_may_span_lines_and_other_keys_may_not_repeat(tmp_path):
     path.write_text("# muscle: fpl\n# posture: p\n# muscle: ecrb\n" + body)
     with pytest.raises(InputFileError, match=r"c.csv, line 3: 'muscle' given twice \('fpl'"):
         read_centroids(path)
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("opensim") is None,
+    reason="the opensim package (PyPI 'opensim') is not installed; install it to check "
+    "that we read the .sto files OpenSim writes",
+)
+def test_we_read_the_emg_opensim_writes(tmp_path):
+    import opensim
+
+    table = opensim.TimeSeriesTable()
+    labels = opensim.StdVectorString()
+    for name in ("ECRB", "FCR"):
+        labels.append(name)
+    table.setColumnLabels(labels)
+    for t, e in zip(T, EMG):
+        table.appendRow(float(t), opensim.RowVector([float(e), 0.0]))
+    table.addTableMetaDataString("inDegrees", "no")
+    path = tmp_path / "emg.sto"
+    opensim.STOFileAdapter.write(table, str(path))  # its own header: version=3, DataType
+    t, emg = tables.read_emg(path, column="ECRB")
+    assert_allclose(t, T, rtol=1e-12, atol=1e-15)
+    assert_allclose(emg, EMG, rtol=1e-12)
