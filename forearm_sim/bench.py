@@ -233,10 +233,10 @@ def rollout_speedup(trials: int = 64, seconds: float = 1.0, repeats: int = 3) ->
 
 def _bench_stroke():
     """A 2 s synthetic stroke at 143 Hz (both wrist axes moving, EMG varying)."""
-    from forearm_sim.experiments import backhand as bh
+    from forearm_sim.experiments import backhand
 
     t = np.arange(0.0, 2.0 + 1e-9, 1 / 143)
-    return bh.Stroke(
+    return backhand.Stroke(
         kin_time=t,
         flexion=np.radians(-20 + 25 * np.sin(2 * np.pi * t)),
         deviation=np.radians(5 + 15 * np.sin(np.pi * t)),
@@ -249,15 +249,15 @@ def _bench_stroke():
 def replay_ms_per_stroke(repeats: int = 5) -> dict:
     """Median wall ms to replay a 2 s stroke (dynamic variant) at 0.5 ms steps: kinematic
     posing of the wrist model at every step, then the muscle integration."""
-    from forearm_sim.experiments import backhand as bh
+    from forearm_sim.experiments import backhand
 
     stroke = _bench_stroke()
-    kin = bh.WristKinematics()
-    bh.replay(stroke, [bh.Variant.DYNAMIC], kinematics=kin)  # warm up
+    kin = backhand.WristKinematics()
+    backhand.replay(stroke, [backhand.Variant.DYNAMIC], kinematics=kin)  # warm up
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        bh.replay(stroke, [bh.Variant.DYNAMIC], kinematics=kin)
+        backhand.replay(stroke, [backhand.Variant.DYNAMIC], kinematics=kin)
         times.append((time.perf_counter() - t0) * 1e3)
     return {"replay_ms_per_stroke": float(np.median(times))}
 
@@ -275,9 +275,8 @@ def sweep_figures(repeats: int = 50) -> dict:
     """One muscle-only isometric run (appendix A's 1 s contraction), one 2 s backhand
     replay on prepared kinematics (what a sweep sample costs), and the sweep's rate on a
     warm local cluster of 1 and 2 worker processes."""
-    from forearm_sim.experiments import backhand as bh
+    from forearm_sim.experiments import backhand, sweeps
     from forearm_sim.experiments import sensitivity as sa
-    from forearm_sim.experiments import sweeps
     from forearm_sim.experiments.muscle import isometric_contraction
     from forearm_sim.muscle.scaling import ecrb
 
@@ -289,13 +288,13 @@ def sweep_figures(repeats: int = 50) -> dict:
         t0 = time.perf_counter()
         isometric_contraction(t, u, muscle=m)
         iso.append((time.perf_counter() - t0) * 1e3)
-    motions = bh.prepare(_bench_stroke(), [bh.Variant.DYNAMIC])
+    motions = backhand.prepare(_bench_stroke(), [backhand.Variant.DYNAMIC])
     ecrb_muscle = Musculotendon(ecrb(), "methods")
-    bh.replay_prepared(motions, ecrb_muscle)
+    backhand.replay_prepared(motions, ecrb_muscle)
     replay = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        bh.replay_prepared(motions, ecrb_muscle)
+        backhand.replay_prepared(motions, ecrb_muscle)
         replay.append((time.perf_counter() - t0) * 1e3)
     spec = sweeps.load_spec("isometric-fpl")
     rate1 = sweeps.throughput(spec, workers=1)

@@ -14,14 +14,14 @@ import threading
 import time
 from pathlib import Path
 
-from forearm_sim.errors import MuscleStateError, OutputFolderError
+from forearm_sim.errors import MuscleStateError, OutputFolderError, ParameterError
 
 
 def _cmd_info(args) -> int:
-    from forearm_sim.muscle.scaling import MUSCLES, muscle
+    from forearm_sim import registry
 
-    names = [args.muscle] if args.muscle else list(MUSCLES)
-    data = {"muscles": {n: muscle(n).info() for n in names}}
+    names = [args.muscle] if args.muscle else registry.names()
+    data = {"muscles": {n: registry.parameters(n).info() for n in names}}
     if args.json:
         print(json.dumps(data, indent=2))
         return 0
@@ -153,7 +153,7 @@ def _run(args, run, figures=(), inputs=()):
 
 
 def _cmd_isometric(args) -> int:
-    from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.experiments import mujoco_runs
     from forearm_sim.io import tables
     from forearm_sim.muscle import signals
     from forearm_sim.reporting import figures
@@ -168,7 +168,7 @@ def _cmd_isometric(args) -> int:
         t, u = signals.isometric_stimulation(args.preset)
 
     def run(rrd):
-        return X.isometric(
+        return mujoco_runs.isometric(
             t, u, muscle=args.muscle, name=name, rrd=rrd, relaxed_start=args.relaxed_start
         )
 
@@ -182,24 +182,24 @@ def _cmd_isometric(args) -> int:
 
 
 def _cmd_inertia(args) -> int:
-    from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.experiments import mujoco_runs
     from forearm_sim.reporting import figures
 
     _run(
         args,
-        lambda rrd: X.inertia(args.load, rrd=rrd, relaxed_start=args.relaxed_start),
+        lambda rrd: mujoco_runs.inertia(args.load, rrd=rrd, relaxed_start=args.relaxed_start),
         [lambda d, r: figures.inertia_kinematics([r], d / "kinematics.png")],
     )
     return 0
 
 
 def _cmd_stretch(args) -> int:
-    from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.experiments import mujoco_runs
     from forearm_sim.reporting import figures
 
     _run(
         args,
-        lambda rrd: X.stretch(
+        lambda rrd: mujoco_runs.stretch(
             muscle=args.muscle,
             amplitude_deg=args.amplitude_deg,
             duration_ms=args.duration_ms,
@@ -214,12 +214,14 @@ def _cmd_stretch(args) -> int:
 
 
 def _cmd_stimulate(args) -> int:
-    from forearm_sim.experiments import mujoco_runs as X
+    from forearm_sim.experiments import mujoco_runs
     from forearm_sim.reporting import figures
 
     _run(
         args,
-        lambda rrd: X.stimulate(rrd=rrd, relaxed_start=args.relaxed_start),
+        lambda rrd: mujoco_runs.stimulate(
+            muscle=args.muscle, rrd=rrd, relaxed_start=args.relaxed_start
+        ),
         [lambda d, r: figures.stimulation_torques(r, d / "torques.png")],
     )
     return 0
@@ -374,7 +376,7 @@ def _limit_options(parser) -> None:
         "--max-duration",
         type=_positive,
         default=MAX_DURATION_S,
-        help=f"longest input time span accepted, s (default {MAX_DURATION_S:g})",
+        help=f"longest input time span accepted, s, > 0 (default {MAX_DURATION_S:g})",
     )
 
 
@@ -411,7 +413,7 @@ def _mvc_options(parser) -> None:
     g.add_argument(
         "--emg-max",
         type=_positive,
-        help="EMG envelope of a maximal contraction, V "
+        help="EMG envelope of a maximal contraction, V, > 0 "
         "(normalises emg_raw_V; default: the trace's own peak)",
     )
     g.add_argument(
@@ -446,24 +448,39 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from forearm_sim import registry, thesis
+    from forearm_sim.experiments import options
+    from forearm_sim.experiments.options import LOAD_NAMES, Direction, Variant
+
     parser = argparse.ArgumentParser(
         prog="forearm-sim",
         description="Hill-type forearm muscle simulator after Riek (1996).",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
+    muscles = registry.names()
+    wrist_muscles = registry.names(registry.Model.WRIST)
     p = sub.add_parser("info", help="print every muscle parameter with unit and provenance")
-    p.add_argument("--muscle", choices=["fpl", "ecrb"], help="one muscle (default: all)")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--muscle", choices=muscles, help="one muscle (default: all)")
+    p.add_argument("--json", action="store_true", help="machine-readable output (default text)")
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("reproduce", help="run the thesis experiments on built-in data")
     _out_options(p)
-    p.add_argument("--quick", action="store_true", help="fewer stiffness trials, no recordings")
+    p.add_argument(
+        "--quick", action="store_true", help="fewer stiffness trials, no recordings (default off)"
+    )
     p.set_defaults(func=_cmd_reproduce)
     p = sub.add_parser("isometric", help="isometric contraction, joint locked (figs. 3.6-3.7)")
-    p.add_argument("--muscle", choices=["fpl", "ecrb"], default="fpl")
+    p.add_argument(
+        "--muscle",
+        choices=muscles,
+        default="fpl",
+        help="muscle, held at its reference posture (default fpl)",
+    )
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--preset", choices=["slow", "fast"], help="built-in stimulation shape")
+    g.add_argument(
+        "--preset", choices=["slow", "fast"], help="built-in stimulation shape (figs. 3.6, 3.7)"
+    )
     g.add_argument("--stim", help="CSV: time_s and stimulation (0-1) or emg_raw_V")
     _mvc_options(p)
     _limit_options(p)
@@ -472,19 +489,46 @@ def build_parser() -> argparse.ArgumentParser:
     _out_options(p)
     p.set_defaults(func=_cmd_isometric)
     p = sub.add_parser("inertia", help="maximal FPL flexion against a load (figs. 3.12-3.14)")
-    p.add_argument("--load", choices=["small", "medium", "large"], required=True)
+    p.add_argument(
+        "--load",
+        choices=LOAD_NAMES,
+        required=True,
+        help=f"load-bar mass at {thesis.LOAD_BAR_RADIUS * 100:g} cm from the IP axis: "
+        + ", ".join(f"{k} {v * 1e3:g} g" for k, v in thesis.LOAD_MASSES.items()),
+    )
     _start_option(p)
     _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_inertia)
     p = sub.add_parser("stretch", help="torque-motor stretch or release from a hold")
-    p.add_argument("--muscle", choices=["fpl", "ecrb"], required=True)
-    p.add_argument("--amplitude-deg", type=float, required=True)
-    p.add_argument("--duration-ms", type=float, required=True)
+    p.add_argument(
+        "--muscle", choices=muscles, required=True, help="muscle, held at its reference posture"
+    )
+    p.add_argument(
+        "--amplitude-deg",
+        type=float,
+        required=True,
+        help="rotation of the joint, deg, in ({:g}, {:g}]".format(*options.AMPLITUDE_RANGE_DEG),
+    )
+    p.add_argument(
+        "--duration-ms",
+        type=float,
+        required=True,
+        help="ramp duration, ms, in ({:g}, {:g}]".format(*options.DURATION_RANGE_MS),
+    )
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--torque-Nm", type=float, help="isometric hold torque, N m")
-    g.add_argument("--activation", type=float, help="hold activation, 0-1")
-    p.add_argument("--direction", choices=["stretch", "release"], default="stretch")
+    g.add_argument(
+        "--torque-Nm",
+        type=float,
+        help="isometric hold torque, N m, > 0 and within what the muscle holds there",
+    )
+    g.add_argument("--activation", type=float, help="hold activation, in (0, 1]")
+    p.add_argument(
+        "--direction",
+        choices=[d.value for d in Direction],
+        default="stretch",
+        help="stretch lengthens the muscle, release shortens it (default stretch)",
+    )
     _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_stretch)
@@ -493,8 +537,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _out_options(p)
     p.set_defaults(func=_cmd_stiffness)
-    p = sub.add_parser("stimulate", help="ECRB 800 ms stimulation train, wrist locked (fig. 3.15)")
-    p.add_argument("--muscle", choices=["ecrb"], default="ecrb")
+    p = sub.add_parser(
+        "stimulate", help="800 ms stimulation train of a wrist muscle, wrist locked (fig. 3.15)"
+    )
+    p.add_argument(
+        "--muscle",
+        choices=wrist_muscles,
+        default=wrist_muscles[0],
+        help=f"wrist muscle (default {wrist_muscles[0]})",
+    )
     _start_option(p)
     _format_option(p)
     _out_options(p)
@@ -503,7 +554,11 @@ def build_parser() -> argparse.ArgumentParser:
         "backhand", help="replay a backhand stroke: ECRB force and lengths (figs. 4.1-4.7)"
     )
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--group", choices=["novice", "advanced"], help="built-in reconstructed stroke")
+    g.add_argument(
+        "--group",
+        choices=["novice", "advanced"],
+        help="built-in reconstructed group-average stroke",
+    )
     g.add_argument(
         "--input",
         help="stroke CSV (time_s, emg|emg_raw_V, flexion_deg, "
@@ -520,15 +575,30 @@ def build_parser() -> argparse.ArgumentParser:
         "name ending in _raw_V is raw EMG in V, any other a processed envelope 0-1 "
         "(default: emg or emg_raw_V)",
     )
-    p.add_argument("--flexion-column", default="flexion", help="motion-file column (flexion +)")
     p.add_argument(
-        "--deviation-column", default="deviation", help="motion-file column (ulnar deviation +)"
+        "--flexion-column",
+        default="flexion",
+        help="motion-file column of wrist flexion (+), deg (default flexion)",
+    )
+    p.add_argument(
+        "--deviation-column",
+        default="deviation",
+        help="motion-file column of ulnar deviation (+), deg (default deviation)",
     )
     _mvc_options(p)
     _limit_options(p)
     v = p.add_mutually_exclusive_group()
-    v.add_argument("--variant", choices=["dynamic", "isometric", "flexion-extension", "deviation"])
-    v.add_argument("--all-variants", action="store_true", help="all four (the default)")
+    v.add_argument(
+        "--variant",
+        choices=[v.value for v in Variant],
+        help="replay one variant only: both joints moving, both held, deviation held, "
+        "flexion held (default: all four)",
+    )
+    v.add_argument(
+        "--all-variants",
+        action="store_true",
+        help="replay all four variants (what happens without --variant)",
+    )
     _start_option(p)
     _format_option(p)
     _out_options(p)
@@ -536,7 +606,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sensitivity", help="appendix A: peak isometric force as each parameter changes"
     )
-    p.add_argument("--muscle", choices=["fpl"], default="fpl", help="muscle (default fpl)")
+    p.add_argument(
+        "--muscle", choices=["fpl"], default="fpl", help="muscle (default fpl; only fpl)"
+    )
     p.add_argument(
         "--stim",
         help="stimulation CSV (time_s and stimulation 0-1 or emg_raw_V); default: the "
@@ -556,15 +628,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", help="spec file (.toml/.json) or built-in: isometric-fpl, backhand-ecrb")
     p.add_argument("--out", required=True, help="sweep directory (resumable: keeps store/)")
     p.add_argument("--force", action="store_true", help="write into a folder holding other files")
-    p.add_argument("--n", type=int, help="override the spec's N (Sobol: a power of two)")
+    p.add_argument(
+        "--n",
+        type=int,
+        help="override the spec's N, >= 1 (Sobol: a power of two; default the spec's)",
+    )
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, help="local worker processes (default 2)")
+    g.add_argument("--workers", type=int, help="local worker processes, >= 1 (default 2)")
     g.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT")
     p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--json", action="store_true", help="machine-readable output (default a table)")
     p.set_defaults(func=_cmd_bench)
+    for p in sub.choices.values():
+        p.set_defaults(flags=_flags(p))
     return parser
+
+
+def _flags(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """Library parameter name -> this command's flag (``torque_nm`` -> ``--torque-Nm``),
+    to say a library error in the command's terms."""
+    return {
+        a.dest.lower(): a.option_strings[-1]
+        for a in parser._actions  # argparse has no public list of a parser's options
+        if a.option_strings and a.dest != "help"
+    }
 
 
 def _terminate(signum, frame):
@@ -583,6 +671,9 @@ def main(argv=None) -> int:
     except MuscleStateError as exc:
         print(f"forearm-sim: simulation failed: {exc}", file=sys.stderr)
         return 1
+    except ParameterError as exc:
+        print(f"forearm-sim: error: {exc.renamed(args.flags)}", file=sys.stderr)
+        return 2
     except (ValueError, OSError) as exc:
         print(f"forearm-sim: error: {exc}", file=sys.stderr)
         return 2

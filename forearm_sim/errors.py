@@ -37,3 +37,28 @@ class MujocoWarningError(RuntimeError):
 class OutputFolderError(ValueError):
     """An output folder cannot be written safely (in use, or holding files the tool did
     not write). The message names the folder."""
+
+
+class ParameterError(ValueError):
+    """An argument is out of range or inconsistent with another.
+
+    The message names the culprits in library terms (the parameter names in
+    ``parameters``); a front end with other names for them (the CLI's flags) renames
+    them with :meth:`renamed`.
+    """
+
+    def __init__(self, message: str, *parameters: str):
+        super().__init__(message)
+        self.message = message
+        self.parameters = parameters
+
+    def renamed(self, names) -> str:
+        """The message with each of :attr:`parameters` found in ``names`` (parameter name
+        -> front-end name) replaced by its front-end name."""
+        import re
+
+        text = self.message
+        for p in self.parameters:
+            if p in names:
+                text = re.sub(rf"(?<![\w-]){re.escape(p)}(?![\w-])", names[p], text)
+        return text

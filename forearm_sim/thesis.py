@@ -60,6 +60,8 @@ ECRB_MOMENT_ARM_RATIO = 1.28  # extension : radial deviation, ch.3 §3.4
 
 # --- Loads and protocols ----------------------------------------------------------------
 LOAD_BAR_RADIUS = 0.07  # m, ch.3 §2.5.2
+EXTENSION_TRANSDUCER_DISTANCE = 0.055  # m from the wrist axis, on the dorsum, ch.3 §2.5.3
+DEVIATION_TRANSDUCER_DISTANCE = 0.067  # m from the wrist axis, on the radial side, ch.3 §2.5.3
 LOAD_MASSES = {"small": 0.050, "medium": 0.100, "large": 0.200}  # kg
 EMG_LOWPASS_HZ = 3.0  # Hz, 2nd-order dual-pass Butterworth, ch.3 §2.5.1
 EMG_SAMPLE_RATE = 2000.0  # Hz

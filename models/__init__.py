@@ -18,6 +18,7 @@ shortens as the joint angle grows).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -28,7 +29,8 @@ from forearm_sim import thesis
 MODELS_DIR = Path(__file__).resolve().parent
 THUMB = "thumb_ip.xml"
 WRIST = "wrist.xml"
-LOADS = {"none": 0.0, **thesis.LOAD_MASSES}
+Load = Literal["none", "small", "medium", "large"]
+LOADS: dict[Load, float] = {"none": 0.0, **thesis.LOAD_MASSES}
 """Load-bar masses, kg: Ismall 50 g, Imed 100 g, Ilarge 200 g at 7 cm (ch.3 §2.5.2)."""
 MOTOR_GROUP = 3
 
@@ -42,7 +44,7 @@ def path(name: str) -> Path:
     return p
 
 
-def thumb_spec(*, load: str = "none") -> mujoco.MjSpec:
+def thumb_spec(*, load: Load = "none") -> mujoco.MjSpec:
     """The thumb model as an editable spec, with a load-bar mass.
 
     Args:
@@ -60,14 +62,19 @@ def thumb_spec(*, load: str = "none") -> mujoco.MjSpec:
     return spec
 
 
-def load_thumb(*, load: str = "none") -> mujoco.MjModel:
+def load_thumb(*, load: Load = "none") -> mujoco.MjModel:
     """Compiled thumb model with the given load (see :func:`thumb_spec`)."""
     return thumb_spec(load=load).compile()
 
 
+def compiled(name: str) -> mujoco.MjModel:
+    """A compiled shipped model by file name, e.g. ``compiled("wrist.xml")``."""
+    return mujoco.MjModel.from_xml_path(str(path(name)))
+
+
 def load_wrist() -> mujoco.MjModel:
     """Compiled wrist model."""
-    return mujoco.MjModel.from_xml_path(str(path(WRIST)))
+    return compiled(WRIST)
 
 
 def enable_motor(model: mujoco.MjModel, enabled: bool = True) -> None:

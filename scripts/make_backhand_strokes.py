@@ -140,7 +140,9 @@ def main():
         ]
         rows = [
             f"{a:.6f},{b:.6f},{c:.4f},{d:.4f}"
-            for a, b, c, d in zip(t, s.emg, np.degrees(s.flexion), np.degrees(s.deviation))
+            for a, b, c, d in zip(
+                t, s.emg[backhand.recorded_muscle()], np.degrees(s.flexion), np.degrees(s.deviation)
+            )
         ]
         out.write_text("\n".join(header + rows) + "\n")
         print(f"wrote {out} (EMG amplitude {amplitude:.4f})")

@@ -27,7 +27,7 @@ import numpy as np
 
 from forearm_sim import thesis
 from forearm_sim.geometry.centroids import write_centroids
-from forearm_sim.muscle import reconstruction as rc
+from forearm_sim.muscle import reconstruction
 
 PITCH = 5.5  # mm
 
@@ -101,7 +101,7 @@ def make(
 
 
 def main():
-    lo_fpl = rc.FPL_OPTIMAL_FIBER_LENGTH * 1e3
+    lo_fpl = reconstruction.FPL_OPTIMAL_FIBER_LENGTH * 1e3
     make(
         "fpl",
         posture="forearm supinated, thumb fully extended",
@@ -128,13 +128,13 @@ def main():
         n_muscle=37,
         n_tendon=16,
         muscle_mm=belly,
-        tendon_mm=rc.ECRB_NEUTRAL_MTU_LENGTH * 1e3 - belly,
-        csa_mm2=rc.ECRB_TENDON_CSA * 1e6,
+        tendon_mm=reconstruction.ECRB_NEUTRAL_MTU_LENGTH * 1e3 - belly,
+        csa_mm2=reconstruction.ECRB_TENDON_CSA * 1e6,
         po=thesis.ECRB_MAX_ISOMETRIC_FORCE,
         fibre_mm=lo_ecrb,
         pennation=0.0,
         # ends on the radial-dorsal side of the wrist, 30 mm proximal of the capitate.
-        end_xy=(rc.ECRB_RADIAL_MOMENT_ARM * 1e3, 10.0),
+        end_xy=(reconstruction.ECRB_RADIAL_MOMENT_ARM * 1e3, 10.0),
         muscle_dir=(-1.0, -0.4),
         tendon_dir=(-1.0, -0.3),
         end_position=-30.0,

@@ -16,11 +16,8 @@ import numpy as np
 from dm_control.utils import rewards
 
 from forearm_sim import models as mjcf
-from forearm_sim import thesis
-from forearm_sim.coupling.simulation import THUMB_REFERENCE
-from forearm_sim.muscle.musculotendon import Musculotendon
-from forearm_sim.muscle.parameters import fpl
-from forearm_sim.muscle.variation import with_changes
+from forearm_sim import registry, thesis
+from forearm_sim.coupling.simulation import attach_muscles
 from forearm_sim.tasks.common import (
     MusclePhysics,
     MuscleTask,
@@ -30,6 +27,8 @@ from forearm_sim.tasks.common import (
 )
 
 TARGET = math.radians(60.0)
+MUSCLES = registry.names(registry.Model.THUMB)
+"""The thumb's muscles (FPL): the action is one stimulation per muscle."""
 
 
 class Physics(MusclePhysics):
@@ -45,27 +44,26 @@ class Physics(MusclePhysics):
 
     def fpl_torque(self) -> float:
         """FPL flexion torque about the IP axis, N m (force x 8.6 mm)."""
-        return self.muscle_force("fpl") * thesis.FPL_IP_MOMENT_ARM
+        (name,) = MUSCLES
+        return self.muscle_force(name) * registry.muscle(name).moment_arm()
 
     def motor_torque(self) -> float:
         return float(np.ravel(self.named.data.actuator_force["ip_motor"])[0])
 
 
 def make_physics(load: str, *, changes=None) -> Physics:
-    """The thumb physics with a load and FPL's delay line; ``changes``: FPL parameter
-    name -> value (:func:`forearm_sim.muscle.variation.with_changes`)."""
-    muscle = Musculotendon(fpl(), "methods")
-    if changes:
-        muscle = with_changes(muscle, changes)
+    """The thumb physics with a load and its muscles' delay lines; ``changes``: FPL
+    parameter name -> value (:func:`forearm_sim.muscle.variation.with_changes`)."""
+    muscles = {e.name: e.musculotendon(changes=changes) for e in registry.of_model("thumb")}
     spec = mjcf.thumb_spec(load=load)
-    add_delay_lines(spec, {"fpl": muscle})
+    add_delay_lines(spec, muscles)
     physics = Physics.from_xml_string(spec.to_xml())
-    physics.attach_muscles({"fpl": muscle}, THUMB_REFERENCE)
+    attach_muscles(physics.model.ptr, muscles)
     return physics
 
 
 class Inertia(MuscleTask):
-    muscles = ("fpl",)
+    muscles = MUSCLES
     joints = ("ip",)
 
     def initialize_episode(self, physics):
@@ -87,7 +85,7 @@ class Inertia(MuscleTask):
 class Stretch(MuscleTask):
     """Hold 0.75 N m while the motor stretches FPL (10 deg in 30 ms every 0.5 s)."""
 
-    muscles = ("fpl",)
+    muscles = MUSCLES
     joints = ("ip",)
     hold_torque = 0.75
     period, amplitude, ramp = 0.5, math.radians(10.0), 0.030

@@ -1,4 +1,5 @@
-"""Wrist tasks with ECRB: the torque-motor quick stretch and the stimulation protocol.
+"""Wrist tasks with the wrist's muscles (ECRB): the torque-motor quick stretch and the
+stimulation protocol. The action is one stimulation per wrist muscle of the registry.
 
 * ``wrist_stretch``: deviation locked at neutral; the flexion motor stretches ECRB by
   10 deg in 100 ms every 0.5 s; reward: ECRB extension torque within 0.03 N m of 0.3 N m
@@ -15,12 +16,9 @@ import numpy as np
 from dm_control.utils import rewards
 
 from forearm_sim import models as mjcf
-from forearm_sim.coupling.simulation import WRIST_REFERENCE
-from forearm_sim.geometry.modelgen import DEVIATION_TRANSDUCER, EXTENSION_TRANSDUCER
-from forearm_sim.muscle import reconstruction as rc
-from forearm_sim.muscle.musculotendon import Musculotendon
-from forearm_sim.muscle.scaling import ecrb
-from forearm_sim.muscle.variation import with_changes
+from forearm_sim import registry, thesis
+from forearm_sim.coupling.simulation import attach_muscles
+from forearm_sim.muscle import reconstruction
 from forearm_sim.tasks.common import (
     MusclePhysics,
     MuscleTask,
@@ -51,27 +49,36 @@ class Physics(MusclePhysics):
         """Forces on the dorsal (5.5 cm) and radial (6.7 cm) transducers, N."""
         return np.array(
             [
-                self.extension_torque() / EXTENSION_TRANSDUCER,
-                self.deviation_torque() / DEVIATION_TRANSDUCER,
+                self.extension_torque() / thesis.EXTENSION_TRANSDUCER_DISTANCE,
+                self.deviation_torque() / thesis.DEVIATION_TRANSDUCER_DISTANCE,
             ]
         )
 
-    def ecrb_extension_torque(self) -> float:
-        return self.muscle_force("ecrb") * rc.ECRB_EXTENSION_MOMENT_ARM
+    def muscle_extension_torque(self, name: str) -> float:
+        """Extension torque of one muscle's force, N m (force x its moment arm about
+        flexion; an extensor's is positive)."""
+        # -F dL/dθ about flexion: the path's radius, the sign the tendon Jacobian's.
+        arm = mjcf.moment_arms(self.model.ptr, self.data.ptr, name)["flexion"]
+        return self.muscle_force(name) * math.copysign(registry.muscle(name).moment_arm(), arm)
+
+
+MUSCLES = registry.names(registry.Model.WRIST)
+"""The wrist's muscles: every task's action is one stimulation per muscle."""
 
 
 def make_physics(*, changes=None) -> Physics:
-    """The wrist physics with ECRB's delay line; ``changes``: ECRB parameter name ->
-    value (:func:`forearm_sim.muscle.variation.with_changes`)."""
+    """The wrist physics with its muscles' delay lines; ``changes``: parameter name ->
+    value (:func:`forearm_sim.muscle.variation.with_changes`) for the first muscle (ECRB)."""
     import mujoco
 
-    muscle = Musculotendon(ecrb(), "isometric")
-    if changes:
-        muscle = with_changes(muscle, changes)
+    muscles = {
+        e.name: e.musculotendon(changes=changes if i == 0 else None)
+        for i, e in enumerate(registry.of_model(registry.Model.WRIST))
+    }
     spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
-    add_delay_lines(spec, {"ecrb": muscle})
+    add_delay_lines(spec, muscles)
     physics = Physics.from_xml_string(spec.to_xml())
-    physics.attach_muscles({"ecrb": muscle}, WRIST_REFERENCE)
+    attach_muscles(physics.model.ptr, muscles)
     return physics
 
 
@@ -80,14 +87,14 @@ def _lock(physics, name):
 
 
 class Stretch(MuscleTask):
-    muscles = ("ecrb",)
+    muscles = MUSCLES
     joints = ("flexion", "deviation")
     hold_torque = 0.3
     period, amplitude, ramp = 0.5, math.radians(10.0), 0.100
 
     def initialize_episode(self, physics):
         model = physics.model.ptr
-        mjcf.set_servo(model, "flexion_motor", kp=2000.0, inertia=rc.WRIST_HAND_INERTIA)
+        mjcf.set_servo(model, "flexion_motor", kp=2000.0, inertia=reconstruction.WRIST_HAND_INERTIA)
         mjcf.enable_motor(model)
         _lock(physics, "deviation_lock")
         physics.initialize_muscles(0.13)
@@ -102,14 +109,14 @@ class Stretch(MuscleTask):
 
     def get_reward(self, physics):
         return rewards.tolerance(
-            physics.ecrb_extension_torque(),
+            physics.muscle_extension_torque(MUSCLES[0]),
             bounds=(self.hold_torque - 0.03, self.hold_torque + 0.03),
             margin=0.3,
         )
 
 
 class Stimulation(MuscleTask):
-    muscles = ("ecrb",)
+    muscles = MUSCLES
     joints = ("flexion", "deviation")
     target = 1.0
 

@@ -68,7 +68,7 @@ def test_143_hz_and_1_khz_give_the_same_peak(novice):
         flexion=interpolate.PchipInterpolator(novice.kin_time, novice.flexion)(t),
         deviation=interpolate.PchipInterpolator(novice.kin_time, novice.deviation)(t),
         emg_time=t,
-        emg=np.interp(t, novice.emg_time, novice.emg),
+        emg=np.interp(t, novice.emg_time, novice.emg["ecrb"]),
         impact=novice.impact,
     )
     a = bh.replay(novice, [bh.Variant.DYNAMIC])[bh.Variant.DYNAMIC].force.max()
@@ -83,7 +83,7 @@ def test_different_rates_and_start_times_are_aligned(novice):
         flexion=novice.flexion,
         deviation=novice.deviation,
         emg_time=t,
-        emg=np.interp(t, novice.emg_time, novice.emg),
+        emg=np.interp(t, novice.emg_time, novice.emg["ecrb"]),
         impact=1.0,
     )
     r = bh.replay(late, [bh.Variant.DYNAMIC])[bh.Variant.DYNAMIC]
@@ -113,7 +113,8 @@ def test_mot_and_csv_readers_give_identical_results(tmp_path, novice, degrees):
     write_mot(mot, novice, degrees=degrees)
     emg = tmp_path / "emg.csv"
     emg.write_text(
-        "time_s,emg\n" + "\n".join(f"{t:.6f},{e:.6f}" for t, e in zip(novice.emg_time, novice.emg))
+        "time_s,emg\n"
+        + "\n".join(f"{t:.6f},{e:.6f}" for t, e in zip(novice.emg_time, novice.emg["ecrb"]))
     )
     from_mot = bh.load_stroke(
         mot, emg=emg, flexion_column="wrist_flex", deviation_column="wrist_dev"
@@ -129,7 +130,8 @@ def test_backhand_command(tmp_path):
     out = tmp_path / "bh"
     proc = run_cli("backhand", "--group", "advanced", "--all-variants", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())["muscles"]["ecrb"]
+    assert summary["driven"] is True
     for variant in ("dynamic", "isometric", "flexion-extension", "deviation"):
         for key in (
             "peak_force_N",
@@ -145,12 +147,13 @@ def test_backhand_command(tmp_path):
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
     for col in (
         "time_s",
-        "dynamic_force_N",
-        "isometric_mtu_length_m",
-        "dynamic_cc_length_m",
-        "dynamic_secf_stretch_m",
-        "dynamic_tendon_length_m",
-        "dynamic_fiber_length_m",
+        "ecrb_stimulation",
+        "dynamic_ecrb_force_N",
+        "isometric_ecrb_mtu_length_m",
+        "dynamic_ecrb_cc_length_m",
+        "dynamic_ecrb_secf_stretch_m",
+        "dynamic_ecrb_tendon_length_m",
+        "dynamic_ecrb_fiber_length_m",
     ):
         assert col in header
     verify = subprocess.run(
@@ -172,8 +175,9 @@ def test_one_variant(tmp_path):
         "backhand", "--group", "novice", "--variant", "isometric", "--out", str(tmp_path)
     )
     assert proc.returncode == 0, proc.stderr
-    assert set(json.loads((tmp_path / "summary.json").read_text())) >= {"isometric"}
-    assert "dynamic" not in json.loads((tmp_path / "summary.json").read_text())
+    summary = json.loads((tmp_path / "summary.json").read_text())["muscles"]["ecrb"]
+    assert set(summary) >= {"isometric"}
+    assert "dynamic" not in summary
 
 
 GOOD = "time_s,emg,flexion_deg,deviation_deg\n0,0.1,0,0\n0.007,0.1,1,1\n0.014,0.1,2,2\n"

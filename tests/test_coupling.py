@@ -13,9 +13,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from forearm_sim import models as mjcf
-from forearm_sim import thesis
+from forearm_sim import registry, thesis
 from forearm_sim.coupling import callbacks
-from forearm_sim.coupling.simulation import THUMB_REFERENCE, Rig, run, step_checked
+from forearm_sim.coupling.simulation import Rig, run, step_checked
 from forearm_sim.errors import MujocoWarningError, MuscleStateError
 from forearm_sim.muscle.activation import activation_step
 from forearm_sim.muscle.musculotendon import N_PARAMS, Musculotendon
@@ -138,7 +138,9 @@ def test_copies_of_a_model_step_its_muscles_as_the_original(how, tmp_path):
     # than the file's, which the copies must carry.
     model = mujoco.MjModel.from_xml_path(str(mjcf.path(mjcf.THUMB)))
     (h,) = callbacks.attach(
-        model, {"fpl": Musculotendon(fpl(), "isometric")}, reference_qpos=THUMB_REFERENCE
+        model,
+        {"fpl": Musculotendon(fpl(), "isometric")},
+        reference_qpos=registry.muscle("fpl").reference_posture,
     )
     data = mujoco.MjData(model)
     data.qpos[0] = 0.4

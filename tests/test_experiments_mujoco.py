@@ -104,13 +104,13 @@ def test_recovered_fibre_stiffness_identity():
 
 
 def test_stretch_rejects_bad_arguments():
-    with pytest.raises(ValueError, match="give exactly one of --torque-Nm or --activation"):
+    with pytest.raises(ValueError, match="give exactly one of torque_nm or activation"):
         X.stretch(muscle="fpl", amplitude_deg=3, duration_ms=9)
-    with pytest.raises(ValueError, match=r"torque 5.0 N m exceeds what the muscle holds"):
+    with pytest.raises(ValueError, match=r"torque_nm 5.0 N m exceeds what the muscle holds"):
         X.stretch(muscle="fpl", amplitude_deg=3, duration_ms=9, torque_nm=5.0)
     with pytest.raises(ValueError, match="unknown muscle 'fcr'"):
         X.stretch(muscle="fcr", amplitude_deg=3, duration_ms=9, activation=0.5)
-    with pytest.raises(ValueError, match=r"--amplitude-deg must be in \(0, 30\]"):
+    with pytest.raises(ValueError, match=r"amplitude_deg must be in \(0, 30\]"):
         X.stretch(muscle="fpl", amplitude_deg=-3, duration_ms=9, activation=0.5)
 
 

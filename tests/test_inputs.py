@@ -194,7 +194,7 @@ def stroke_csv(tmp_path, *, impact="1.0", t0=0.0):
         tmp_path / "stroke.csv",
         "time_s,emg,flexion_deg,deviation_deg",
         s.kin_time + t0,
-        np.interp(s.kin_time, s.emg_time, s.emg),
+        np.interp(s.kin_time, s.emg_time, s.emg["ecrb"]),
         np.degrees(s.flexion),
         np.degrees(s.deviation),
         pre=meta,
@@ -312,7 +312,7 @@ def test_motion_with_its_emg_replays_as_the_csv(tmp_path):
     mot = write_mot(tmp_path / "s.mot", s)
     a = load_mot(mot, stroke_csv(tmp_path))
     assert_allclose(a.flexion, s.flexion, atol=1e-9)
-    assert_allclose(a.emg, np.interp(s.kin_time, s.emg_time, s.emg), atol=1e-9)
+    assert_allclose(a.emg["ecrb"], np.interp(s.kin_time, s.emg_time, s.emg["ecrb"]), atol=1e-9)
 
 
 # --- The muscle API validates its state ------------------------------------------------

@@ -4,7 +4,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 from forearm_sim import thesis
-from forearm_sim.muscle.scaling import muscle, scale_muscle
+from forearm_sim.muscle.scaling import scale_muscle
+from forearm_sim.registry import muscle
 
 
 def test_ecrb_stated_values(ecrb_params, fpl_params):

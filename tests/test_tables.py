@@ -100,7 +100,8 @@ def test_emg_round_trips_through_our_own_sto(tmp_path):
 
 
 def _peak(out, variant="dynamic"):
-    return json.loads((out / "summary.json").read_text())[variant]["peak_force_N"]
+    summary = json.loads((out / "summary.json").read_text())["muscles"]["ecrb"]
+    return summary[variant]["peak_force_N"]
 
 
 def test_backhand_replays_its_own_sto_with_the_emg_from_a_column(tmp_path, capsys):
@@ -111,12 +112,12 @@ def test_backhand_replays_its_own_sto_with_the_emg_from_a_column(tmp_path, capsy
     angles = ("--flexion-column", "flexion_rad", "--deviation-column", "deviation_rad")
     rc, err = cli(
         capsys, "backhand", "--input", sto, *angles, "--emg", sto,
-        "--emg-column", "stimulation", *one, "--out", b,
+        "--emg-column", "ecrb_stimulation", *one, "--out", b,
     )  # fmt: skip
     assert rc == 0, err
     # Without --emg, the named column of the motion file itself.
     rc, err = cli(
-        capsys, "backhand", "--input", sto, *angles, "--emg-column", "stimulation", *one,
+        capsys, "backhand", "--input", sto, *angles, "--emg-column", "ecrb_stimulation", *one,
         "--out", c,
     )  # fmt: skip
     assert rc == 0, err
@@ -135,7 +136,8 @@ def test_emg_from_a_hand_written_opensim_mot(tmp_path, capsys):
         for t, f, d in zip(stroke.kin_time, stroke.flexion, stroke.deviation)
     ]
     kin.write_text("\n".join(lines) + "\n")
-    rows = np.column_stack([stroke.emg_time, stroke.emg, np.zeros_like(stroke.emg)])
+    emg = stroke.emg["ecrb"]
+    rows = np.column_stack([stroke.emg_time, emg, np.zeros_like(emg)])
     mot = tmp_path / "emg.mot"
     mot.write_text(sto_text(["time", "ECRB", "FCR"], rows, header=("inDegrees=yes",)))
     csv = tmp_path / "emg.csv"

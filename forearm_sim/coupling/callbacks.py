@@ -70,6 +70,7 @@ import contextlib
 import dataclasses
 import weakref
 import zlib
+from collections.abc import Mapping
 
 import mujoco
 import numpy as np
@@ -780,18 +781,39 @@ def muscle_numeric(
         reference_qpos: Joint name -> angle (rad) of the reference posture, where the
             muscle's length is its ``reference_mtu_length()``; other joints at 0.
     """
+    offset = length_offset(model, name, muscle, reference_qpos=reference_qpos)
+    return np.concatenate([[N_PARAMS, tag(name)], encode(np.append(muscle.packed, offset))])
+
+
+def reference_path_length(
+    model: mujoco.MjModel, tendon: str, *, reference_qpos: Mapping[str, float]
+) -> float:
+    """Length of a tendon's MuJoCo path at the reference posture, m (joint name -> angle,
+    rad; other joints at 0). The one place the anchoring posture is posed: the coupling's
+    length offset and the backhand replay's excursions both start from it."""
     scratch = mujoco.MjData(model)
     for joint, value in reference_qpos.items():
         scratch.qpos[model.joint(joint).qposadr[0]] = value
     mujoco.mj_kinematics(model, scratch)
     mujoco.mj_tendon(model, scratch)
-    tid = model.tendon(name).id
-    offset = muscle.reference_mtu_length() - float(scratch.ten_length[tid])
-    return np.concatenate([[N_PARAMS, tag(name)], encode(np.append(muscle.packed, offset))])
+    return float(scratch.ten_length[model.tendon(tendon).id])
+
+
+def length_offset(
+    model: mujoco.MjModel, name: str, muscle: Musculotendon, *, reference_qpos: Mapping[str, float]
+) -> float:
+    """Musculotendon length minus MuJoCo tendon length, m: the muscle has its
+    ``reference_mtu_length()`` where its path has :func:`reference_path_length`."""
+    path = reference_path_length(model, name, reference_qpos=reference_qpos)
+    return muscle.reference_mtu_length() - path
 
 
 def attach(
-    model: mujoco.MjModel, muscles: dict[str, Musculotendon], *, reference_qpos: dict[str, float]
+    model: mujoco.MjModel,
+    muscles: dict[str, Musculotendon],
+    *,
+    reference_qpos: Mapping[str, float] | None = None,
+    postures: Mapping[str, Mapping[str, float]] | None = None,
 ) -> list[HillActuator]:
     """Writes Hill muscles into a compiled model (to the tendons of the same names).
 
@@ -804,6 +826,8 @@ def attach(
             module docstring (``models/thumb_ip.xml``, or :func:`add_muscle`).
         muscles: Tendon name -> musculotendon.
         reference_qpos: Joint name -> angle (rad) of the reference posture.
+        postures: Muscle name -> its own reference posture (instead of
+            ``reference_qpos``).
 
     Returns:
         The attached actuators.
@@ -815,8 +839,9 @@ def attach(
         raise ValueError(RK4_MESSAGE)
     for name, muscle in muscles.items():
         layout = _Layout.of(model, name)
+        posture = (postures or {}).get(name, reference_qpos or {})
         model.numeric_data[layout.numeric_adr : layout.numeric_adr + NUMERIC_SIZE] = muscle_numeric(
-            model, name, muscle, reference_qpos=reference_qpos
+            model, name, muscle, reference_qpos=posture
         )
         layout.write_ids(model)
         _KNOWN_MUSCLES[muscle.packed.tobytes()] = muscle

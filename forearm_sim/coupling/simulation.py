@@ -10,24 +10,20 @@ import mujoco
 import numpy as np
 
 from forearm_sim import models as mjcf
-from forearm_sim import thesis
+from forearm_sim import registry
 from forearm_sim.coupling import callbacks
 from forearm_sim.errors import MujocoWarningError
 from forearm_sim.io import tables
 from forearm_sim.muscle.activation import DelayLine, Schedule, check_stimulation
 from forearm_sim.muscle.musculotendon import Musculotendon
-from forearm_sim.muscle.parameters import fpl
-from forearm_sim.muscle.scaling import ecrb
-
-THUMB_REFERENCE = {"ip": thesis.FPL_OPTIMAL_ANGLE}
-WRIST_REFERENCE = {"flexion": 0.0, "deviation": 0.0}
 
 
 @dataclasses.dataclass
 class Rig:
     """A compiled model, its data and the attached muscles.
 
-    Use :meth:`thumb` or :meth:`wrist`. Any ``mj_step`` steps the muscles (see
+    Use :meth:`of` (a muscle's model), :meth:`thumb` or :meth:`wrist`: every muscle the
+    registry lists for the model is attached. Any ``mj_step`` steps the muscles (see
     :mod:`forearm_sim.coupling.callbacks`); :func:`run` also checks muscles and MuJoCo warnings.
     """
 
@@ -36,38 +32,42 @@ class Rig:
     muscles: dict[str, callbacks.HillActuator]
 
     @classmethod
-    def thumb(
+    def of(
         cls,
+        muscle: str,
         *,
-        load: str = "none",
+        load: mjcf.Load = "none",
         activation: str = "isometric",
         timestep: float | None = None,
         changes: Mapping[str, float] | None = None,
     ) -> Rig:
-        """The thumb with FPL; ``changes``: parameter name -> value (SI, see
-        :func:`forearm_sim.muscle.variation.with_changes`)."""
-        model = mjcf.load_thumb(load=load)
+        """The model of a registered ``muscle`` with all its muscles; ``changes``
+        (parameter name -> value, SI, see :func:`forearm_sim.muscle.variation.with_changes`)
+        apply to ``muscle`` only; ``load`` to the thumb only."""
+        entry = registry.muscle(muscle)
+        if entry.model is registry.Model.THUMB:
+            model = mjcf.load_thumb(load=load)
+        else:
+            model = mjcf.compiled(entry.model.file)
         if timestep:
             model.opt.timestep = timestep
-        muscle = _changed(Musculotendon(fpl(), activation), changes)
-        hs = callbacks.attach(model, {"fpl": muscle}, reference_qpos=THUMB_REFERENCE)
+        muscles = {
+            e.name: e.musculotendon(activation, changes=changes if e is entry else None)
+            for e in registry.of_model(entry.model)
+        }
+        hs = attach_muscles(model, muscles)
         return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
 
     @classmethod
-    def wrist(
-        cls,
-        *,
-        activation: str = "isometric",
-        timestep: float | None = None,
-        changes: Mapping[str, float] | None = None,
-    ) -> Rig:
-        """The wrist with ECRB; ``changes`` as for :meth:`thumb`."""
-        model = mjcf.load_wrist()
-        if timestep:
-            model.opt.timestep = timestep
-        muscle = _changed(Musculotendon(ecrb(), activation), changes)
-        hs = callbacks.attach(model, {"ecrb": muscle}, reference_qpos=WRIST_REFERENCE)
-        return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
+    def thumb(cls, *, load: mjcf.Load = "none", **kwargs) -> Rig:
+        """The thumb (FPL); keyword arguments as for :meth:`of`."""
+        return cls.of(registry.names(registry.Model.THUMB)[0], load=load, **kwargs)
+
+    @classmethod
+    def wrist(cls, **kwargs) -> Rig:
+        """The wrist (ECRB and any other registered wrist muscle); ``changes`` apply to
+        the first wrist muscle (ECRB); keyword arguments as for :meth:`of`."""
+        return cls.of(registry.names(registry.Model.WRIST)[0], **kwargs)
 
     def close(self) -> None:
         callbacks.detach(self.model)
@@ -99,12 +99,13 @@ class Rig:
         return _Series(self).sample()
 
 
-def _changed(muscle: Musculotendon, changes: Mapping[str, float] | None) -> Musculotendon:
-    if not changes:
-        return muscle
-    from forearm_sim.muscle.variation import with_changes
-
-    return with_changes(muscle, changes)
+def attach_muscles(
+    model: mujoco.MjModel, muscles: Mapping[str, Musculotendon]
+) -> list[callbacks.HillActuator]:
+    """Attaches registered muscles to their tendons (:func:`callbacks.attach`), each
+    anchored at its registry reference posture."""
+    postures = {name: registry.muscle(name).reference_posture for name in muscles}
+    return callbacks.attach(model, dict(muscles), postures=postures)
 
 
 def stimulation_schedule(time, stimulation, delay: float) -> Schedule:

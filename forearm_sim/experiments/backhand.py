@@ -1,48 +1,57 @@
-"""Backhand replay (chapter 4): wrist kinematics + EMG -> ECRB force and element lengths.
+"""Backhand replay (chapter 4): wrist kinematics + EMG -> each wrist muscle's force and
+element lengths.
 
 The wrist model's joints are driven kinematically (``qpos`` set, ``mj_kinematics`` and
-``mj_tendon``; no forward dynamics) to get ECRB's musculotendon length, its rate and both
-moment arms; the muscle is then integrated by its implicit step with the EMG as
-stimulation (after the electromechanical delay).
+``mj_tendon``; no forward dynamics) to get every wrist muscle's musculotendon length, its
+rate and both moment arms; a muscle with EMG is then integrated by its implicit step with
+its EMG as stimulation (after the electromechanical delay). A muscle without EMG is
+**not driven**: its replay has the kinematics (length change, moment arms) and no force
+(``None``, never zeros).
+
+EMG per muscle: :attr:`Stroke.emg` maps muscle names to processed traces; a single
+trace (the thesis's strokes, and the one EMG column :func:`load_stroke` reads) is the EMG
+of the wrist's first muscle, ECRB, the one the thesis recorded.
 
 Inputs are resampled to the simulation step: angles by shape-preserving cubic (PCHIP)
 interpolation, so the length rate is continuous and nothing overshoots between samples;
 EMG linearly. Kinematics and EMG may have different rates and start times: the replay
 covers the interval where both are defined.
 
-Rest: the musculotendon length at the neutral wrist (0 deg, 0 deg) — a geometric length,
-the same whatever the muscle's state (0.296 m for ECRB); "length change from rest" is the
-musculotendon length minus it.
+Rest: the musculotendon length at the muscle's reference posture (the neutral wrist,
+0 deg, 0 deg) — a geometric length, the same whatever the muscle's state (0.296 m for
+ECRB); "length change from rest" is the musculotendon length minus it.
 
-Variants: ``dynamic`` (both joints move), ``isometric`` (musculotendon length held at its
-initial value: both joints held at their initial angles), ``flexion-extension`` (deviation
-held at its initial value), ``deviation`` (flexion held at its initial value).
+Variants (:class:`~forearm_sim.experiments.options.Variant`): ``dynamic`` (both joints
+move), ``isometric`` (musculotendon length held at its initial value: both joints held at
+their initial angles), ``flexion-extension`` (deviation held at its initial value),
+``deviation`` (flexion held at its initial value).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
+from collections.abc import Mapping
 
 import mujoco
 import numpy as np
 from scipy import interpolate
 
-from forearm_sim.coupling.simulation import WRIST_REFERENCE
+from forearm_sim import registry
+from forearm_sim.coupling.callbacks import reference_path_length
+from forearm_sim.experiments.options import Variant
 from forearm_sim.models import load_wrist, tendon_jacobian
-from forearm_sim.muscle import reconstruction as rc
 from forearm_sim.muscle.musculotendon import Musculotendon
-from forearm_sim.muscle.scaling import ecrb
+from forearm_sim.muscle.parameters import ActivationPreset
 
 DEFAULT_DT = 5e-4
+ACTIVATION = ActivationPreset.METHODS
+"""Activation preset of the replay (ch.3 §2.2 methods: the thesis's backhand runs)."""
 
 
-class Variant(str, enum.Enum):
-    DYNAMIC = "dynamic"
-    ISOMETRIC = "isometric"
-    FLEXION_EXTENSION = "flexion-extension"
-    DEVIATION = "deviation"
+def recorded_muscle() -> str:
+    """The muscle a single, unnamed EMG trace belongs to: the wrist's first (ECRB)."""
+    return registry.names(registry.Model.WRIST)[0]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +63,8 @@ class Stroke:
         flexion: Wrist flexion (+) / extension (-), rad, shape (n,).
         deviation: Ulnar (+) / radial (-) deviation, rad, shape (n,).
         emg_time: EMG sample times, s, shape (m,).
-        emg: Processed EMG (stimulation) in [0, 1], shape (m,).
+        emg: Muscle name -> processed EMG (stimulation) in [0, 1], shape (m,); a bare
+            array is :func:`recorded_muscle`'s.
         impact: Ball impact time, s, or None.
         source: Where the data came from.
     """
@@ -63,65 +73,113 @@ class Stroke:
     flexion: np.ndarray
     deviation: np.ndarray
     emg_time: np.ndarray
-    emg: np.ndarray
+    emg: Mapping[str, np.ndarray]
     impact: float | None = None
     source: str = ""
 
+    def __post_init__(self):
+        if not isinstance(self.emg, Mapping):
+            object.__setattr__(self, "emg", {recorded_muscle(): np.asarray(self.emg)})
+        for name in self.emg:
+            entry = registry.muscle(name)
+            if entry.model is not registry.Model.WRIST:
+                raise ValueError(f"EMG of {name!r}: that muscle does not cross the wrist")
+
     def scaled(self, amplitude: float) -> Stroke:
-        return dataclasses.replace(self, emg=self.emg * amplitude)
+        """The stroke with every EMG trace multiplied by ``amplitude``."""
+        return dataclasses.replace(self, emg={k: v * amplitude for k, v in self.emg.items()})
 
 
 @dataclasses.dataclass(frozen=True)
 class Replay:
-    """One variant's replay. Arrays have shape (n,) on the simulation time grid."""
+    """One muscle's replay in one variant. Arrays have shape (n,) on the simulation grid.
 
+    The muscle-state arrays (``force`` ... ``fl_position``, ``stimulation``) are None for
+    a muscle that is not driven (no EMG): see :attr:`driven`.
+    """
+
+    muscle: str
     variant: Variant
     time: np.ndarray
-    stimulation: np.ndarray
     flexion: np.ndarray
     deviation: np.ndarray
-    force: np.ndarray
-    activation: np.ndarray
     mtu_length: np.ndarray
-    tendon_length: np.ndarray
-    fiber_length: np.ndarray
-    cc_length: np.ndarray
-    secf_stretch: np.ndarray
     extension_arm: np.ndarray
     deviation_arm: np.ndarray
     rest_length: float
     mtu_velocity: np.ndarray
-    fl_position: np.ndarray  # L/Lo where F-L is read (the kinematic muscle length)
     excursion_check_m: float
     tendon_csa: float
     impact: float | None
+    stimulation: np.ndarray | None = None
+    force: np.ndarray | None = None
+    activation: np.ndarray | None = None
+    tendon_length: np.ndarray | None = None
+    fiber_length: np.ndarray | None = None
+    cc_length: np.ndarray | None = None
+    secf_stretch: np.ndarray | None = None
+    fl_position: np.ndarray | None = None  # L/Lo where F-L is read (the kinematic length)
+
+    @property
+    def driven(self) -> bool:
+        """Whether the muscle had EMG (and so a force)."""
+        return self.force is not None
 
     @property
     def length_change_from_rest(self) -> np.ndarray:
         return self.mtu_length - self.rest_length
 
     def summary(self) -> dict:
+        change = self.length_change_from_rest
+        if not self.driven:
+            out = {
+                "driven": False,
+                "min_length_change_from_rest_mm": float(change.min() * 1e3),
+                "max_length_change_from_rest_mm": float(change.max() * 1e3),
+                "max_excursion_difference_vs_r_theta_mm": float(self.excursion_check_m * 1e3),
+            }
+            if self.impact is not None:
+                out["mtu_length_change_at_impact_mm"] = float(
+                    np.interp(self.impact, self.time, change) * 1e3
+                )
+            return out
         i = int(np.argmax(self.force))
         out = {
             "peak_force_N": float(self.force[i]),
             "peak_force_time_s": float(self.time[i]),
             "max_tendon_stress_MPa": float(self.force.max() / self.tendon_csa / 1e6),
-            "min_length_change_from_rest_mm": float(self.length_change_from_rest.min() * 1e3),
-            "max_length_change_from_rest_mm": float(self.length_change_from_rest.max() * 1e3),
+            "min_length_change_from_rest_mm": float(change.min() * 1e3),
+            "max_length_change_from_rest_mm": float(change.max() * 1e3),
             "max_excursion_difference_vs_r_theta_mm": float(self.excursion_check_m * 1e3),
         }
         out["fl_position_at_peak_force"] = float(self.fl_position[i])
         if self.impact is not None:
             out["peak_force_time_rel_impact_s"] = float(self.time[i] - self.impact)
             out["mtu_length_change_at_impact_mm"] = float(
-                np.interp(self.impact, self.time, self.length_change_from_rest) * 1e3
+                np.interp(self.impact, self.time, change) * 1e3
             )
             out["fl_position_at_impact"] = float(
                 np.interp(self.impact, self.time, self.fl_position)
             )
         return out
 
+    def to_json(self) -> dict:
+        """:meth:`summary`, JSON-ready."""
+        return self.summary()
+
     def columns(self, prefix: str) -> dict[str, np.ndarray]:
+        """The series, each name ``<prefix>_<quantity>_<unit>`` (a not-driven muscle has
+        the kinematic ones only)."""
+        kinematic = {
+            f"{prefix}_mtu_length_m": self.mtu_length,
+            f"{prefix}_mtu_velocity_m_per_s": self.mtu_velocity,
+            f"{prefix}_length_change_from_rest_m": self.length_change_from_rest,
+            f"{prefix}_extension_moment_arm_m": self.extension_arm,
+            f"{prefix}_deviation_moment_arm_m": self.deviation_arm,
+        }
+        if not self.driven:
+            return {**kinematic, f"{prefix}_flexion_rad": self.flexion,
+                    f"{prefix}_deviation_rad": self.deviation}  # fmt: skip
         return {
             f"{prefix}_force_N": self.force,
             f"{prefix}_activation": self.activation,
@@ -142,24 +200,28 @@ class Replay:
 
 
 class WristKinematics:
-    """ECRB length changes and moment arms from the wrist model, by kinematics only.
+    """Every wrist muscle's path length change and moment arms, by kinematics only.
 
-    The geometry does not depend on the muscle's parameters: a muscle sees its reference
-    musculotendon length plus the path's change from the neutral wrist (see
+    The geometry does not depend on the muscles' parameters: a muscle sees its reference
+    musculotendon length plus its path's change from its reference posture (see
     :func:`replay_prepared`).
     """
 
-    def __init__(self, muscle: Musculotendon | None = None):
+    def __init__(self):
         self.model = load_wrist()
         self.data = mujoco.MjData(self.model)
         self.q_fe = self.model.joint("flexion").qposadr[0]
         self.q_dev = self.model.joint("deviation").qposadr[0]
         self.v_fe = self.model.joint("flexion").dofadr[0]
         self.v_dev = self.model.joint("deviation").dofadr[0]
-        self.tendon = self.model.tendon("ecrb").id
-        self.neutral_length = self.tendon_length(
-            WRIST_REFERENCE["flexion"], WRIST_REFERENCE["deviation"]
-        )
+        self.muscles = registry.names(registry.Model.WRIST)
+        self.tendons = {n: self.model.tendon(n).id for n in self.muscles}
+        self.reference_length = {
+            n: reference_path_length(
+                self.model, n, reference_qpos=registry.muscle(n).reference_posture
+            )
+            for n in self.muscles
+        }
         self.range = {
             "flexion": tuple(self.model.jnt_range[self.model.joint("flexion").id]),
             "deviation": tuple(self.model.jnt_range[self.model.joint("deviation").id]),
@@ -172,21 +234,24 @@ class WristKinematics:
         mujoco.mj_comPos(self.model, self.data)  # cdof: the tendon Jacobian needs it
         mujoco.mj_tendon(self.model, self.data)
 
-    def tendon_length(self, flexion: float, deviation: float) -> float:
+    def tendon_length(self, muscle: str, flexion: float, deviation: float) -> float:
+        """A muscle's path length at a posture, m."""
         self.pose(flexion, deviation)
-        return float(self.data.ten_length[self.tendon])
+        return float(self.data.ten_length[self.tendons[muscle]])
 
-    def sweep(self, flexion, deviation):
-        """(path length change from neutral m, dL/dθ_FE m, dL/dθ_RUD m) at each pose,
-        each shape (n,)."""
+    def sweep(self, flexion, deviation) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Muscle name -> (path length change from its reference posture m, dL/dθ_FE m,
+        dL/dθ_RUD m) at each pose, each shape (n,)."""
         n = len(flexion)
-        length, arm_fe, arm_dev = np.empty(n), np.empty(n), np.empty(n)
+        out = {m: (np.empty(n), np.empty(n), np.empty(n)) for m in self.muscles}
         for k in range(n):
             self.pose(flexion[k], deviation[k])
-            length[k] = self.data.ten_length[self.tendon] - self.neutral_length
-            row = tendon_jacobian(self.model, self.data)[self.tendon]
-            arm_fe[k], arm_dev[k] = row[self.v_fe], row[self.v_dev]
-        return length, arm_fe, arm_dev
+            jac = tendon_jacobian(self.model, self.data)
+            for m, (length, arm_fe, arm_dev) in out.items():
+                t = self.tendons[m]
+                length[k] = self.data.ten_length[t] - self.reference_length[m]
+                arm_fe[k], arm_dev[k] = jac[t, self.v_fe], jac[t, self.v_dev]
+        return out
 
 
 def _held(variant: Variant, flexion, deviation):
@@ -200,7 +265,8 @@ def _held(variant: Variant, flexion, deviation):
 
 
 def resample(stroke: Stroke, dt: float):
-    """Simulation grid, angles (PCHIP) and EMG (linear) on it."""
+    """Simulation grid, angles (PCHIP) and each muscle's EMG (linear) on it: (t, flexion,
+    deviation, {muscle: u}, flexion rate, deviation rate)."""
     start = max(stroke.kin_time[0], stroke.emg_time[0])
     stop = min(stroke.kin_time[-1], stroke.emg_time[-1])
     if not stop - start > 2 * dt:
@@ -212,29 +278,37 @@ def resample(stroke: Stroke, dt: float):
     t = t[t <= stop + 1e-12]
     fe_i = interpolate.PchipInterpolator(stroke.kin_time, stroke.flexion)
     dev_i = interpolate.PchipInterpolator(stroke.kin_time, stroke.deviation)
-    u = np.clip(np.interp(t, stroke.emg_time, stroke.emg), 0.0, 1.0)
+    u = {m: np.clip(np.interp(t, stroke.emg_time, e), 0.0, 1.0) for m, e in stroke.emg.items()}
     return t, fe_i(t), dev_i(t), u, fe_i.derivative()(t), dev_i.derivative()(t)
 
 
 @dataclasses.dataclass(frozen=True)
-class Motion:
-    """One variant's kinematics on the simulation grid; independent of the muscle.
+class PathMotion:
+    """One muscle's path in one variant, arrays of shape (n,): ``excursion`` (path length
+    change from the reference posture, m), both moment arms dL/dθ (m), the musculotendon
+    rate (m/s), and the largest difference of the excursion from the constant-moment-arm
+    r θ (m)."""
 
-    Arrays have shape (n,): time s, stimulation (processed EMG), flexion and deviation
-    rad, ``excursion`` (musculotendon length change from the neutral wrist, m), both
-    moment arms dL/dθ (m), the musculotendon rate (m/s).
-    """
-
-    variant: Variant
-    time: np.ndarray
-    stimulation: np.ndarray
-    flexion: np.ndarray
-    deviation: np.ndarray
     excursion: np.ndarray
     extension_arm: np.ndarray
     deviation_arm: np.ndarray
     mtu_velocity: np.ndarray
     excursion_check_m: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Motion:
+    """One variant's kinematics on the simulation grid; independent of the muscles'
+    parameters. Arrays have shape (n,): time s, flexion and deviation rad; ``stimulation``
+    maps each muscle with EMG to its processed EMG; ``paths`` each wrist muscle to its
+    :class:`PathMotion`."""
+
+    variant: Variant
+    time: np.ndarray
+    stimulation: Mapping[str, np.ndarray]
+    flexion: np.ndarray
+    deviation: np.ndarray
+    paths: Mapping[str, PathMotion]
     impact: float | None
 
 
@@ -261,63 +335,87 @@ def prepare(
         f, d = _held(variant, fe, dev)
         f_rate = fe_rate if f is fe else np.zeros_like(fe_rate)
         d_rate = dev_rate if d is dev else np.zeros_like(dev_rate)
-        excursion, arm_fe, arm_dev = kin.sweep(f, d)
-        r_theta = (
-            excursion[0]
-            + rc.ECRB_EXTENSION_MOMENT_ARM * (f - f[0])
-            + rc.ECRB_RADIAL_MOMENT_ARM * (d - d[0])
-        )
+        paths = {}
+        for muscle, (excursion, arm_fe, arm_dev) in kin.sweep(f, d).items():
+            entry = registry.muscle(muscle)
+            # The constant-moment-arm excursion: the path's radii, signed as the Jacobian.
+            r_fe = math.copysign(entry.moment_arm("flexion"), arm_fe[0])
+            r_dev = math.copysign(entry.moment_arm("deviation"), arm_dev[0])
+            r_theta = excursion[0] + r_fe * (f - f[0]) + r_dev * (d - d[0])
+            paths[muscle] = PathMotion(
+                excursion=excursion,
+                extension_arm=arm_fe,
+                deviation_arm=arm_dev,
+                mtu_velocity=arm_fe * f_rate + arm_dev * d_rate,
+                excursion_check_m=float(np.max(np.abs(excursion - r_theta))),
+            )
         out[variant] = Motion(
             variant=variant,
             time=t,
             stimulation=u,
             flexion=f,
             deviation=d,
-            excursion=excursion,
-            extension_arm=arm_fe,
-            deviation_arm=arm_dev,
-            mtu_velocity=arm_fe * f_rate + arm_dev * d_rate,
-            excursion_check_m=float(np.max(np.abs(excursion - r_theta))),
+            paths=paths,
             impact=stroke.impact,
         )
     return out
 
 
 def replay_prepared(
-    motions: dict[Variant, Motion], muscle: Musculotendon, *, relaxed_start: bool = False
+    motions: dict[Variant, Motion],
+    muscle: Musculotendon,
+    *,
+    name: str | None = None,
+    relaxed_start: bool = False,
 ) -> dict[Variant, Replay]:
-    """Integrates the muscle along prepared kinematics.
+    """Integrates one muscle along prepared kinematics (if it has EMG; else its replay
+    is the kinematics alone, not driven).
 
-    The musculotendon length is the muscle's reference length (that of the neutral wrist,
-    its reference posture) plus the path's change from neutral, so a muscle with other
+    The musculotendon length is the muscle's reference length (that of its reference
+    posture, the neutral wrist) plus the path's change from there, so a muscle with other
     parameters is anchored the same way.
+
+    Args:
+        muscle: The musculotendon (e.g. with changed parameters).
+        name: The registered muscle whose path and EMG it follows; default
+            ``muscle.params.name``.
     """
+    name = name or muscle.params.name
     rest = muscle.reference_mtu_length()
     out = {}
     for variant, mo in motions.items():
-        length = rest + mo.excursion
-        tr = muscle.simulate(mo.time, mo.stimulation, length, relaxed_start=relaxed_start)
-        out[variant] = Replay(
+        path = mo.paths[name]
+        length = rest + path.excursion
+        common = dict(
+            muscle=name,
             variant=variant,
             time=mo.time,
-            stimulation=mo.stimulation,
             flexion=mo.flexion,
             deviation=mo.deviation,
+            mtu_length=length,
+            extension_arm=path.extension_arm,
+            deviation_arm=path.deviation_arm,
+            rest_length=rest,
+            mtu_velocity=path.mtu_velocity,
+            excursion_check_m=path.excursion_check_m,
+            tendon_csa=muscle.params.tendon_csa,
+            impact=mo.impact,
+        )
+        u = mo.stimulation.get(name)
+        if u is None:
+            out[variant] = Replay(**common)
+            continue
+        tr = muscle.simulate(mo.time, u, length, relaxed_start=relaxed_start)
+        out[variant] = Replay(
+            **common,
+            stimulation=u,
             force=tr.force,
             activation=tr.activation,
-            mtu_length=length,
             tendon_length=tr.tendon_length,
             fiber_length=tr.fiber_length,
             cc_length=tr.cc_length,
             secf_stretch=tr.secf_stretch,
-            extension_arm=mo.extension_arm,
-            deviation_arm=mo.deviation_arm,
-            rest_length=rest,
-            mtu_velocity=mo.mtu_velocity,
             fl_position=muscle.force_length_position(tr.cc_length, length),
-            excursion_check_m=mo.excursion_check_m,
-            tendon_csa=muscle.params.tendon_csa,
-            impact=mo.impact,
         )
     return out
 
@@ -331,34 +429,71 @@ def replay(
     kinematics: WristKinematics | None = None,
     relaxed_start: bool = False,
 ) -> dict[Variant, Replay]:
-    """Replays a stroke for each variant (see the module docstring).
+    """Replays a stroke for each variant for one muscle (see the module docstring):
+    ``muscle`` (its ``params.name`` a wrist muscle), by default the first wrist muscle the
+    stroke has EMG for, with the :data:`ACTIVATION` preset.
 
     Each replay starts in the steady state of the first (delayed) EMG sample at the
     initial posture (no start-up transient), or at activation 0 with ``relaxed_start``.
     """
-    muscle = muscle or Musculotendon(ecrb(), "methods")
+    if muscle is None:
+        driven = [n for n in registry.names(registry.Model.WRIST) if n in stroke.emg]
+        muscle = registry.muscle(driven[0]).musculotendon(ACTIVATION)
     motions = prepare(stroke, variants, dt=dt, kinematics=kinematics)
     return replay_prepared(motions, muscle, relaxed_start=relaxed_start)
 
 
-def columns(replays: dict[Variant, Replay]) -> dict[str, np.ndarray]:
-    """One table: time, inputs, and every variant's series (prefixed by its name)."""
-    first = next(iter(replays.values()))
-    cols = {"time_s": first.time, "stimulation": first.stimulation}
-    dyn = replays.get(Variant.DYNAMIC, first)
+def replay_all(
+    stroke: Stroke,
+    variants=tuple(Variant),
+    *,
+    dt: float = DEFAULT_DT,
+    kinematics: WristKinematics | None = None,
+    relaxed_start: bool = False,
+) -> dict[str, dict[Variant, Replay]]:
+    """Every wrist muscle's replay (muscle name -> variant -> replay), each with its
+    registry parameters and the :data:`ACTIVATION` preset; those without EMG not driven."""
+    motions = prepare(stroke, variants, dt=dt, kinematics=kinematics)
+    return {
+        e.name: replay_prepared(motions, e.musculotendon(ACTIVATION), relaxed_start=relaxed_start)
+        for e in registry.of_model(registry.Model.WRIST)
+    }
+
+
+def columns(replays: Mapping[str, Mapping[Variant, Replay]]) -> dict[str, np.ndarray]:
+    """One table: time, joint angles, each driven muscle's stimulation
+    (``<muscle>_stimulation``) and every muscle's series in every variant, prefixed
+    ``<variant>_<muscle>`` (``dynamic_ecrb_force_N``)."""
+    first = next(iter(next(iter(replays.values())).values()))
+    cols = {"time_s": first.time}
+    for muscle, by_variant in replays.items():
+        r = next(iter(by_variant.values()))
+        if r.driven:
+            cols[f"{muscle}_stimulation"] = r.stimulation
+    dyn = next(iter(replays.values()))
+    dyn = dyn.get(Variant.DYNAMIC, first)
     cols["flexion_rad"], cols["deviation_rad"] = dyn.flexion, dyn.deviation
-    for v, r in replays.items():
-        cols.update(r.columns(v.value.replace("-", "_")))
+    for muscle, by_variant in replays.items():
+        for v, r in by_variant.items():
+            cols.update(r.columns(f"{v.value.replace('-', '_')}_{muscle}"))
     return cols
 
 
-def summary(replays: dict[Variant, Replay], stroke: Stroke) -> dict:
+def summary(replays: Mapping[str, Mapping[Variant, Replay]], stroke: Stroke) -> dict:
+    """The stroke and, per muscle, its rest length, whether it was driven, and each
+    variant's :meth:`Replay.summary`."""
     return {
         "experiment": "backhand",
         "source": stroke.source,
         "impact_s": stroke.impact,
-        "rest_mtu_length_m": next(iter(replays.values())).rest_length,
-        **{v.value: r.summary() for v, r in replays.items()},
+        "muscles": {
+            muscle: {
+                "driven": next(iter(by_variant.values())).driven,
+                "rest_mtu_length_m": next(iter(by_variant.values())).rest_length,
+                **{v.value: r.summary() for v, r in by_variant.items()},
+            }
+            for muscle, by_variant in replays.items()
+        },
     }
 
 
@@ -426,30 +561,46 @@ def load_stroke(
     return Stroke(source=path.name, **kin)
 
 
-def record(replays: dict[Variant, Replay], path, *, every: int = 4) -> None:
-    """A rerun recording of the replay: the moving hand and ECRB path (dynamic variant,
-    coloured by force) and every variant's series under ``muscles/ecrb/<variant>/``."""
+def record(replays: Mapping[str, Mapping[Variant, Replay]], path, *, every: int = 4) -> None:
+    """A rerun recording of the replay: the moving hand and the muscle paths (dynamic
+    variant, driven ones coloured by force) and every muscle's series in every variant
+    under ``muscles/<muscle>/<variant>/``."""
     from forearm_sim.io.recording import RunRecorder
 
-    dyn = replays.get(Variant.DYNAMIC, next(iter(replays.values())))
     kin = WristKinematics()
     rec = RunRecorder(path, kin.model)
-    po = ecrb().max_isometric_force
-    for k in range(0, len(dyn.time), every):
-        kin.pose(dyn.flexion[k], dyn.deviation[k])
-        kin.data.time = dyn.time[k]
+    dyn = {
+        m: by_variant.get(Variant.DYNAMIC, next(iter(by_variant.values())))
+        for m, by_variant in replays.items()
+    }
+    po = {m: registry.parameters(m).max_isometric_force for m in replays}
+    any_replay = next(iter(dyn.values()))
+    fields = ("force_N", "mtu_length_m", "tendon_length_m", "fiber_length_m", "cc_length_m",
+              "secf_stretch_m")  # fmt: skip
+    for k in range(0, len(any_replay.time), every):
+        kin.pose(any_replay.flexion[k], any_replay.deviation[k])
+        kin.data.time = any_replay.time[k]
         scalars = {
-            "joints/flexion/angle_rad": dyn.flexion[k],
-            "joints/deviation/angle_rad": dyn.deviation[k],
-            "muscles/ecrb/stimulation": dyn.stimulation[k],
+            "joints/flexion/angle_rad": any_replay.flexion[k],
+            "joints/deviation/angle_rad": any_replay.deviation[k],
         }
-        for v, r in replays.items():
-            base = f"muscles/ecrb/{v.value}"
-            scalars[f"{base}/force_N"] = r.force[k]
-            scalars[f"{base}/mtu_length_m"] = r.mtu_length[k]
-            scalars[f"{base}/tendon_length_m"] = r.tendon_length[k]
-            scalars[f"{base}/fiber_length_m"] = r.fiber_length[k]
-            scalars[f"{base}/cc_length_m"] = r.cc_length[k]
-            scalars[f"{base}/secf_stretch_m"] = r.secf_stretch[k]
-        rec.add(kin.data, scalars, {"ecrb": (dyn.force[k], po)})
+        for m, r in dyn.items():
+            if r.driven:
+                scalars[f"muscles/{m}/stimulation"] = r.stimulation[k]
+        for m, by_variant in replays.items():
+            for v, r in by_variant.items():
+                base = f"muscles/{m}/{v.value}"
+                series = {
+                    "force_N": r.force,
+                    "mtu_length_m": r.mtu_length,
+                    "tendon_length_m": r.tendon_length,
+                    "fiber_length_m": r.fiber_length,
+                    "cc_length_m": r.cc_length,
+                    "secf_stretch_m": r.secf_stretch,
+                }
+                for f in fields:
+                    if series[f] is not None:
+                        scalars[f"{base}/{f}"] = series[f][k]
+        forces = {m: (r.force[k], po[m]) for m, r in dyn.items() if r.driven}
+        rec.add(kin.data, scalars, forces)
     rec.close()

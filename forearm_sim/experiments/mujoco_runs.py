@@ -16,39 +16,55 @@ import numpy as np
 from scipy import optimize
 
 from forearm_sim import models as mjcf
-from forearm_sim import thesis
+from forearm_sim import registry, thesis
 from forearm_sim.coupling.simulation import Rig, run, stimulation_schedule
-from forearm_sim.experiments.muscle import rise_times
+from forearm_sim.errors import ParameterError
+from forearm_sim.experiments.muscle import contraction_summary
+from forearm_sim.experiments.options import (
+    AMPLITUDE_RANGE_DEG,
+    DURATION_RANGE_MS,
+    LOAD_NAMES,
+    Direction,
+    InertialLoad,
+)
 from forearm_sim.io.recording import RunRecorder
 from forearm_sim.muscle import curves, signals
-from forearm_sim.muscle import reconstruction as rc
 from forearm_sim.muscle.musculotendon import Musculotendon
 from forearm_sim.muscle.parameters import ForceLengthAxis
-
-MUSCLES = ("fpl", "ecrb")
-LOAD_NAMES = ("small", "medium", "large")
 
 
 @dataclasses.dataclass(frozen=True)
 class Result:
-    """One experiment's outcome."""
+    """One experiment's outcome.
+
+    Attributes:
+        name: Experiment name (file stem of its outputs).
+        summary: Scalars (and short lists) with SI units in the keys, JSON-ready.
+        columns: Time series, each shape (n,), SI units in the names.
+    """
 
     name: str
-    summary: dict
-    columns: dict
+    summary: Mapping[str, object]
+    columns: Mapping[str, np.ndarray]
+
+    def to_json(self) -> dict:
+        """The summary as a JSON-ready dict."""
+        return dict(self.summary)
 
 
-def _check_muscle(muscle):
-    if muscle not in MUSCLES:
-        raise ValueError(f"unknown muscle {muscle!r}; choose one of {', '.join(MUSCLES)}")
+def _signed_moment_arm(rig: Rig, entry: registry.MuscleEntry, joint: str) -> float:
+    """dL/dθ of the muscle about ``joint`` at the rig's state, m: the path's capstan
+    radius with the sign of the model's tendon Jacobian (+: the joint's positive turn
+    lengthens the muscle)."""
+    dl = mjcf.moment_arms(rig.model, rig.data, entry.name)[joint]
+    return math.copysign(entry.moment_arm(joint), dl)
 
 
-def _rig(muscle, **kwargs) -> tuple[Rig, str, float]:
-    """The rig, its main joint and the muscle's moment arm about it."""
-    if muscle == "fpl":
-        return Rig.thumb(**kwargs), "ip", thesis.FPL_IP_MOMENT_ARM
-    kwargs.pop("load", None)
-    return Rig.wrist(**kwargs), "flexion", rc.ECRB_EXTENSION_MOMENT_ARM
+def _lock_all(rig: Rig, entry: registry.MuscleEntry, *, except_joint: str | None = None):
+    """Locks the model's joints (but ``except_joint``) at the muscle's reference posture."""
+    for joint in entry.model.joints:
+        if joint != except_joint:
+            rig.lock(f"{joint}_lock", angle=entry.reference_angle(joint))
 
 
 def _recorder(rrd, rig):
@@ -74,8 +90,9 @@ def isometric(
     relaxed_start: bool = False,
     changes: Mapping[str, float] | None = None,
 ) -> Result:
-    """Isometric contraction: FPL with the IP joint locked at 0.52 rad (the optimal
-    angle), or ECRB with the wrist locked at neutral.
+    """Isometric contraction: a registered muscle with its model's joints locked at the
+    muscle's reference posture (FPL: IP at 0.52 rad, the optimal angle; ECRB: the neutral
+    wrist). ``peak_torque_Nm`` is the largest lock torque about the muscle's joint.
 
     ``changes`` (here and in the other experiments): muscle parameter name -> value, SI
     (:func:`forearm_sim.muscle.variation.with_changes`).
@@ -86,15 +103,14 @@ def isometric(
         relaxed_start: Start at activation 0; by default the run starts in the steady
             state of its first (delayed) stimulation sample.
     """
-    _check_muscle(muscle)
-    rig, joint, arm = _rig(muscle, timestep=timestep, changes=changes)
+    entry = registry.muscle(muscle)
+    joint, arm, angle = entry.joint, entry.moment_arm(), entry.reference_angle()
+    rig = Rig.of(muscle, timestep=timestep, changes=changes)
     try:
-        angle = thesis.FPL_OPTIMAL_ANGLE if muscle == "fpl" else 0.0
         h = rig.muscles[muscle]
         u = stimulation_schedule(time, stimulation, h.muscle.activation.delay)
-        rig.reset({joint: angle}, activation=0.0 if relaxed_start else u(0.0))
-        for lock in ("ip_lock",) if muscle == "fpl" else ("flexion_lock", "deviation_lock"):
-            rig.lock(lock, angle=angle if lock != "deviation_lock" else 0.0)
+        rig.reset(dict(entry.reference_posture), activation=0.0 if relaxed_start else u(0.0))
+        _lock_all(rig, entry)
         rec = _recorder(rrd, rig)
         cols = run(rig, float(time[-1]), stimulation={muscle: u}, recorder=rec)  # from t = 0
         _finish(rec)
@@ -102,14 +118,9 @@ def isometric(
         rig.close()
     force = cols[f"{muscle}_force_N"]
     torque = np.abs(cols[f"{joint}_constraint_torque_Nm"])
-    i = int(np.argmax(force))
     po = h.muscle.params.max_isometric_force
     summary = {
-        "experiment": name,
-        "muscle": muscle,
-        "peak_force_N": float(force[i]),
-        "peak_force_rel": float(force[i] / po),
-        **rise_times(cols["time_s"], force),
+        **contraction_summary(name, muscle, cols["time_s"], force, po),
         "peak_torque_Nm": float(torque.max()),
         "moment_arm_m": arm,
         "joint_angle_rad": angle,
@@ -133,7 +144,7 @@ def maximal_stimulation(duration: float, fs: float = 2000.0):
 
 
 def inertia(
-    load: str,
+    load: InertialLoad,
     *,
     duration: float = 0.35,
     rrd: Path | None = None,
@@ -165,22 +176,33 @@ def inertia(
         time, stimulation = maximal_stimulation(duration)
     rig = Rig.thumb(load=load, activation="methods", timestep=timestep, changes=changes)
     try:
-        h = rig.muscles["fpl"]
+        (h,) = rig.muscles.values()  # the thumb's one muscle, FPL
+        entry = registry.muscle(h.name)
+        joint = entry.joint
         u = stimulation_schedule(time, stimulation, h.muscle.activation.delay)
         a0 = 0.0 if relaxed_start else u(0.0)
-        rig.reset({"ip": INERTIA_START_ANGLE}, activation=a0)
+        rig.reset({joint: INERTIA_START_ANGLE}, activation=a0)
         inertia_kgm2 = float(mjcf.mass_matrix(rig.model, rig.data)[0, 0])
+        arm = _signed_moment_arm(rig, entry, joint)
         rec = _recorder(rrd, rig)
-        cols = run(rig, duration, stimulation={"fpl": u}, recorder=rec)
+        cols = run(rig, duration, stimulation={h.name: u}, recorder=rec)
         _finish(rec)
     finally:
         rig.close()
-    im_angle = impulse_momentum(h.muscle, cols["time_s"], u, inertia_kgm2, activation=a0)
+    im_angle = impulse_momentum(
+        h.muscle,
+        cols["time_s"],
+        u,
+        inertia_kgm2,
+        activation=a0,
+        moment_arm=arm,
+        reference_angle=entry.reference_angle(),
+    )
     t = cols["time_s"]
     angle, vel, acc = (
-        cols["ip_angle_rad"],
-        cols["ip_velocity_rad_s"],
-        cols["ip_acceleration_rad_s2"],
+        cols[f"{joint}_angle_rad"],
+        cols[f"{joint}_velocity_rad_s"],
+        cols[f"{joint}_acceleration_rad_s2"],
     )
     both = np.cumprod((angle < INERTIA_STOP_ANGLE) & (im_angle < INERTIA_STOP_ANGLE)) > 0
     cols["impulse_momentum_angle_rad"] = im_angle
@@ -195,7 +217,7 @@ def inertia(
         "peak_acceleration_rad_s2": float(acc.max()),
         "start_angle_rad": INERTIA_START_ANGLE,
         "max_angle_rad": float(angle.max()),
-        "range_limit_rad": float(rig.model.jnt_range[rig.model.joint("ip").id][1]),
+        "range_limit_rad": float(rig.model.jnt_range[rig.model.joint(joint).id][1]),
         "final_angle_rad": float(angle[-1]),
         "final_time_s": float(t[-1]),
         "impulse_momentum_compared_until_s": float(t[both][-1]),
@@ -206,21 +228,33 @@ def inertia(
 
 
 def impulse_momentum(
-    muscle: Musculotendon, time, u, inertia_kgm2: float, *, activation: float = 0.0
+    muscle: Musculotendon,
+    time,
+    u,
+    inertia_kgm2: float,
+    *,
+    activation: float = 0.0,
+    moment_arm: float = -thesis.FPL_IP_MOMENT_ARM,
+    reference_angle: float = thesis.FPL_OPTIMAL_ANGLE,
 ) -> np.ndarray:
     """The thesis's joint integration: angular impulse = change of angular momentum.
 
-    ω_{n+1} = ω_n + F_n r Δt / I, θ_{n+1} = θ_n + ω_{n+1} Δt, with the FPL length
-    L = L_ref - r (θ - 0.52) and the muscle advanced by its implicit step.
+    ω_{n+1} = ω_n - F_n r Δt / I, θ_{n+1} = θ_n + ω_{n+1} Δt, with the musculotendon
+    length L = L_ref + r (θ - θ_ref) and the muscle advanced by its implicit step.
+
+    Args:
+        moment_arm: r = dL/dθ, m (default FPL's about the IP joint: -8.6 mm, flexion
+            shortens it).
+        reference_angle: θ_ref, rad, where L = L_ref (default FPL's 0.52 rad).
 
     Returns:
-        IP angle, rad, at ``time``.
+        Joint angle, rad, at ``time``.
     """
-    r = thesis.FPL_IP_MOMENT_ARM
+    r = moment_arm
     l_ref = muscle.reference_mtu_length()
 
     def length(theta):
-        return l_ref - r * (theta - thesis.FPL_OPTIMAL_ANGLE)
+        return l_ref + r * (theta - reference_angle)
 
     theta, omega = INERTIA_START_ANGLE, 0.0
     state = muscle.equilibrium(length(theta), activation)
@@ -229,7 +263,7 @@ def impulse_momentum(
     out[0] = theta
     for k in range(1, len(time)):
         dt = time[k] - time[k - 1]
-        omega += force * r * dt / inertia_kgm2
+        omega += -force * r * dt / inertia_kgm2
         theta += omega * dt
         state, step = muscle.step(state, u(time[k]), length(theta), dt)
         force = step[3]
@@ -240,9 +274,9 @@ def impulse_momentum(
 # --- Torque-motor stretches ------------------------------------------------------------
 
 
-STRETCH_TIMESTEP = {"fpl": 5e-5, "ecrb": 2.5e-4}
-SERVO_KP = {"fpl": 100.0, "ecrb": 2000.0}  # N m/rad: far stiffer than the muscle
-HOLD_ANGLE = {"fpl": thesis.FPL_OPTIMAL_ANGLE, "ecrb": 0.0}
+# Per model (the joint's inertia sets them): the phalanx or the hand on its servo.
+STRETCH_TIMESTEP = {registry.Model.THUMB: 5e-5, registry.Model.WRIST: 2.5e-4}
+SERVO_KP = {registry.Model.THUMB: 100.0, registry.Model.WRIST: 2000.0}  # N m/rad: >> muscle
 SETTLE = 0.05  # s before the ramp
 AFTER = 0.10  # s after the ramp
 # Static stiffness is read in a window after the ramp's end: after the motor's transient,
@@ -252,28 +286,43 @@ AFTER = 0.10  # s after the ramp
 # end, the hand (3.0e-3 kg m^2) on its 2000 N m/rad servo within about 10 ms. Reading
 # FPL 10-20 ms after the ramp (session 1) let the CC take 40-76 % of the stretch there
 # and halved the recovered fibre stiffness. LATE_WINDOW is reported beside it.
-STATIC_WINDOW = {"fpl": (0.001, 0.003), "ecrb": (0.010, 0.020)}  # s after the ramp's end
+STATIC_WINDOW = {  # s after the ramp's end
+    registry.Model.THUMB: (0.001, 0.003),
+    registry.Model.WRIST: (0.010, 0.020),
+}
+
 LATE_WINDOW = (0.010, 0.020)  # s after the ramp's end
 
 
-def activation_for_torque(muscle: Musculotendon, l_mtu: float, torque: float, arm: float) -> float:
-    """Steady activation at which the muscle holds ``torque`` isometrically at ``l_mtu``."""
-    target = torque / arm
+def activation_for_torque(
+    muscle: Musculotendon, l_mtu: float, torque_nm: float, arm: float
+) -> float:
+    """Steady activation at which the muscle holds ``torque_nm`` (N m) isometrically at
+    ``l_mtu`` (m) with moment arm ``arm`` (m).
+
+    Raises:
+        ValueError: ``torque_nm`` is not > 0, or outside what the muscle holds there.
+    """
+    target = torque_nm / arm
 
     def excess(a):
         return muscle.force(muscle.equilibrium(l_mtu, a), l_mtu) - target
 
-    if not (torque > 0 and math.isfinite(torque)):
-        raise ValueError(f"--torque-Nm must be a finite number > 0, got {torque!r}")
+    if not (torque_nm > 0 and math.isfinite(torque_nm)):
+        raise ParameterError(
+            f"torque_nm must be a finite number > 0, got {torque_nm!r}", "torque_nm"
+        )
     if excess(1e-9) > 0:
-        raise ValueError(
-            f"--torque-Nm {torque!r} is below the smallest hold torque here "
-            f"({(excess(1e-9) + target) * arm:.3g} N m, the relaxed muscle's)"
+        raise ParameterError(
+            f"torque_nm {torque_nm!r} is below the smallest hold torque here "
+            f"({(excess(1e-9) + target) * arm:.3g} N m, the relaxed muscle's)",
+            "torque_nm",
         )
     if excess(1.0) < 0:
-        raise ValueError(
-            f"torque {torque!r} N m exceeds what the muscle holds at full "
-            f"activation here ({(excess(1.0) + target) * arm:.3f} N m)"
+        raise ParameterError(
+            f"torque_nm {torque_nm!r} N m exceeds what the muscle holds at full "
+            f"activation here ({(excess(1.0) + target) * arm:.3f} N m)",
+            "torque_nm",
         )
     return float(optimize.brentq(excess, 1e-9, 1.0, xtol=1e-12))
 
@@ -289,18 +338,6 @@ def _fl_slope(muscle: Musculotendon, activation: float, l_mtu: float) -> float:
     return activation * p.max_isometric_force * dfl / p.optimal_fiber_length
 
 
-def series_stiffness(muscle: Musculotendon, force: float, activation: float):
-    """(k_series, k_tendon, k_fibre) of the model at a force and activation, N/m."""
-    p = muscle.params
-    kf = curves.secf_stiffness(
-        activation, p.secf_stiffness_passive, p.secf_stiffness_gain, p.secf_activation_exponent
-    )
-    strain = curves.tendon_strain(force / p.tendon_csa, int(p.tendon_model), p.tendon_line_modulus)
-    _, modulus = curves.tendon_stress(strain + 1e-12, int(p.tendon_model), p.tendon_line_modulus)
-    kt = modulus * p.tendon_csa / p.tendon_slack_length
-    return 1.0 / (1.0 / kf + 1.0 / kt), kt, kf
-
-
 def stretch(
     *,
     muscle: str = "fpl",
@@ -308,61 +345,83 @@ def stretch(
     duration_ms: float,
     torque_nm: float | None = None,
     activation: float | None = None,
-    direction: str = "stretch",
+    direction: Direction | str = Direction.STRETCH,
     rrd: Path | None = None,
     changes: Mapping[str, float] | None = None,
 ) -> Result:
     """An isovelocity rotation by the torque motor from an isometric hold.
 
-    The hold is at 0.52 rad (FPL) or neutral (ECRB), at the steady stimulation that holds
-    ``torque_nm`` (found here) or at ``activation``. ``stretch`` lengthens the muscle
-    (IP extension, wrist flexion), ``release`` shortens it. Static stiffness is
-    Δtorque/Δangle between the hold and a window after the ramp (after the motor's
-    transient: :data:`STATIC_WINDOW`, FPL 1-3 ms, ECRB 10-20 ms); the muscle's part, in
-    N/mm, is its force change over its length change, also at the ramp's end and in
-    :data:`LATE_WINDOW`.
-    For ECRB the motor's torque includes the hand's inertia and the passive wrist
-    stiffness, as in the thesis's measured total torque.
+    The hold is at the muscle's reference posture (FPL: 0.52 rad; ECRB: neutral), at the
+    steady stimulation that holds ``torque_nm`` (found here) or at ``activation``, the
+    model's other joints locked. ``stretch`` lengthens the muscle, ``release`` shortens
+    it; which way the joint turns for that is the tendon Jacobian's sign (FPL: IP
+    extension; ECRB: wrist flexion). Static stiffness is Δtorque/Δangle between the hold
+    and a window after the ramp (after the motor's transient: :data:`STATIC_WINDOW`,
+    thumb 1-3 ms, wrist 10-20 ms); the muscle's part, in N/mm, is its force change over
+    its length change, also at the ramp's end and in :data:`LATE_WINDOW`. Where the joint
+    has passive stiffness (the wrist) the motor's torque includes it and the hand's
+    inertia, as in the thesis's measured total torque.
+
+    Args:
+        amplitude_deg: Rotation, deg, in (0, 30].
+        duration_ms: Ramp duration, ms, in (0, 1000].
+        torque_nm: Hold torque, N m (or give ``activation``).
+        activation: Hold activation in (0, 1] (or give ``torque_nm``).
+        direction: :class:`Direction`.
+
+    Raises:
+        ValueError: an argument out of range (the message names it).
     """
-    _check_muscle(muscle)
-    if direction not in ("stretch", "release"):
-        raise ValueError(f"--direction must be stretch or release, got {direction!r}")
-    if not (0 < amplitude_deg <= 30 and math.isfinite(amplitude_deg)):
-        raise ValueError(f"--amplitude-deg must be in (0, 30], got {amplitude_deg!r}")
-    if not (0 < duration_ms <= 1000 and math.isfinite(duration_ms)):
-        raise ValueError(f"--duration-ms must be in (0, 1000], got {duration_ms!r}")
+    entry = registry.muscle(muscle)
+    try:
+        direction = Direction(direction)
+    except ValueError:
+        raise ParameterError(
+            f"direction must be stretch or release, got {direction!r}", "direction"
+        ) from None
+    lo, hi = AMPLITUDE_RANGE_DEG
+    if not (lo < amplitude_deg <= hi and math.isfinite(amplitude_deg)):
+        raise ParameterError(
+            f"amplitude_deg must be in ({lo:g}, {hi:g}], got {amplitude_deg!r}", "amplitude_deg"
+        )
+    lo, hi = DURATION_RANGE_MS
+    if not (lo < duration_ms <= hi and math.isfinite(duration_ms)):
+        raise ParameterError(
+            f"duration_ms must be in ({lo:g}, {hi:g}], got {duration_ms!r}", "duration_ms"
+        )
     if (torque_nm is None) == (activation is None):
-        raise ValueError("give exactly one of --torque-Nm or --activation")
-    dt = STRETCH_TIMESTEP[muscle]
-    rig, joint, arm = _rig(muscle, timestep=dt, changes=changes)
+        raise ParameterError(
+            "give exactly one of torque_nm or activation", "torque_nm", "activation"
+        )
+    dt = STRETCH_TIMESTEP[entry.model]
+    joint, arm, theta0 = entry.joint, entry.moment_arm(), entry.reference_angle()
+    rig = Rig.of(muscle, timestep=dt, changes=changes)
     try:
         h = rig.muscles[muscle]
-        theta0 = HOLD_ANGLE[muscle]
-        rig.reset({joint: theta0})
+        rig.reset(dict(entry.reference_posture))
         l0 = h.mtu_length(rig.data)
         if torque_nm is not None:
             activation = activation_for_torque(h.muscle, l0, torque_nm, arm)
         elif not (0 < activation <= 1):
-            raise ValueError(f"--activation must be in (0, 1], got {activation!r}")
-        rig.reset({joint: theta0}, activation=activation)
+            raise ParameterError(f"activation must be in (0, 1], got {activation!r}", "activation")
+        rig.reset(dict(entry.reference_posture), activation=activation)
         f0 = h.force(rig.data)
-        # Lengthening is extension for FPL (dL/dθ < 0) and flexion for ECRB (dL/dθ > 0).
-        lengthens = -1.0 if muscle == "fpl" else 1.0
-        sign = lengthens if direction == "stretch" else -lengthens
+        # +1 where the joint's positive turn lengthens the muscle (dL/dθ > 0).
+        lengthens = math.copysign(1.0, _signed_moment_arm(rig, entry, joint))
+        sign = lengthens if direction is Direction.STRETCH else -lengthens
         amp = math.radians(amplitude_deg)
         ramp = duration_ms * 1e-3
         motor = rig.model.actuator(f"{joint}_motor").id
         inertia_joint = float(
             mjcf.mass_matrix(rig.model, rig.data)[rig.joint(joint)[1], rig.joint(joint)[1]]
         )
-        kp = SERVO_KP[muscle]
+        kp = SERVO_KP[entry.model]
         mjcf.set_servo(rig.model, f"{joint}_motor", kp=kp, inertia=inertia_joint)
         mjcf.enable_motor(rig.model)
-        if muscle == "ecrb":
-            rig.lock("deviation_lock", angle=0.0)
-        # The muscle's joint torque at the hold is -F dL/dθ = F r (FPL) or -F r (ECRB); the
-        # servo's target is offset so that its torque cancels it at theta0.
-        muscle_torque = -f0 * arm * (-1.0 if muscle == "fpl" else 1.0)
+        _lock_all(rig, entry, except_joint=joint)
+        # The muscle's joint torque at the hold is -F dL/dθ; the servo's target is offset
+        # so that its torque cancels it at theta0.
+        muscle_torque = -f0 * arm * lengthens
         offset = -muscle_torque / kp
 
         def control(r, t):
@@ -402,7 +461,7 @@ def stretch(
         """Fraction of the musculotendon length change taken up by the CC."""
         return change(f"{muscle}_cc_length_m", window) / change(f"{muscle}_mtu_length_m", window)
 
-    window = STATIC_WINDOW[muscle]
+    window = STATIC_WINDOW[entry.model]
     # The motor's settling: from the ramp's end until the joint's speed stays below 2 %
     # of the ramp's (the static window must start after it).
     speed = np.abs(cols[f"{joint}_velocity_rad_s"])
@@ -411,12 +470,12 @@ def stretch(
     d_theta = change(f"{joint}_angle_rad", window)
     d_total = change(f"{joint}_motor_torque_Nm", window)
     force = cols[f"{muscle}_force_N"]
-    k_series, k_t, k_f = series_stiffness(h.muscle, f0, activation)
+    k = h.muscle.series_stiffness(f0, activation)
     cols["muscle_torque_Nm"] = force * arm
     summary = {
         "experiment": f"stretch_{muscle}",
         "muscle": muscle,
-        "direction": direction,
+        "direction": direction.value,
         "amplitude_deg": amplitude_deg,
         "duration_ms": duration_ms,
         "torque_Nm": torque_nm if torque_nm is not None else float(f0 * arm),
@@ -433,15 +492,16 @@ def stretch(
         "cc_share_of_stretch_ramp_end": cc_share(None),
         "cc_share_of_stretch_static": cc_share(window),
         "cc_share_of_stretch_late": cc_share(LATE_WINDOW),
-        "model_series_stiffness_N_per_mm": float(k_series / 1e3),
-        "model_series_stiffness_Nm_per_rad": float(k_series * arm**2),
-        "tendon_stiffness_N_per_mm": float(k_t / 1e3),
-        "secf_stiffness_N_per_mm": float(k_f / 1e3),
+        "model_series_stiffness_N_per_mm": float(k.series / 1e3),
+        "model_series_stiffness_Nm_per_rad": float(k.series * arm**2),
+        "tendon_stiffness_N_per_mm": float(k.tendon / 1e3),
+        "secf_stiffness_N_per_mm": float(k.fibre / 1e3),
         "fl_slope_N_per_mm": _fl_slope(h.muscle, activation, l0) / 1e3,
         "dt_s": dt,
     }
-    if muscle == "ecrb":
-        summary["passive_stiffness_Nm_per_rad"] = rc.WRIST_PASSIVE_STIFFNESS
+    passive = float(rig.model.jnt_stiffness[rig.model.joint(joint).id])
+    if passive > 0:
+        summary["passive_stiffness_Nm_per_rad"] = passive
         summary["hand_inertia_kgm2"] = inertia_joint
     return Result(f"stretch_{muscle}", summary, cols)
 
@@ -478,52 +538,76 @@ def pulse_train(
 
 def stimulate(
     *,
+    muscle: str = "ecrb",
     rrd: Path | None = None,
     timestep: float = 5e-4,
     relaxed_start: bool = False,
     changes: Mapping[str, float] | None = None,
 ) -> Result:
-    """ECRB driven by its processed stimulation train, wrist locked at neutral.
+    """A wrist muscle (default ECRB) driven by its processed stimulation train, the wrist
+    locked at neutral.
 
     The train is processed like EMG (rectified, 3 Hz dual-pass Butterworth, normalised to
-    its peak: the amplitude is unknown, so only time courses compare). Extension and
-    radial-deviation torques are the locks' torques; the transducer forces are those
-    torques over the transducers' distances (5.5 cm dorsum, 6.7 cm radial side).
+    its peak: the amplitude is unknown, so only time courses compare). The extension and
+    radial-deviation torques are the locks' torques about flexion and deviation (positive:
+    extension, radial), so a flexor's or an ulnar muscle's are negative; their peaks are
+    the samples of largest magnitude. The transducer forces are those torques over the
+    transducers' distances (5.5 cm dorsum, 6.7 cm radial side). The moment-arm ratio is
+    the path's, signed by the tendon Jacobian at neutral.
     """
+    entry = registry.muscle(muscle)
+    if entry.model is not registry.Model.WRIST:
+        wrist = ", ".join(registry.names(registry.Model.WRIST))
+        raise ValueError(f"muscle {muscle!r} does not cross the wrist; choose one of {wrist}")
     t_raw, raw = pulse_train()
     u = signals.stimulation_from_emg(raw, fs=TRAIN["fs"])
     t = t_raw[::20]
     u = u[::20]
+    name = f"stimulate_{muscle}"
     result = isometric(
         t,
         u,
-        muscle="ecrb",
-        name="stimulate_ecrb",
+        muscle=muscle,
+        name=name,
         rrd=rrd,
         timestep=timestep,
         relaxed_start=relaxed_start,
         changes=changes,
     )
-    cols = result.columns
+    cols = dict(result.columns)
     ext = cols["flexion_constraint_torque_Nm"]
     dev = cols["deviation_constraint_torque_Nm"]
-    i = int(np.argmax(ext))
+    i = int(np.argmax(np.abs(ext)))
+    j = int(np.argmax(np.abs(dev)))
     end = int(np.argmin(np.abs(cols["time_s"] - (TRAIN["start"] + TRAIN["duration"]))))
-    cols["extension_transducer_force_N"] = ext / 0.055
-    cols["deviation_transducer_force_N"] = dev / 0.067
+    ext_lever = thesis.EXTENSION_TRANSDUCER_DISTANCE
+    dev_lever = thesis.DEVIATION_TRANSDUCER_DISTANCE
+    cols["extension_transducer_force_N"] = ext / ext_lever
+    cols["deviation_transducer_force_N"] = dev / dev_lever
+    arm_fe, arm_dev = _neutral_moment_arms(entry)
     summary = {
-        "experiment": "stimulate_ecrb",
-        "muscle": "ecrb",
+        "experiment": name,
+        "muscle": muscle,
         "peak_extension_torque_Nm": float(ext[i]),
-        "peak_deviation_torque_Nm": float(dev.max()),
+        "peak_deviation_torque_Nm": float(dev[j]),
         "torque_ratio": float(ext[i] / dev[i]),
         "torque_ratio_end_of_train": float(ext[end] / dev[end]),
-        "moment_arm_ratio": rc.ECRB_EXTENSION_MOMENT_ARM / rc.ECRB_RADIAL_MOMENT_ARM,
-        "thesis_measured_torque_ratio_peak": 1.6,
-        "thesis_measured_torque_ratio_end": 1.46,
-        "peak_extension_transducer_force_N": float(ext[i] / 0.055),
-        "peak_deviation_transducer_force_N": float(dev.max() / 0.067),
+        "moment_arm_ratio": arm_fe / arm_dev,
+        **entry.stimulation_reference,
+        "peak_extension_transducer_force_N": float(ext[i] / ext_lever),
+        "peak_deviation_transducer_force_N": float(dev[j] / dev_lever),
         "peak_force_N": result.summary["peak_force_N"],
         "time_to_peak_s": result.summary["time_to_peak_s"],
     }
-    return Result("stimulate_ecrb", summary, cols)
+    return Result(name, summary, cols)
+
+
+def _neutral_moment_arms(entry: registry.MuscleEntry) -> tuple[float, float]:
+    """The muscle's signed moment arms dL/dθ about flexion and deviation at its reference
+    posture, m (radius from the path, sign from the tendon Jacobian)."""
+    rig = Rig.of(entry.name)
+    try:
+        rig.reset(dict(entry.reference_posture))
+        return tuple(_signed_moment_arm(rig, entry, j) for j in ("flexion", "deviation"))
+    finally:
+        rig.close()

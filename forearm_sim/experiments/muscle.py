@@ -55,6 +55,22 @@ def rise_times(time, force) -> dict[str, float]:
     }
 
 
+def contraction_summary(
+    name: str, muscle: str, time, force, max_isometric_force: float
+) -> dict[str, object]:
+    """The summary every isometric experiment opens with (muscle alone or in MuJoCo):
+    name, muscle, peak force (N and / Po) and :func:`rise_times`."""
+    force = np.asarray(force, dtype=float)
+    i = int(np.argmax(force))
+    return {
+        "experiment": name,
+        "muscle": muscle,
+        "peak_force_N": float(force[i]),
+        "peak_force_rel": float(force[i] / max_isometric_force),
+        **rise_times(time, force),
+    }
+
+
 @dataclasses.dataclass(frozen=True)
 class TorqueAngle:
     """Static MVC (activation 1) torque-angle curve of the thumb.
@@ -100,12 +116,9 @@ class IsometricResult:
     def summary(self) -> dict:
         tr = self.trajectory
         i = int(np.argmax(tr.force))
+        p = tr.params
         return {
-            "experiment": self.name,
-            "muscle": tr.params.name,
-            "peak_force_N": float(tr.force[i]),
-            "peak_force_rel": float(tr.force[i] / tr.params.max_isometric_force),
-            **rise_times(tr.time, tr.force),
+            **contraction_summary(self.name, p.name, tr.time, tr.force, p.max_isometric_force),
             "peak_torque_Nm": float(tr.force[i] * self.moment_arm),
             "peak_stimulation": float(tr.stimulation.max()),
             "peak_activation": float(tr.activation.max()),

@@ -45,7 +45,9 @@ from pathlib import Path
 
 import numpy as np
 
+from forearm_sim import registry
 from forearm_sim.muscle import variation
+from forearm_sim.muscle.parameters import ActivationPreset
 
 METHODS = ("sobol", "morris")
 MAX_N = 2**16  # SALib's N; a Sobol design has N (D + 2) samples
@@ -226,8 +228,9 @@ def parse_spec(text: str, *, source: str, fmt: str = "toml") -> Spec:
         if key not in allowed:
             raise err(f"options.{key}", f"not an option of {experiment} ({sorted(allowed)})")
     muscle_name = options.get("muscle", DEFAULT_MUSCLE.get(experiment))
-    if experiment == "isometric" and muscle_name not in ("fpl", "ecrb"):
-        raise err("options.muscle", f"must be fpl or ecrb, got {muscle_name!r}")
+    if experiment == "isometric" and muscle_name not in registry.names():
+        known = " or ".join(registry.names())
+        raise err("options.muscle", f"must be {known}, got {muscle_name!r}")
     if experiment == "backhand" and options.get("group", "advanced") not in ("novice", "advanced"):
         raise err("options.group", f"must be novice or advanced, got {options['group']!r}")
     params = raw["parameters"]
@@ -318,21 +321,17 @@ def samples(spec: Spec) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4)
 def _base_muscle(experiment: str, muscle: str):
-    from forearm_sim.experiments import sensitivity
-    from forearm_sim.muscle.musculotendon import Musculotendon
-    from forearm_sim.muscle.scaling import ecrb
-
-    if experiment == "isometric" and muscle == "fpl":
-        return sensitivity.base_muscle()
-    return Musculotendon(ecrb(), "methods")
+    # Both experiments vary the muscle with the methods activation (the backhand
+    # replay's, and the sensitivity study's base muscle).
+    return registry.muscle(muscle).musculotendon(ActivationPreset.METHODS)
 
 
 @functools.lru_cache(maxsize=4)
 def _prepared_stroke(group: str):
     """The stroke's dynamic kinematics, computed once per worker process."""
-    from forearm_sim.experiments import backhand as bh
+    from forearm_sim.experiments import backhand
 
-    return bh.prepare(bh.builtin_stroke(group), [bh.Variant.DYNAMIC])
+    return backhand.prepare(backhand.builtin_stroke(group), [backhand.Variant.DYNAMIC])
 
 
 def _outcomes_isometric(spec: Spec, muscle) -> dict[str, float]:
@@ -350,10 +349,12 @@ def _outcomes_isometric(spec: Spec, muscle) -> dict[str, float]:
 
 
 def _outcomes_backhand(spec: Spec, muscle) -> dict[str, float]:
-    from forearm_sim.experiments import backhand as bh
+    from forearm_sim.experiments import backhand
 
-    replays = bh.replay_prepared(_prepared_stroke(spec.options.get("group", "advanced")), muscle)
-    return replays[bh.Variant.DYNAMIC].summary()
+    replays = backhand.replay_prepared(
+        _prepared_stroke(spec.options.get("group", "advanced")), muscle
+    )
+    return replays[backhand.Variant.DYNAMIC].summary()
 
 
 def ishigami(x: np.ndarray, a: float = 7.0, b: float = 0.1) -> np.ndarray:

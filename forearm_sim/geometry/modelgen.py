@@ -1,96 +1,23 @@
-"""Generates the MJCF models from centroid files: ``scripts/generate_models.py`` calls this.
+"""Generates the MJCF models from the muscle registry and centroid files:
+``scripts/generate_models.py`` calls this.
 
-Both models route a spatial tendon through the muscle's MRI line of action (sites at the
-centroids, see :mod:`forearm_sim.geometry.centroids`) and then over one **capstan** per joint:
-
-A wrap cylinder of radius r, coaxial with the hinge, sits on the proximal body. The
-tendon arrives on a straight line tangent to it, wraps, and ends at an anchor site on the
-distal body 1 % outside the radius, placed so that the wrapped arc stays between 0 and
-180 deg over the whole joint range. A sidesite at the arc's mid-direction picks the wrap
-side. Every point of that segment lies at one axial coordinate, so the path is planar:
-turning the joint by dθ changes the wrapped arc, and nothing else, by r dθ. This is the
-thesis's Landsmeer model I (tendon held on the condylar head; excursion E = r θ) with
-constant moment arm r.
-
-Capstan frame: ``e1`` points distally, ``e2`` to the side of the limb the tendon runs on,
-``n = e1 x e2``. The tendon arrives along q = r (coordinates p e1 + q e2) heading +e1 and
-wraps from φ = 90 deg towards smaller φ. A hinge whose axis is +n shortens the tendon with
-positive angle; one whose axis is -n lengthens it.
+Every muscle of :mod:`forearm_sim.registry` gets, in its model, the sites of its MRI line
+of action (:mod:`forearm_sim.geometry.centroids`), one capstan per joint it spans
+(:mod:`forearm_sim.geometry.paths`), a spatial tendon through them, the Hill actuators and
+sensors; a muscle is a set of XML fragments, so a model holds any number of them.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
-from forearm_sim import thesis
+from forearm_sim import registry, thesis
 from forearm_sim.geometry.centroids import CentroidSet, line_of_action
-from forearm_sim.muscle import reconstruction as rc
-
-ANCHOR_RADIUS_FACTOR = 1.01
-SIDESITE_RADIUS_FACTOR = 1.5
-
-
-def _v(x) -> str:
-    return " ".join(f"{float(c):.6g}" if abs(c) > 1e-12 else "0" for c in x)
-
-
-@dataclasses.dataclass(frozen=True)
-class Capstan:
-    """A constant-moment-arm wrap (see the module docstring).
-
-    Attributes:
-        name: Prefix of the geom and site names.
-        radius: Moment arm, m.
-        e1: Distal direction, shape (3,).
-        e2: Side of the limb the tendon runs on, shape (3,).
-        axial: Axial coordinate of the tendon plane along n = e1 x e2, m.
-        arc0: Wrapped arc at joint angle 0, rad.
-        approach: Distance of the approach site proximal of the axis, m.
-    """
-
-    name: str
-    radius: float
-    e1: tuple
-    e2: tuple
-    axial: float
-    arc0: float
-    approach: float
-
-    @property
-    def n(self) -> np.ndarray:
-        return np.cross(self.e1, self.e2)
-
-    def _point(self, radius, phi):
-        e1, e2 = np.asarray(self.e1, float), np.asarray(self.e2, float)
-        return radius * (math.cos(phi) * e1 + math.sin(phi) * e2) + self.axial * self.n
-
-    def approach_site(self) -> np.ndarray:
-        e1, e2 = np.asarray(self.e1, float), np.asarray(self.e2, float)
-        return -self.approach * e1 + self.radius * e2 + self.axial * self.n
-
-    def anchor_site(self) -> np.ndarray:
-        delta = math.acos(1.0 / ANCHOR_RADIUS_FACTOR)
-        return self._point(ANCHOR_RADIUS_FACTOR * self.radius, math.pi / 2 - self.arc0 - delta)
-
-    def side_site(self) -> np.ndarray:
-        return self._point(SIDESITE_RADIUS_FACTOR * self.radius, math.pi / 2 - self.arc0 / 2)
-
-    def arc(self, angle: float, *, lengthens: bool) -> float:
-        """Wrapped arc at a joint angle, rad."""
-        return self.arc0 + angle if lengthens else self.arc0 - angle
-
-    def geom_xml(self) -> str:
-        return (
-            f'<geom name="{self.name}_wrap" class="wrap" type="cylinder" '
-            f'size="{self.radius:.6g} 0.003" pos="{_v(self.axial * self.n)}" '
-            f'zaxis="{_v(self.n)}"/>'
-        )
-
-    def side_xml(self) -> str:
-        return f'<site name="{self.name}_side" class="wrapside" pos="{_v(self.side_site())}"/>'
+from forearm_sim.geometry.paths import xml_vector
+from forearm_sim.muscle import reconstruction
 
 
 def _centroid_sites(c: CentroidSet, muscle: str, *, before_x: float) -> tuple[list, list]:
@@ -98,7 +25,7 @@ def _centroid_sites(c: CentroidSet, muscle: str, *, before_x: float) -> tuple[li
     pts = line_of_action(c)
     pts = pts[pts[:, 0] < before_x]
     names = [f"{muscle}_path{i:02d}" for i in range(len(pts))]
-    lines = [f'<site name="{n}" class="path" pos="{_v(p)}"/>' for n, p in zip(names, pts)]
+    lines = [f'<site name="{n}" class="path" pos="{xml_vector(p)}"/>' for n, p in zip(names, pts)]
     return lines, names
 
 
@@ -138,35 +65,27 @@ _DEFAULTS = """  <default>
 
 # --- Thumb ---------------------------------------------------------------------------------
 
-THUMB_CAPSTAN = Capstan(
-    name="fpl_ip",
-    radius=thesis.FPL_IP_MOMENT_ARM,
-    e1=(1, 0, 0),
-    e2=(0, 0, -1),
-    axial=0.0,
-    arc0=math.radians(130.0),
-    approach=0.015,
-)
 THUMB_RANGE_DEG = (-10.0, 100.0)
 
 
-def thumb_xml(fpl: CentroidSet, source: str) -> str:
-    """MJCF of the thumb IP joint with FPL (see ``models/README.md``)."""
-    from forearm_sim.coupling.simulation import THUMB_REFERENCE
-    from forearm_sim.muscle.musculotendon import Musculotendon
-    from forearm_sim.muscle.parameters import fpl as fpl_parameters
+def thumb_xml(centroids: Mapping[str, CentroidSet]) -> str:
+    """MJCF of the thumb IP joint with its muscle (FPL; see ``models/README.md``).
 
-    return _fill_muscles(
-        _thumb_xml(fpl, source),
-        {"fpl": Musculotendon(fpl_parameters(), "methods")},
-        THUMB_REFERENCE,
-    )
+    Args:
+        centroids: Muscle name -> its centroids, for every muscle of the thumb.
+    """
+    (entry,) = registry.of_model(registry.Model.THUMB)  # the thumb's XML has one muscle
+    c = _centroids_for(centroids, (entry,))[entry.name]
+    return _fill_muscles(_thumb_xml(entry, c), (entry,))
 
 
-def _thumb_xml(fpl: CentroidSet, source: str) -> str:
-    cap = THUMB_CAPSTAN
-    sites, names = _centroid_sites(fpl, "fpl", before_x=-cap.approach - 0.002)
-    inertia_com = thesis.DISTAL_PHALANX_INERTIA - rc.DISTAL_PHALANX_MASS * rc.DISTAL_PHALANX_COM**2
+def _thumb_xml(entry: registry.MuscleEntry, c: CentroidSet) -> str:
+    cap = entry.capstans["ip"]
+    sites, names = _centroid_sites(c, entry.name, before_x=-cap.approach - 0.002)
+    source = _source(c)
+    n = entry.name
+    mass, com = reconstruction.DISTAL_PHALANX_MASS, reconstruction.DISTAL_PHALANX_COM
+    inertia_com = thesis.DISTAL_PHALANX_INERTIA - mass * com**2
     tendon_path = "\n".join(f'      <site site="{n}"/>' for n in names)
     site_lines = "\n".join(f"      {s}" for s in sites)
     lo, hi = THUMB_RANGE_DEG
@@ -183,12 +102,12 @@ def _thumb_xml(fpl: CentroidSet, source: str) -> str:
 {_DEFAULTS}
   <custom>
     <!-- Named parameters (SI). See forearm_sim/thesis.py and reconstruction.py. -->
-    <numeric name="fpl_moment_arm" data="{thesis.FPL_IP_MOMENT_ARM:g}"/>
+    <numeric name="{n}_moment_arm" data="{cap.radius:g}"/>
     <numeric name="optimal_angle" data="{thesis.FPL_OPTIMAL_ANGLE:g}"/>
     <numeric name="load_bar_radius" data="{thesis.LOAD_BAR_RADIUS:g}"/>
     <numeric name="distal_phalanx_inertia" data="{thesis.DISTAL_PHALANX_INERTIA:g}"/>
     <!-- FPL's packed parameters (forearm_sim.muscle.musculotendon.pack) and length offset. -->
-{_muscle_numeric("fpl")}
+{_muscle_numeric(n)}
   </custom>
 
   <worldbody>
@@ -202,16 +121,16 @@ def _thumb_xml(fpl: CentroidSet, source: str) -> str:
               size="0.007"/>
         {cap.geom_xml()}
         {cap.side_xml()}
-        <site name="fpl_ip_approach" pos="{_v(cap.approach_site())}"/>
+        <site name="{cap.name}_approach" pos="{xml_vector(cap.approach_site())}"/>
         <body name="distal_phalanx">
           <!-- IP joint: 0 = full extension, flexion positive (towards palmar, -z). -->
           <joint name="ip" type="hinge" axis="0 1 0"
                  range="{math.radians(lo):.6g} {math.radians(hi):.6g}"/>
           <!-- {thesis.DISTAL_PHALANX_INERTIA:g} kg m^2 about the IP axis (stated 7.5 g cm^2). -->
-          <inertial pos="{rc.DISTAL_PHALANX_COM:g} 0 0" mass="{rc.DISTAL_PHALANX_MASS:g}"
+          <inertial pos="{com:g} 0 0" mass="{mass:g}"
                     diaginertia="{0.4 * inertia_com:.6g} {inertia_com:.6g} {inertia_com:.6g}"/>
           <geom name="distal_phalanx" type="capsule" fromto="0.004 0 0 0.024 0 0" size="0.006"/>
-          <site name="fpl_ip_anchor" pos="{_v(cap.anchor_site())}"/>
+          <site name="{cap.name}_anchor" pos="{xml_vector(cap.anchor_site())}"/>
           <geom name="load_bar" type="capsule" fromto="0 0.01 0 {thesis.LOAD_BAR_RADIUS:g} 0.01 0"
                 size="0.002" rgba="0.4 0.4 0.4 1" mass="0"/>
           <!-- The load (Ismall/Imed/Ilarge: 50/100/200 g at 7 cm) is set from Python,
@@ -232,11 +151,11 @@ def _thumb_xml(fpl: CentroidSet, source: str) -> str:
   </contact>
 
   <tendon>
-    <spatial name="fpl" width="0.0012" rgba="0.9 0.3 0.3 1">
+    <spatial name="{n}" width="{entry.tendon_width:g}" rgba="{entry.rgba}">
 {tendon_path}
-      <site site="fpl_ip_approach"/>
-      <geom geom="fpl_ip_wrap" sidesite="fpl_ip_side"/>
-      <site site="fpl_ip_anchor"/>
+      <site site="{cap.name}_approach"/>
+      <geom geom="{cap.name}_wrap" sidesite="{cap.name}_side"/>
+      <site site="{cap.name}_anchor"/>
     </spatial>
   </tendon>
 
@@ -254,7 +173,7 @@ def _thumb_xml(fpl: CentroidSet, source: str) -> str:
          muscle step's stiffness) makes implicitfast integrate it implicitly. The
          parameters are the custom numeric "forearm_sim:fpl". Without forearm-sim's
          callbacks the muscle is inert. -->
-{_muscle_actuators("fpl")}
+{_muscle_actuators(n)}
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
               ctrlrange="{math.radians(lo):.6g} {math.radians(hi):.6g}"/>
@@ -263,9 +182,9 @@ def _thumb_xml(fpl: CentroidSet, source: str) -> str:
   <sensor>
     <jointpos name="ip_angle" joint="ip"/>
     <jointvel name="ip_velocity" joint="ip"/>
-    <tendonpos name="fpl_length" tendon="fpl"/>
-    <tendonvel name="fpl_velocity" tendon="fpl"/>
-    <actuatorfrc name="fpl_force" actuator="fpl"/>
+    <tendonpos name="{n}_length" tendon="{n}"/>
+    <tendonvel name="{n}_velocity" tendon="{n}"/>
+    <actuatorfrc name="{n}_force" actuator="{n}"/>
     <actuatorfrc name="ip_motor_torque" actuator="ip_motor"/>
   </sensor>
 </mujoco>
@@ -275,58 +194,101 @@ def _thumb_xml(fpl: CentroidSet, source: str) -> str:
 
 # --- Wrist ---------------------------------------------------------------------------------
 
-# Deviation capstan on the forearm, in the plane 10 mm dorsal of the capitate; flexion
-# capstan on the carpal body, in the plane 10 mm radial of it. ECRB runs radially (+y)
-# and dorsally (+z); ulnar deviation (axis -z) and flexion (axis +y) both lengthen it.
-WRIST_DEVIATION_CAPSTAN = Capstan(
-    name="ecrb_rud",
-    radius=rc.ECRB_RADIAL_MOMENT_ARM,
-    e1=(1, 0, 0),
-    e2=(0, 1, 0),
-    axial=0.010,
-    arc0=math.radians(80.0),
-    approach=0.025,
-)
-WRIST_FLEXION_CAPSTAN = Capstan(
-    name="ecrb_fe",
-    radius=rc.ECRB_EXTENSION_MOMENT_ARM,
-    e1=(1, 0, 0),
-    e2=(0, 0, 1),
-    axial=-0.010,
-    arc0=math.radians(90.0),
-    approach=0.005,
-)
 WRIST_FLEXION_RANGE_DEG = (-70.0, 70.0)
 WRIST_DEVIATION_RANGE_DEG = (-30.0, 45.0)
-EXTENSION_TRANSDUCER = 0.055  # m from the wrist, on the dorsum (ch.3 §2.5.3)
-DEVIATION_TRANSDUCER = 0.067  # m from the wrist, on the radial side
-ECRB_INSERTION = (0.035, 0.006, 0.010)  # m, base of the 3rd metacarpal, dorsal
+# The wrist's bodies from proximal to distal and, for each joint, the body that carries
+# its capstans (the proximal one; the anchor sits on the next body).
+_WRIST_BODIES = ("forearm", "carpus", "hand")
+_WRIST_CAPSTAN_BODY = {"deviation": "forearm", "flexion": "carpus"}
 
 
-def wrist_xml(ecrb: CentroidSet, source: str) -> str:
-    """MJCF of the 2-DOF wrist with ECRB (see ``models/README.md``)."""
-    from forearm_sim.coupling.simulation import WRIST_REFERENCE
-    from forearm_sim.muscle.musculotendon import Musculotendon
-    from forearm_sim.muscle.scaling import ecrb as ecrb_parameters
+def wrist_xml(centroids: Mapping[str, CentroidSet]) -> str:
+    """MJCF of the 2-DOF wrist with every wrist muscle of the registry
+    (see ``models/README.md``).
 
-    return _fill_muscles(
-        _wrist_xml(ecrb, source),
-        {"ecrb": Musculotendon(ecrb_parameters(), "isometric")},
-        WRIST_REFERENCE,
+    Args:
+        centroids: Muscle name -> its centroids, for every wrist muscle.
+    """
+    entries = registry.of_model(registry.Model.WRIST)
+    return _fill_muscles(_wrist_xml(entries, _centroids_for(centroids, entries)), entries)
+
+
+def _wrist_fragments(entry: registry.MuscleEntry, c: CentroidSet) -> dict[str, str]:
+    """One muscle's XML, by the place it goes in the wrist model."""
+    n = entry.name
+    joints = [j for j in registry.Model.WRIST.joints if j in entry.capstans]  # path order
+    first = entry.capstans[joints[0]]
+    sites, names = _centroid_sites(c, n, before_x=-first.approach - 0.002)
+    body = {b: [] for b in _WRIST_BODIES}
+    body["forearm"] += sites
+    path = [f'<site site="{s}"/>' for s in names]
+    for joint in joints:
+        cap = entry.capstans[joint]
+        here = _WRIST_CAPSTAN_BODY[joint]
+        after = _WRIST_BODIES[_WRIST_BODIES.index(here) + 1]
+        body[here] += [
+            cap.geom_xml(),
+            cap.side_xml(),
+            f'<site name="{cap.name}_approach" pos="{xml_vector(cap.approach_site())}"/>',
+        ]
+        body[after].append(
+            f'<site name="{cap.name}_anchor" pos="{xml_vector(cap.anchor_site())}"/>'
+        )
+        path += [
+            f'<site site="{cap.name}_approach"/>',
+            f'<geom geom="{cap.name}_wrap" sidesite="{cap.name}_side"/>',
+            f'<site site="{cap.name}_anchor"/>',
+        ]
+    if entry.insertion is not None:
+        body[_WRIST_BODIES[-1]].append(
+            f'<site name="{n}_insertion" pos="{xml_vector(entry.insertion)}"/>'
+        )
+        path.append(f'<site site="{n}_insertion"/>')
+    arms = [
+        f'    <numeric name="{n}_{entry.moment_arm_labels.get(j, j)}_moment_arm" '
+        f'data="{entry.capstans[j].radius:g}"/>'
+        for j in reversed(joints)
+    ]
+    return {
+        "moment_arms": "\n".join(arms),
+        "numeric": f"    <!-- {n.upper()}'s packed parameters "
+        f"(forearm_sim.muscle.musculotendon.pack) and length offset. -->\n{_muscle_numeric(n)}",
+        "forearm": "\n".join(f"      {s}" for s in body["forearm"]),
+        "carpus": "\n".join(f"        {s}" for s in body["carpus"]),
+        "hand": "\n".join(f"          {s}" for s in body["hand"]),
+        "tendon": f'    <spatial name="{n}" width="{entry.tendon_width:g}" rgba="{entry.rgba}">\n'
+        + "\n".join(f"      {s}" for s in path)
+        + "\n    </spatial>",
+        "actuators": f"    <!-- {n.upper()} as a Hill muscle: force, stimulation and state "
+        f"actuators as in thumb_ip.xml;\n         parameters in the custom numeric "
+        f'"forearm_sim:{n}". -->\n{_muscle_actuators(n)}',
+        "sensors": f'    <tendonpos name="{n}_length" tendon="{n}"/>\n'
+        f'    <tendonvel name="{n}_velocity" tendon="{n}"/>\n'
+        f'    <actuatorfrc name="{n}_force" actuator="{n}"/>',
+    }
+
+
+def _wrist_xml(entries, centroids: Mapping[str, CentroidSet]) -> str:
+    parts = [_wrist_fragments(e, centroids[e.name]) for e in entries]
+
+    def each(key):
+        return "\n".join(p[key] for p in parts)
+
+    m, d, inertia = (
+        reconstruction.WRIST_HAND_MASS,
+        reconstruction.WRIST_HAND_COM,
+        reconstruction.WRIST_HAND_INERTIA,
     )
-
-
-def _wrist_xml(ecrb: CentroidSet, source: str) -> str:
-    rud, fe = WRIST_DEVIATION_CAPSTAN, WRIST_FLEXION_CAPSTAN
-    sites, names = _centroid_sites(ecrb, "ecrb", before_x=-rud.approach - 0.002)
-    tendon_path = "\n".join(f'      <site site="{n}"/>' for n in names)
-    site_lines = "\n".join(f"      {s}" for s in sites)
-    m, d, inertia = rc.WRIST_HAND_MASS, rc.WRIST_HAND_COM, rc.WRIST_HAND_INERTIA
     i_com = inertia - m * d**2
     fl, fh = (math.radians(v) for v in WRIST_FLEXION_RANGE_DEG)
     dl, dh = (math.radians(v) for v in WRIST_DEVIATION_RANGE_DEG)
+    ext, dev = thesis.EXTENSION_TRANSDUCER_DISTANCE, thesis.DEVIATION_TRANSDUCER_DISTANCE
+    muscles = ", ".join(e.full_name for e in entries)
     return (
-        _header("Two-DOF wrist with extensor carpi radialis brevis (Riek 1996, ch. 3).", [source])
+        _header(
+            f"Two-DOF wrist with {muscles} (Riek 1996, ch. 3).",
+            [_source(centroids[e.name]) for e in entries],
+        )
         + f"""<mujoco model="wrist">
   <compiler angle="radian" autolimits="true"/>
   <!-- Frame: x distal along the forearm, y radial, z dorsal; origin at the head of the
@@ -338,14 +300,12 @@ def _wrist_xml(ecrb: CentroidSet, source: str) -> str:
   <custom>
     <!-- Named parameters (SI); the last two are reconstructed (the thesis measured but did
          not print them): see forearm_sim/muscle/reconstruction.py. -->
-    <numeric name="ecrb_extension_moment_arm" data="{rc.ECRB_EXTENSION_MOMENT_ARM:g}"/>
-    <numeric name="ecrb_radial_moment_arm" data="{rc.ECRB_RADIAL_MOMENT_ARM:g}"/>
-    <numeric name="extension_transducer_distance" data="{EXTENSION_TRANSDUCER:g}"/>
-    <numeric name="deviation_transducer_distance" data="{DEVIATION_TRANSDUCER:g}"/>
+{each("moment_arms")}
+    <numeric name="extension_transducer_distance" data="{ext:g}"/>
+    <numeric name="deviation_transducer_distance" data="{dev:g}"/>
     <numeric name="hand_apparatus_inertia" data="{inertia:g}"/>
-    <numeric name="passive_extensor_stiffness" data="{rc.WRIST_PASSIVE_STIFFNESS:g}"/>
-    <!-- ECRB's packed parameters (forearm_sim.muscle.musculotendon.pack) and length offset. -->
-{_muscle_numeric("ecrb")}
+    <numeric name="passive_extensor_stiffness" data="{reconstruction.WRIST_PASSIVE_STIFFNESS:g}"/>
+{each("numeric")}
   </custom>
 
   <worldbody>
@@ -355,34 +315,27 @@ def _wrist_xml(ecrb: CentroidSet, source: str) -> str:
             rgba="0.85 0.8 0.7 0.3"/>
       <geom name="ulna" type="capsule" fromto="-0.30 -0.015 -0.003 -0.03 -0.014 -0.003"
             size="0.009" rgba="0.85 0.8 0.7 0.3"/>
-{site_lines}
-      {rud.geom_xml()}
-      {rud.side_xml()}
-      <site name="ecrb_rud_approach" pos="{_v(rud.approach_site())}"/>
+{each("forearm")}
       <body name="carpus">
         <!-- Radial (-) / ulnar (+) deviation about the capitate. -->
         <joint name="deviation" type="hinge" axis="0 0 -1" range="{dl:.6g} {dh:.6g}"/>
         <inertial pos="0 0 0" mass="0.001" diaginertia="1e-8 1e-8 1e-8"/>
         <geom name="capitate" type="sphere" size="0.008"/>
-        <site name="ecrb_rud_anchor" pos="{_v(rud.anchor_site())}"/>
-        {fe.geom_xml()}
-        {fe.side_xml()}
-        <site name="ecrb_fe_approach" pos="{_v(fe.approach_site())}"/>
+{each("carpus")}
         <body name="hand">
           <!-- Extension (-) / flexion (+) about the capitate; passive wrist-extensor
-               stiffness {rc.WRIST_PASSIVE_STIFFNESS:g} N m/rad (reconstructed). -->
+               stiffness {reconstruction.WRIST_PASSIVE_STIFFNESS:g} N m/rad (reconstructed). -->
           <joint name="flexion" type="hinge" axis="0 1 0" range="{fl:.6g} {fh:.6g}"
-                 stiffness="{rc.WRIST_PASSIVE_STIFFNESS:g}"/>
+                 stiffness="{reconstruction.WRIST_PASSIVE_STIFFNESS:g}"/>
           <!-- Hand and apparatus: {inertia:g} kg m^2 about each wrist axis (reconstructed). -->
           <inertial pos="{d:g} 0 0" mass="{m:g}"
                     diaginertia="{0.3 * i_com:.6g} {i_com:.6g} {i_com:.6g}"/>
           <geom name="hand" type="box" pos="0.05 0 0" size="0.045 0.04 0.012"
                 rgba="0.85 0.8 0.7 0.5"/>
-          <site name="ecrb_fe_anchor" pos="{_v(fe.anchor_site())}"/>
-          <site name="ecrb_insertion" pos="{_v(ECRB_INSERTION)}"/>
-          <site name="extension_transducer" pos="{EXTENSION_TRANSDUCER:g} 0 0.013" size="0.003"
+{each("hand")}
+          <site name="extension_transducer" pos="{ext:g} 0 0.013" size="0.003"
                 rgba="0.1 0.7 0.1 1"/>
-          <site name="deviation_transducer" pos="{DEVIATION_TRANSDUCER:g} 0.041 0" size="0.003"
+          <site name="deviation_transducer" pos="{dev:g} 0.041 0" size="0.003"
                 rgba="0.1 0.7 0.1 1"/>
         </body>
       </body>
@@ -395,16 +348,7 @@ def _wrist_xml(ecrb: CentroidSet, source: str) -> str:
   </contact>
 
   <tendon>
-    <spatial name="ecrb" width="0.0015" rgba="0.9 0.3 0.3 1">
-{tendon_path}
-      <site site="ecrb_rud_approach"/>
-      <geom geom="ecrb_rud_wrap" sidesite="ecrb_rud_side"/>
-      <site site="ecrb_rud_anchor"/>
-      <site site="ecrb_fe_approach"/>
-      <geom geom="ecrb_fe_wrap" sidesite="ecrb_fe_side"/>
-      <site site="ecrb_fe_anchor"/>
-      <site site="ecrb_insertion"/>
-    </spatial>
+{each("tendon")}
   </tendon>
 
   <equality>
@@ -416,9 +360,7 @@ def _wrist_xml(ecrb: CentroidSet, source: str) -> str:
   </equality>
 
   <actuator>
-    <!-- ECRB as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml;
-         parameters in the custom numeric "forearm_sim:ecrb". -->
-{_muscle_actuators("ecrb")}
+{each("actuators")}
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
               ctrlrange="{fl:.6g} {fh:.6g}"/>
   </actuator>
@@ -428,14 +370,45 @@ def _wrist_xml(ecrb: CentroidSet, source: str) -> str:
     <jointpos name="deviation_angle" joint="deviation"/>
     <jointvel name="flexion_velocity" joint="flexion"/>
     <jointvel name="deviation_velocity" joint="deviation"/>
-    <tendonpos name="ecrb_length" tendon="ecrb"/>
-    <tendonvel name="ecrb_velocity" tendon="ecrb"/>
-    <actuatorfrc name="ecrb_force" actuator="ecrb"/>
+{each("sensors")}
     <actuatorfrc name="flexion_motor_torque" actuator="flexion_motor"/>
   </sensor>
 </mujoco>
 """
     )
+
+
+def _source(c: CentroidSet) -> str:
+    return c.path.name if c.path is not None else "(centroids in memory)"
+
+
+def _centroids_for(centroids, entries) -> dict[str, CentroidSet]:
+    missing = [e.name for e in entries if e.name not in centroids]
+    if missing:
+        raise ValueError(f"centroids missing for muscle(s) {', '.join(missing)}")
+    return dict(centroids)
+
+
+def read_registry_centroids(overrides: Mapping[str, object] | None = None) -> dict:
+    """Every registered muscle's centroids (checked), from its registry file or from
+    ``overrides`` (muscle name -> file)."""
+    from forearm_sim.geometry.centroids import check_defines_a_muscle, read_centroids
+
+    overrides = overrides or {}
+    return {
+        name: check_defines_a_muscle(
+            read_centroids(overrides.get(name) or registry.muscle(name).centroid_path())
+        )
+        for name in registry.names()
+    }
+
+
+def generate(centroids: Mapping[str, CentroidSet]) -> dict[str, str]:
+    """Every model's MJCF: model file name -> XML."""
+    return {
+        registry.Model.THUMB.file: thumb_xml(centroids),
+        registry.Model.WRIST.file: wrist_xml(centroids),
+    }
 
 
 # --- Hill muscles ---------------------------------------------------------------------------
@@ -469,19 +442,20 @@ def _numbers(values) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
-def _fill_muscles(xml: str, muscles: dict, reference_qpos: dict) -> str:
+def _fill_muscles(xml: str, entries) -> str:
     """Writes each muscle's parameters, length offset and ids into the XML: compiles it
     with empty muscles, attaches them and copies what :func:`callbacks.attach` wrote."""
     import mujoco
 
     from forearm_sim.coupling import callbacks
+    from forearm_sim.coupling.simulation import attach_muscles
 
     empty = xml
-    for name in muscles:
+    for name in (e.name for e in entries):
         empty = empty.replace(f"@NUMERIC:{name}@", _numbers(np.zeros(callbacks.NUMERIC_SIZE)))
         empty = empty.replace(f"@DYNPRM:{name}@", "0").replace(f"@BIASPRM:{name}@", "0")
     model = mujoco.MjModel.from_xml_string(empty)
-    callbacks.attach(model, muscles, reference_qpos=reference_qpos)
+    attach_muscles(model, {e.name: e.musculotendon() for e in entries})
     for h in callbacks.muscles_of(model):
         nid = model.numeric(callbacks.NUMERIC_PREFIX + h.name).id
         adr = model.numeric_adr[nid]

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 
 import numpy as np
 from numba import njit
@@ -236,16 +237,17 @@ def elements_kernel(p, a, l_cc, l_mtu, out):
 
 
 @njit(cache=True)
-def _balance(length, a, l_prev, l_mtu, dt, kf, p):
-    """h(L) of the module docstring and dh/dL."""
+def _balance(length, activation, l_prev, l_mtu, dt, kf, p):
+    """h(L) of the module docstring and dh/dL (``activation`` over the step; not Hill's a,
+    which is ``p[HILL_A]``)."""
     f_sec, k_sec, _, _ = series_force(l_mtu - length, kf, p)
     x, dx = fl_argument(length, l_mtu, p)
     fl, dfl = curves.force_length(x, p[FL_W_SHORT], p[FL_W_LONG])
-    po_eff = a * fl * p[PO]
+    po_eff = activation * fl * p[PO]
     f_cc, df_dv, df_dpo = curves.force_velocity(
         (length - l_prev) / dt, po_eff, p[HILL_A], p[HILL_B], p[SATURATION]
     )
-    dh = -k_sec - df_dv / dt - df_dpo * a * p[PO] * dfl * dx
+    dh = -k_sec - df_dv / dt - df_dpo * activation * p[PO] * dfl * dx
     return f_sec - f_cc, dh
 
 
@@ -473,6 +475,21 @@ def _state_error(status, *, where, a, l_cc, u, l_mtu, dt):
     )
 
 
+TANGENT_STRAIN_STEP = 1e-12
+"""Strain above the loaded one at which :meth:`Musculotendon.series_stiffness` reads the
+tendon's tangent (its right-hand slope: 0 N would otherwise read the slack side's 0)."""
+
+
+class SeriesStiffness(typing.NamedTuple):
+    """Stiffness of the series elastic component, N/m."""
+
+    series: float
+    """SECf and tendon in series."""
+    tendon: float
+    fibre: float
+    """The SECf (cross-bridge) stiffness at the activation."""
+
+
 class Musculotendon:
     """A Hill musculotendon: parameters, activation dynamics and the implicit step.
 
@@ -547,6 +564,26 @@ class Musculotendon:
         return float(
             force_kernel(self.packed, state.activation, state.cc_length, float(mtu_length))
         )
+
+    def series_stiffness(self, force: float, activation: float) -> SeriesStiffness:
+        """Small-signal stiffness of the series elastic component at a force (N) and
+        activation: SECf and tendon in series, N/m.
+
+        The tendon's tangent is taken just above the strain that carries ``force``
+        (:data:`TANGENT_STRAIN_STEP` higher), so that a slack or unloaded tendon reports
+        the stiffness it stretches with, not the zero slope of its slack side.
+        """
+        p = self.params
+        kf = curves.secf_stiffness(
+            activation, p.secf_stiffness_passive, p.secf_stiffness_gain, p.secf_activation_exponent
+        )
+        model = int(p.tendon_model)
+        strain = curves.tendon_strain(force / p.tendon_csa, model, p.tendon_line_modulus)
+        _, modulus = curves.tendon_stress(
+            strain + TANGENT_STRAIN_STEP, model, p.tendon_line_modulus
+        )
+        kt = modulus * p.tendon_csa / p.tendon_slack_length
+        return SeriesStiffness(series=1.0 / (1.0 / kf + 1.0 / kt), tendon=kt, fibre=kf)
 
     def step(self, state: MuscleState, stimulation: float, mtu_length: float, dt: float):
         """One implicit step. ``stimulation`` is the (already delayed) u over the step.

@@ -25,7 +25,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from forearm_sim import thesis
-from forearm_sim.muscle import reconstruction as rc
+from forearm_sim.muscle import reconstruction
 
 
 class Provenance(str, enum.Enum):
@@ -294,7 +294,7 @@ def fpl(
     """
     po = thesis.FPL_MAX_ISOMETRIC_FORCE
     axis = ForceLengthAxis(force_length_axis)
-    widths = rc.force_length_widths(axis.name.lower())
+    widths = reconstruction.force_length_widths(axis.name.lower())
     widths_source = f"reconstruction.force_length_widths({axis.name.lower()!r})"
     notes = {
         "max_isometric_force": Note("N", Provenance.STATED, "ch.2 §3.1: 1.39 N m / 8.6 mm"),
@@ -348,7 +348,7 @@ def fpl(
     return MuscleParameters(
         name="fpl",
         max_isometric_force=po,
-        optimal_fiber_length=rc.FPL_OPTIMAL_FIBER_LENGTH,
+        optimal_fiber_length=reconstruction.FPL_OPTIMAL_FIBER_LENGTH,
         pcsa=po / thesis.FPL_SPECIFIC_TENSION,
         specific_tension=thesis.FPL_SPECIFIC_TENSION,
         pennation_angle=thesis.FPL_PENNATION,
@@ -360,7 +360,7 @@ def fpl(
         secf_activation_exponent=thesis.SECF_ACTIVATION_EXPONENT,
         tendon_slack_length=thesis.FPL_TENDON_LENGTH,
         tendon_csa=thesis.FPL_TENDON_CSA,
-        tendon_line_modulus=rc.tendon_line_fit().modulus,
+        tendon_line_modulus=reconstruction.tendon_line_fit().modulus,
         tendon_model=tendon_model,
         fl_width_short=widths[0],
         fl_width_long=widths[1],

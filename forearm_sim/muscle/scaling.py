@@ -187,17 +187,6 @@ def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
     return params.replace(notes=notes)
 
 
-MUSCLES = {"fpl": fpl, "ecrb": ecrb}
-
-
-def muscle(name: str) -> MuscleParameters:
-    """A built-in muscle by name (``"fpl"`` or ``"ecrb"``)."""
-    try:
-        return MUSCLES[name.lower()]()
-    except KeyError:
-        raise ValueError(f"unknown muscle {name!r}; choose one of {', '.join(MUSCLES)}") from None
-
-
 def muscle_from_centroids(
     centroid_file,
     *,

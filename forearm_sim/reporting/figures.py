@@ -168,13 +168,16 @@ def inertia_kinematics(results, path: Path) -> None:
 
 def quick_stretch(results, path: Path) -> None:
     """Fig. 3.16: torque and angle during torque-motor stretches."""
+    from forearm_sim import registry
+
     fig, axes = plt.subplots(2, 1, figsize=(5, 5), sharex=True)
     for r in results:
         c, s = r.columns, r.summary
-        joint = "ip" if s["muscle"] == "fpl" else "flexion"
+        joint = registry.muscle(s["muscle"]).joint
         label = f"{s['muscle'].upper()} {s['amplitude_deg']:g}° in {s['duration_ms']:g} ms"
         axes[0].plot(c["time_s"], c[f"{joint}_motor_torque_Nm"], label=label)
         axes[1].plot(c["time_s"], np.degrees(c[f"{joint}_angle_rad"]))
+    # Thesis figure 3.16 shows ECRB: its number only on a figure of ECRB stretches.
     ecrb_only = all(r.summary["muscle"] == "ecrb" for r in results)
     title = "Fig. 3.16 ECRB quick stretches" if ecrb_only else "Torque-motor stretches"
     axes[0].set(ylabel="Motor torque (N m)", title=title)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from forearm_sim import thesis
-from forearm_sim.experiments import mujoco_runs as X
-from forearm_sim.experiments import muscle as mx
+from forearm_sim.experiments import mujoco_runs
+from forearm_sim.experiments import muscle as muscle_experiments
 from forearm_sim.io.output import (
     RunResult,
     run_output,
@@ -249,7 +249,8 @@ class _Backhand:
     summary: dict
     columns: dict
     stroke: object  # backhand.Stroke
-    replays: dict  # Variant -> backhand.Replay
+    replays: dict  # Variant -> backhand.Replay, of the figures' muscle
+    muscle: str  # the first driven muscle (ECRB for the thesis's strokes)
 
 
 def backhand(
@@ -268,18 +269,19 @@ def backhand(
     max_duration=None,
     formats=("csv",),
 ):
-    """Replays one stroke into ``out``: summary.json (per variant), timeseries.csv,
-    run.rrd and figures 4.1-4.7. Returns (stroke, replays)."""
-    from forearm_sim.experiments import backhand as bh
+    """Replays one stroke into ``out``: summary.json (per muscle and variant),
+    timeseries.csv, run.rrd and figures 4.1-4.7 (of the first driven muscle, ECRB for the
+    thesis's strokes). Returns (stroke, that muscle's replays by variant)."""
+    from forearm_sim.experiments import backhand as replay
 
-    variants = list(bh.Variant) if variants is None else [bh.Variant(v) for v in variants]
+    variants = list(replay.Variant) if variants is None else [replay.Variant(v) for v in variants]
 
     def run(rrd):
         # Files are read here, inside the scratch: a bad file clears old results too.
         stroke = (
-            bh.builtin_stroke(group)
+            replay.builtin_stroke(group)
             if group is not None
-            else bh.load_stroke(
+            else replay.load_stroke(
                 input,
                 emg=emg,
                 emg_column=emg_column,
@@ -289,16 +291,24 @@ def backhand(
                 max_duration=max_duration,
             )
         )
-        replays = bh.replay(stroke, variants, relaxed_start=relaxed_start)
+        every = replay.replay_all(stroke, variants, relaxed_start=relaxed_start)
         if rrd is not None:
-            bh.record(replays, rrd)
+            replay.record(every, rrd)
         name = f"backhand {group or stroke.source}"
-        return _Backhand(name, bh.summary(replays, stroke), bh.columns(replays), stroke, replays)
+        muscle = next(m for m, r in every.items() if next(iter(r.values())).driven)
+        return _Backhand(
+            name,
+            replay.summary(every, stroke),
+            replay.columns(every),
+            stroke,
+            every[muscle],
+            muscle,
+        )
 
     def draw(d: Path, r: _Backhand) -> None:
-        replays, name = r.replays, group or r.stroke.source
+        replays, name, label = r.replays, group or r.stroke.source, r.muscle.upper()
         first = next(iter(replays.values()))
-        dynamic = replays.get(bh.Variant.DYNAMIC, first)
+        dynamic = replays.get(replay.Variant.DYNAMIC, first)
         # Thesis figure numbers only for the thesis's (reconstructed) strokes.
         fig = "Fig. 4.{} " if group is not None else ""
         what = f"({name}, reconstructed)" if group is not None else f"({name})"
@@ -306,18 +316,18 @@ def backhand(
             {name: first}, d / "fig4_1_inputs.png", title=f"{fig.format(1)}backhand inputs {what}"
         )
         figures.backhand_force(
-            {name: dynamic}, d / "fig4_2_force.png", title=f"{fig.format(2)}ECRB force {what}"
+            {name: dynamic}, d / "fig4_2_force.png", title=f"{fig.format(2)}{label} force {what}"
         )
         figures.backhand_length_change(
             {name: first},
             d / "fig4_3_length_change.png",
-            title=f"{fig.format(3)}ECRB length change {what}",
+            title=f"{fig.format(3)}{label} length change {what}",
         )
         figures.backhand_variants(
-            replays, f"ECRB force by variant ({name})", d / "fig4_4_variants.png"
+            replays, f"{label} force by variant ({name})", d / "fig4_4_variants.png"
         )
         figures.backhand_elements(
-            dynamic, f"ECRB element lengths ({name})", d / "fig4_6_elements.png"
+            dynamic, f"{label} element lengths ({name})", d / "fig4_6_elements.png"
         )
 
     r = write_run(out, run, figures=[draw], record=record, formats=formats)
@@ -332,7 +342,7 @@ REPRODUCE_STEPS = (
     "element curves (figs. 2.1, 2.3, 2.5, 2.9, 3.5)",
     "MVC torque-angle (thumb)",
     *(f"isometric contraction in MuJoCo, {s.upper()} (figs. 3.6, 3.7)" for s in ISOMETRIC_SHAPES),
-    *(f"inertial load {load} (figs. 3.12-3.14)" for load in X.LOAD_NAMES),
+    *(f"inertial load {load} (figs. 3.12-3.14)" for load in mujoco_runs.LOAD_NAMES),
     "sensitivity, one at a time (appendix A)",
     "series-stiffness protocol (figs. 2.6, 2.10)",
     "ECRB stimulation train (fig. 3.15)",
@@ -364,7 +374,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
     rows = []
 
     progress(next(steps))  # element curves
-    curves = mx.element_curves(p_fpl, p_ecrb)
+    curves = muscle_experiments.element_curves(p_fpl, p_ecrb)
     fit = reconstruction.tendon_line_fit()
     curve_summary = {
         "fpl_max_shortening_velocity_m_per_s": p_fpl.max_shortening_velocity,
@@ -401,7 +411,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
 
     def holds(m):
         return [
-            X.activation_for_torque(m, l_ref, t, thesis.FPL_IP_MOMENT_ARM)
+            mujoco_runs.activation_for_torque(m, l_ref, t, thesis.FPL_IP_MOMENT_ARM)
             for t in (0.25, 0.75, 1.25)
         ]
 
@@ -474,7 +484,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
     ]
 
     progress(next(steps))  # MVC torque-angle
-    ta = mx.mvc_torque_angle(Musculotendon(p_fpl))
+    ta = muscle_experiments.mvc_torque_angle(Musculotendon(p_fpl))
     peak_angle = float(ta.angle[np.argmax(ta.torque)])
     ta_summary = {
         "peak_angle_rad": peak_angle,
@@ -528,7 +538,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         name = f"isometric_{shape}"
         res = write_run(
             out / name,
-            lambda rrd, t=t, u=u, name=name: X.isometric(t, u, name=name, rrd=rrd),
+            lambda rrd, t=t, u=u, name=name: mujoco_runs.isometric(t, u, name=name, rrd=rrd),
             record=not quick,
             figures=[
                 lambda d, r, name=name: figures.contraction(
@@ -536,7 +546,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
                 )
             ],
         )
-        alone = mx.preset_isometric(shape).summary()
+        alone = muscle_experiments.preset_isometric(shape).summary()
         s = res.summary
         peak_u = float(np.max(u))
         thesis_slope = {"slow": 0.917, "fast": 0.684}[shape]
@@ -554,12 +564,12 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         )
 
     inertia_results = []
-    for load in X.LOAD_NAMES:
+    for load in mujoco_runs.LOAD_NAMES:
         progress(next(steps))  # inertial load
         inertia_results.append(
             write_run(
                 out / f"inertia_{load}",
-                lambda rrd, load=load: X.inertia(load, rrd=rrd),
+                lambda rrd, load=load: mujoco_runs.inertia(load, rrd=rrd),
                 record=not quick,
             )
         )
@@ -602,7 +612,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
     progress(next(steps))  # ECRB stimulation train
     stim = write_run(
         out / "stimulate_ecrb",
-        lambda rrd: X.stimulate(rrd=rrd),
+        lambda rrd: mujoco_runs.stimulate(rrd=rrd),
         record=not quick,
         figures=[lambda d, r: figures.stimulation_torques(r, d / "fig3_15_torques.png")],
     )
@@ -623,7 +633,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         stretches.append(
             write_run(
                 out / f"stretch_ecrb_{amp:g}deg",
-                lambda rrd, amp=amp: X.stretch(
+                lambda rrd, amp=amp: mujoco_runs.stretch(
                     muscle="ecrb", amplitude_deg=amp, duration_ms=100.0, torque_nm=0.3, rrd=rrd
                 ),
                 record=not quick,

@@ -1,0 +1,280 @@
+"""The muscle registry: every muscle forearm-sim models is one :class:`MuscleEntry` here.
+
+An entry says what the muscle is (name, full name, the model and joints it spans), how
+its parameters are built (FPL measured, ch. 2; every other muscle scaled from FPL by
+:func:`forearm_sim.muscle.scaling.scale_muscle`, ch.3 §2.4), its path (centroid file and
+one capstan per joint, :mod:`forearm_sim.geometry.paths`), its reference posture (where
+its musculotendon length is the anchored ``reference_mtu_length()``) and the activation
+preset its model carries. Everything else is derived from the registry: the CLI's
+``--muscle`` choices and ``info``, the rigs (:class:`forearm_sim.coupling.simulation.Rig`),
+the MJCF (:mod:`forearm_sim.geometry.modelgen`), the dm-control tasks, the backhand
+replay's columns and the figures. Signs (which way a muscle turns a joint) come from the
+model's tendon Jacobian, never from a name.
+
+Adding a muscle is an entry (here, or :func:`register` at run time) plus its centroid
+file, then ``python scripts/generate_models.py`` to rebuild the models.
+
+Example:
+    >>> from forearm_sim import registry
+    >>> registry.names("wrist")
+    ('ecrb',)
+    >>> registry.muscle("ecrb").moment_arm("flexion")
+    0.015
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import enum
+import math
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+from typing import Literal
+
+from forearm_sim import thesis
+from forearm_sim.geometry.paths import Capstan
+from forearm_sim.muscle import reconstruction
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import ActivationPreset, MuscleParameters, fpl
+from forearm_sim.muscle.scaling import ecrb
+
+ModelName = Literal["thumb", "wrist"]
+
+
+class Model(str, enum.Enum):
+    """The shipped MuJoCo models (``models/<file>``)."""
+
+    THUMB = "thumb"
+    WRIST = "wrist"
+
+    @property
+    def file(self) -> str:
+        return {"thumb": "thumb_ip.xml", "wrist": "wrist.xml"}[self.value]
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """The model's hinges from proximal to distal."""
+        return {"thumb": ("ip",), "wrist": ("deviation", "flexion")}[self.value]
+
+
+@dataclasses.dataclass(frozen=True)
+class MuscleEntry:
+    """One muscle: what it is, how it is built and where it runs.
+
+    Attributes:
+        name: Short name, lower case: the tendon's, actuators' and columns' prefix.
+        full_name: Anatomical name.
+        model: The model the muscle belongs to.
+        joint: The joint whose torque the single-joint experiments report (isometric
+            hold, stretch): the muscle's main action.
+        parameters: Builds the muscle's parameters (no arguments).
+        rule: How the parameters are built, for ``info`` and the docs.
+        centroids: Centroid file (:mod:`forearm_sim.geometry.centroids`): a file name in
+            ``forearm_sim/data`` or a path.
+        capstans: Joint name -> capstan the tendon wraps over, in path order (proximal
+            first); its radius is the moment arm about that joint, m.
+        moment_arm_labels: Joint name -> word in the model's named ``<numeric>`` of the
+            moment arm (``<name>_<label>_moment_arm``; default the joint name).
+        insertion: Insertion site on the most distal body, m (model frame of that body),
+            or None (the path ends at the last capstan's anchor).
+        reference_posture: Joint name -> angle, rad, at which the musculotendon has its
+            reference length; joints not named are at 0.
+        activation: Activation preset the shipped model and the tasks use.
+        tendon_width: Drawn tendon radius in the model, m.
+        rgba: Tendon colour in the model.
+        stimulation_reference: Measured values the stimulation experiment reports beside
+            the model's (summary key -> value).
+    """
+
+    name: str
+    full_name: str
+    model: Model
+    joint: str
+    parameters: Callable[[], MuscleParameters]
+    rule: str
+    centroids: str | Path
+    capstans: Mapping[str, Capstan]
+    reference_posture: Mapping[str, float]
+    activation: ActivationPreset
+    moment_arm_labels: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    insertion: tuple[float, float, float] | None = None
+    tendon_width: float = 0.0015
+    rgba: str = "0.9 0.3 0.3 1"
+    stimulation_reference: Mapping[str, float] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.name.isidentifier() or self.name != self.name.lower():
+            raise ValueError(f"muscle name must be a lower-case identifier, got {self.name!r}")
+        joints = Model(self.model).joints
+        for joint in (self.joint, *self.capstans, *self.reference_posture):
+            if joint not in joints:
+                raise ValueError(
+                    f"muscle {self.name!r}: joint {joint!r} is not in the {Model(self.model).value}"
+                    f" model (joints: {', '.join(joints)})"
+                )
+        if self.joint not in self.capstans:
+            raise ValueError(f"muscle {self.name!r}: its joint {self.joint!r} has no capstan")
+        for joint, angle in self.reference_posture.items():
+            if not math.isfinite(angle):
+                raise ValueError(f"muscle {self.name!r}: reference angle of {joint!r} is {angle!r}")
+
+    def moment_arm(self, joint: str | None = None) -> float:
+        """The path's moment arm about ``joint`` (default :attr:`joint`), m, > 0: the
+        capstan radius. Its sign (whether the joint's positive turn lengthens the muscle)
+        is the model's, read from the tendon Jacobian."""
+        joint = joint or self.joint
+        try:
+            return self.capstans[joint].radius
+        except KeyError:
+            raise ValueError(f"muscle {self.name!r} does not span joint {joint!r}") from None
+
+    def reference_angle(self, joint: str | None = None) -> float:
+        """Reference angle of ``joint`` (default :attr:`joint`), rad."""
+        return float(self.reference_posture.get(joint or self.joint, 0.0))
+
+    def musculotendon(
+        self,
+        activation: ActivationPreset | str | None = None,
+        *,
+        changes: Mapping[str, float] | None = None,
+    ) -> Musculotendon:
+        """The muscle with an activation preset (default :attr:`activation`) and optional
+        parameter ``changes`` (:func:`forearm_sim.muscle.variation.with_changes`)."""
+        muscle = Musculotendon(self.parameters(), activation or self.activation)
+        if changes:
+            from forearm_sim.muscle.variation import with_changes
+
+            muscle = with_changes(muscle, changes)
+        return muscle
+
+    def centroid_path(self) -> Path:
+        """The centroid file's path."""
+        if isinstance(self.centroids, Path) or "/" in str(self.centroids):
+            return Path(self.centroids)
+        from importlib import resources
+
+        return Path(str(resources.files("forearm_sim.data") / str(self.centroids)))
+
+
+MUSCLES: dict[str, MuscleEntry] = {}
+
+
+def register(entry: MuscleEntry) -> MuscleEntry:
+    """Adds a muscle (after the others of its model). Raises ValueError on a taken name."""
+    if entry.name in MUSCLES:
+        raise ValueError(f"a muscle named {entry.name!r} is already registered")
+    MUSCLES[entry.name] = entry
+    return entry
+
+
+@contextlib.contextmanager
+def registered(entry: MuscleEntry) -> Iterator[MuscleEntry]:
+    """Registers ``entry`` for the duration of a ``with`` block (tests, one-off studies)."""
+    register(entry)
+    try:
+        yield entry
+    finally:
+        MUSCLES.pop(entry.name, None)
+
+
+def muscle(name: str) -> MuscleEntry:
+    """A registered muscle by name (case-insensitive).
+
+    Raises:
+        ValueError: No such muscle (the message lists the registered ones).
+    """
+    try:
+        return MUSCLES[str(name).lower()]
+    except KeyError:
+        raise ValueError(f"unknown muscle {name!r}; choose one of {', '.join(MUSCLES)}") from None
+
+
+def names(model: Model | ModelName | None = None) -> tuple[str, ...]:
+    """Registered muscle names (of one model), in registration order."""
+    if model is None:
+        return tuple(MUSCLES)
+    model = Model(model)
+    return tuple(n for n, e in MUSCLES.items() if e.model is model)
+
+
+def of_model(model: Model | ModelName) -> tuple[MuscleEntry, ...]:
+    """The entries of one model, in path-generation order."""
+    return tuple(MUSCLES[n] for n in names(model))
+
+
+def parameters(name: str) -> MuscleParameters:
+    """A registered muscle's parameters."""
+    return muscle(name).parameters()
+
+
+# --- The built-in muscles ----------------------------------------------------------------
+
+register(
+    MuscleEntry(
+        name="fpl",
+        full_name="flexor pollicis longus",
+        model=Model.THUMB,
+        joint="ip",
+        parameters=fpl,
+        rule="measured (ch. 2)",
+        centroids="fpl_centroids.csv",
+        capstans={
+            "ip": Capstan(
+                name="fpl_ip",
+                radius=thesis.FPL_IP_MOMENT_ARM,
+                e1=(1, 0, 0),
+                e2=(0, 0, -1),
+                axial=0.0,
+                arc0=math.radians(130.0),
+                approach=0.015,
+            )
+        },
+        reference_posture={"ip": thesis.FPL_OPTIMAL_ANGLE},
+        activation=ActivationPreset.METHODS,
+        tendon_width=0.0012,
+    )
+)
+
+# Deviation capstan on the forearm, in the plane 10 mm dorsal of the capitate; flexion
+# capstan on the carpal body, in the plane 10 mm radial of it. ECRB runs radially (+y)
+# and dorsally (+z); ulnar deviation (axis -z) and flexion (axis +y) both lengthen it.
+register(
+    MuscleEntry(
+        name="ecrb",
+        full_name="extensor carpi radialis brevis",
+        model=Model.WRIST,
+        joint="flexion",
+        parameters=ecrb,
+        rule="scaled from FPL by PCSA and fibre length (scaling.scale_muscle, ch.3 §2.4)",
+        centroids="ecrb_centroids.csv",
+        capstans={
+            "deviation": Capstan(
+                name="ecrb_rud",
+                radius=reconstruction.ECRB_RADIAL_MOMENT_ARM,
+                e1=(1, 0, 0),
+                e2=(0, 1, 0),
+                axial=0.010,
+                arc0=math.radians(80.0),
+                approach=0.025,
+            ),
+            "flexion": Capstan(
+                name="ecrb_fe",
+                radius=reconstruction.ECRB_EXTENSION_MOMENT_ARM,
+                e1=(1, 0, 0),
+                e2=(0, 0, 1),
+                axial=-0.010,
+                arc0=math.radians(90.0),
+                approach=0.005,
+            ),
+        },
+        moment_arm_labels={"flexion": "extension", "deviation": "radial"},
+        insertion=(0.035, 0.006, 0.010),  # base of the 3rd metacarpal, dorsal
+        reference_posture={"flexion": 0.0, "deviation": 0.0},
+        activation=ActivationPreset.ISOMETRIC,
+        stimulation_reference={  # fig. 3.15, ch.3 §3.4
+            "thesis_measured_torque_ratio_peak": 1.6,
+            "thesis_measured_torque_ratio_end": 1.46,
+        },
+    )
+)
