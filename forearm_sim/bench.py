@@ -83,7 +83,7 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
     out = {}
     rig = Rig.thumb(load="medium", activation="methods")
     rig.model.opt.timestep = 5e-4
-    stim = rig.muscles["fpl"].state_id
+    stim = rig.muscles["fpl"].stimulation_id
 
     def hill_setup():
         rig.reset({"ip": 0.3})
@@ -142,7 +142,7 @@ def run_over_bare_loop(seconds: float = 1.0, repeats: int = 7) -> dict:
     from forearm_sim.experiments.mujoco_runs import maximal_stimulation
 
     rig = Rig.thumb(load="medium", activation="methods", timestep=5e-4)
-    stim = rig.muscles["fpl"].state_id
+    stim = rig.muscles["fpl"].stimulation_id
     n = int(round(seconds / rig.model.opt.timestep))
     u = stimulation_schedule(
         *maximal_stimulation(seconds), rig.muscles["fpl"].muscle.activation.delay
@@ -196,7 +196,7 @@ def rollout_speedup(trials: int = 64, seconds: float = 1.0, repeats: int = 3) ->
         states.append(s)
     states = np.array(states)
     control = np.zeros((1, n, model.nu))
-    control[..., rig.muscles["fpl"].state_id] = 1.0
+    control[..., rig.muscles["fpl"].stimulation_id] = 1.0
 
     timings = {}
     results = {}

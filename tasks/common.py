@@ -63,12 +63,12 @@ class MusclePhysics(mujoco.Physics):
         return self.muscle_reading(name).force
 
     def set_stimulation(self, name, u) -> None:
-        self.data.ctrl[callbacks.muscle(self.model.ptr, name).state_id] = u
+        self.data.ctrl[callbacks.muscle(self.model.ptr, name).stimulation_id] = u
 
     def initialize_muscles(self, activation=0.0) -> None:
         callbacks.initialize(self.model.ptr, self.data.ptr, activation=activation)
         for h in self.muscles():
-            self.data.ctrl[h.state_id] = activation
+            self.data.ctrl[h.stimulation_id] = activation
 
     def delay_line(self, name) -> np.ndarray:
         """The stimulations in flight for a muscle, oldest first (a view into ``act``).

@@ -38,7 +38,7 @@ def wrist():
 
 def steps(rig, n, u, name="fpl", data=None, model=None):
     model, data = model or rig.model, data or rig.data
-    sid = callbacks.muscle(model, name).state_id
+    sid = callbacks.muscle(model, name).stimulation_id
     for _ in range(n):
         data.ctrl[sid] = u
         step_checked(model, data)
@@ -80,7 +80,7 @@ def test_force_reaches_mujoco_and_torque_is_force_times_moment_arm(wrist):
 def test_forward_and_extra_forwards_do_not_integrate_twice(thumb):
     thumb.reset({"ip": 0.3})
     a = copy.copy(thumb.data)
-    sid = thumb.muscles["fpl"].state_id
+    sid = thumb.muscles["fpl"].stimulation_id
     for _ in range(200):
         for d in (thumb.data, a):
             d.ctrl[sid] = 0.7
@@ -209,7 +209,7 @@ def test_plain_mj_step_anywhere_steps_the_muscle_and_without_callbacks_it_is_ine
     ref = copy.copy(thumb.data)
     steps(thumb, 200, 1.0)  # run-loop stepping, checked
     for _ in range(200):  # a user's bare mujoco.mj_step, no context manager
-        ref.ctrl[h.state_id] = 1.0
+        ref.ctrl[h.stimulation_id] = 1.0
         mujoco.mj_step(thumb.model, ref)
     mujoco.mj_forward(thumb.model, ref)
     np.testing.assert_array_equal(ref.act, thumb.data.act)
@@ -264,7 +264,7 @@ def test_ids_out_of_range_are_refused_natively_and_raised(thumb):
     thumb.reset()
     act = thumb.muscles["fpl"].rate_ids[0]
     thumb.model.actuator_dynprm[act, callbacks.P_CC] = 99  # no actuator 99
-    thumb.data.ctrl[thumb.muscles["fpl"].state_id] = 1.0
+    thumb.data.ctrl[thumb.muscles["fpl"].stimulation_id] = 1.0
     before = thumb.data.act.copy()
     mujoco.mj_step(thumb.model, thumb.data)
     np.testing.assert_array_equal(thumb.data.act, before)  # inert, nothing written out of range
@@ -281,7 +281,7 @@ def test_a_zeroed_state_is_reinitialised_at_rest_not_left_dead(thumb):
     steps(thumb, 100, 1.0)
     mujoco.mj_resetData(thumb.model, thumb.data)  # as MuJoCo's auto-reset does
     h = thumb.muscles["fpl"]
-    thumb.data.ctrl[h.state_id] = 1.0
+    thumb.data.ctrl[h.stimulation_id] = 1.0
     mujoco.mj_step(thumb.model, thumb.data)
     p = h.muscle.activation
     dt = thumb.model.opt.timestep
@@ -352,12 +352,12 @@ def test_the_run_loop_records_what_a_forward_before_each_step_reads(which):
     q, v = ref.joint(joint)
     for k in range(201):
         t_end = d.time + m.opt.timestep
-        d.ctrl[h.state_id] = u(t_end)
+        d.ctrl[h.stimulation_id] = u(t_end)
         control(ref, t_end)
         mujoco.mj_forward(m, d)
         r = callbacks.read(h, d)
         row = [d.time, d.qpos[q], d.qvel[v], d.qacc[v], d.qfrc_constraint[v]]
-        row += [d.ctrl[h.state_id], r.activation, r.force, r.cc_length, r.mtu_length]
+        row += [d.ctrl[h.stimulation_id], r.activation, r.force, r.cc_length, r.mtu_length]
         expected.append(row)
         if k < 200:
             step_checked(m, d)
@@ -383,12 +383,12 @@ def test_the_run_loop_raises_when_a_muscle_fails_mid_run(thumb):
 def test_a_bad_stimulation_raises_after_the_step(thumb):
     thumb.reset()
     h = thumb.muscles["fpl"]
-    thumb.data.ctrl[h.state_id] = math.nan
+    thumb.data.ctrl[h.stimulation_id] = math.nan
     with pytest.raises(
         ValueError, match=r"stimulation of fpl must be finite and within \[0, 1\], got nan"
     ):
         step_checked(thumb.model, thumb.data)
-    thumb.data.ctrl[h.state_id] = 0.5
+    thumb.data.ctrl[h.stimulation_id] = 0.5
     thumb.data.act[h.act_adr[1]] = -0.01
     with pytest.raises(
         MuscleStateError,
@@ -430,7 +430,7 @@ def test_mj_step1_step2_uses_a_stimulation_set_between_them(thumb):
     thumb.reset({"ip": 0.3})
     h = thumb.muscles["fpl"]
     mujoco.mj_step1(thumb.model, thumb.data)
-    thumb.data.ctrl[h.state_id] = 1.0  # after step1 (dm_control's legacy_step does this)
+    thumb.data.ctrl[h.stimulation_id] = 1.0  # after step1 (dm_control's legacy_step does this)
     mujoco.mj_step2(thumb.model, thumb.data)
     p = h.muscle.activation
     expected = activation_step(0.0, 1.0, thumb.model.opt.timestep, p.tau_rise, p.tau_fall)
@@ -500,7 +500,7 @@ def test_several_muscles_on_one_model_step_each_as_it_would_alone():
         for k in range(t.size):
             data.qpos[:], data.qvel[:] = qpos[k], qvel[k]  # the same tendon lengths for all
             for h in hs:
-                data.ctrl[h.state_id] = stim[h.name]
+                data.ctrl[h.stimulation_id] = stim[h.name]
             step_checked(model, data)
         return {h.name: h.state(data) for h in hs}
 
@@ -523,7 +523,7 @@ def test_mujoco_rollout_on_two_threads_equals_a_serial_loop(thumb):
         mujoco.mj_getState(thumb.model, thumb.data, s, spec)
         states.append(s)
     control = np.zeros((1, 200, thumb.model.nu))
-    control[..., thumb.muscles["fpl"].state_id] = 1.0
+    control[..., thumb.muscles["fpl"].stimulation_id] = 1.0
     with rollout.Rollout(nthread=2) as r:
         datas = [mujoco.MjData(thumb.model) for _ in range(2)]
         threaded, _ = r.rollout(thumb.model, datas, np.array(states), control)

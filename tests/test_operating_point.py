@@ -160,7 +160,7 @@ def test_cc_axis_through_the_mujoco_coupling_holds_act_fl_po():
         mjcf.set_lock(model, data, "ip_lock", active=True, angle=0.52)
         with callbacks.hill_callbacks():
             for _ in range(400):
-                data.ctrl[h.state_id] = 0.6
+                data.ctrl[h.stimulation_id] = 0.6
                 mujoco.mj_step(model, data)
             mujoco.mj_forward(model, data)
         s = h.state(data)

@@ -545,7 +545,8 @@ class HillActuator:
         muscle: The musculotendon, if it was attached in this process (else None: the
             model came from elsewhere; its packed parameters are in ``packed``).
         tendon_id: Id of the tendon.
-        force_id, state_id: Ids of the force actuator and of the stimulation actuator.
+        force_id, stimulation_id: Ids of the force actuator and of the stimulation actuator
+            (whose ctrl is the neural stimulation u; the state lives in the rate actuators).
         rate_ids: Ids of the activation and CC-length actuators.
         act_adr: Addresses of activation and CC length in ``act``.
         length_offset: Muscle length minus MuJoCo tendon length, m.
@@ -556,7 +557,7 @@ class HillActuator:
     muscle: Musculotendon | None
     tendon_id: int
     force_id: int
-    state_id: int
+    stimulation_id: int
     rate_ids: tuple[int, int]
     act_adr: tuple[int, int]
     length_offset: float
@@ -620,7 +621,7 @@ class _Layout:
     numeric_adr: int
     tendon_id: int
     force_id: int
-    state_id: int
+    stimulation_id: int
     activation_id: int
     cc_id: int
 
@@ -638,7 +639,7 @@ class _Layout:
             numeric_adr=adr,
             tendon_id=tid,
             force_id=_actuator(model, name, dyntype=user_dyn, biastype=user_bias),
-            state_id=_actuator(model, f"{name}_stimulation"),
+            stimulation_id=_actuator(model, f"{name}_stimulation"),
             activation_id=_actuator(model, f"{name}_activation", dyntype=user_dyn),
             cc_id=_actuator(model, f"{name}_cc_length", dyntype=user_dyn),
         )
@@ -660,7 +661,7 @@ class _Layout:
             ROLE_ACTIVATION,
             self.numeric_id,
             self.force_id,
-            self.state_id,
+            self.stimulation_id,
             self.cc_id,
             tag(self.name),
         ]
@@ -696,7 +697,7 @@ class _Layout:
             muscle=_KNOWN_MUSCLES.get(packed.tobytes()),
             tendon_id=self.tendon_id,
             force_id=self.force_id,
-            state_id=self.state_id,
+            stimulation_id=self.stimulation_id,
             rate_ids=(self.activation_id, self.cc_id),
             act_adr=(
                 int(model.actuator_actadr[self.activation_id]),
@@ -930,7 +931,7 @@ def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
 
 
 def _error(code, h, model, data):
-    u = float(data.ctrl[h.state_id])
+    u = float(data.ctrl[h.stimulation_id])
     if code == ACT_BAD_STIMULATION:
         return ValueError(STIMULATION_MESSAGE.format(name=h.name, value=u))
     if code == ACT_RK4:

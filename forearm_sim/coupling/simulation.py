@@ -79,7 +79,7 @@ class Rig:
             self.data.qpos[self.model.joint(joint).qposadr[0]] = value
         callbacks.initialize(self.model, self.data, activation=activation)
         for h in self.muscles.values():
-            self.data.ctrl[h.state_id] = activation
+            self.data.ctrl[h.stimulation_id] = activation
         mujoco.mj_forward(self.model, self.data)
 
     def joint(self, name: str) -> tuple[int, int]:
@@ -156,7 +156,7 @@ class _Series:
         for h in self.muscles:
             state[f"{h.name}_activation"] = at(d.act, h.act_adr[0])
             state[f"{h.name}_cc_length_m"] = at(d.act, h.act_adr[1])
-            step[f"{h.name}_stimulation"] = at(d.ctrl, h.state_id)
+            step[f"{h.name}_stimulation"] = at(d.ctrl, h.stimulation_id)
             step[f"{h.name}_ten_length"] = at(d.ten_length, h.tendon_id)
         self.motors = [m.actuator(i).name for i in range(m.nu)]
         self.motors = [name for name in self.motors if name.endswith("_motor")]
@@ -275,7 +275,8 @@ def run(
     t_end = _step_ends(float(d.time), dt, n + 1)
     names = list(stimulation)
     targets = np.array(
-        [d.ctrl.ctypes.data + 8 * rig.muscles[name].state_id for name in names], dtype=np.int64
+        [d.ctrl.ctypes.data + 8 * rig.muscles[name].stimulation_id for name in names],
+        dtype=np.int64,
     )
     values = np.empty((n + 1, len(names)))
     for j, name in enumerate(names):
