@@ -456,3 +456,82 @@ def morris_screening(rows: list[dict], outcome: str, path: Path) -> None:
     ax.set(xlabel="μ* (mean |elementary effect|)", ylabel="σ", title=f"Morris: {outcome}")
     ax.title.set_fontsize(9)
     _save(fig, path)
+
+
+def wrist_moment_arms(ours: dict, source: dict, path: Path) -> None:
+    """Each prime mover's dL/dq about both wrist axes: ours (constant capstans) beside the
+    OpenSim wrist model's over its range. ``ours[m] = (dL/dflexion, dL/ddeviation)``;
+    ``source[axis] = (angle_rad, {m: dL/dq})``."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (ax, axis) in enumerate(zip(axes, ("flexion", "deviation"))):
+        angle, arms = source[axis]
+        deg = np.degrees(angle)
+        for c, m in zip(colors, ours):
+            ax.plot(deg, np.asarray(arms[m]) * 1e3, color=c, lw=1.2, ls="--")
+            ax.plot(deg, np.full_like(deg, ours[m][k] * 1e3), color=c, lw=1.8, label=m.upper())
+        ax.axhline(0, color="k", lw=0.5)
+        which = "flexion (+) / extension (−)" if k == 0 else "ulnar (+) / radial (−) deviation"
+        ax.set(xlabel=f"Wrist {which}, deg", title=f"About {axis}")
+    axes[0].set_ylabel("dL/dq, mm/rad")
+    axes[1].plot([], [], "k-", lw=1.8, label="model (constant)")
+    axes[1].plot([], [], "k--", lw=1.2, label="OpenSim wrist model")
+    axes[1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.suptitle(
+        "Prime mover moment arms dL/dq (+: the angle lengthens the muscle): ours beside "
+        "Gonzalez et al. (1997)",
+        fontsize=10,
+    )
+    _save(fig, path)
+
+
+def strength_map(smap, measured: dict, path: Path) -> None:
+    """Group MVC torques over flexion (deviation 0) and deviation (flexion 0) beside the
+    published peaks, and the flexor/extensor group torque over the posture grid."""
+    fig, axes = plt.subplots(2, 2, figsize=(9, 7))
+    i0 = int(np.argmin(np.abs(smap.deviation)))
+    j0 = int(np.argmin(np.abs(smap.flexion)))
+    for ax, groups, xs, sl, xlabel in (
+        (axes[0, 0], ("flexors", "extensors"), smap.flexion, np.s_[:, i0], "flexion"),
+        (
+            axes[0, 1],
+            ("radial_deviators", "ulnar_deviators"),
+            smap.deviation,
+            np.s_[j0, :],
+            "ulnar deviation",
+        ),
+    ):
+        for g in groups:
+            line = ax.plot(
+                np.degrees(xs),
+                np.abs(smap.group_torque[g][sl]),
+                label=f"{g.replace('_', ' ')} (model)",
+            )[0]
+            mt = measured[g]
+            ax.axhspan(mt.mean - mt.sd, mt.mean + mt.sd, color=line.get_color(), alpha=0.12)
+            ax.axhline(
+                mt.mean,
+                color=line.get_color(),
+                ls="--",
+                lw=1,
+                label=f"{g.replace('_', ' ')}: Delp et al. 1996 peak, mean ± SD",
+            )
+        ax.set(
+            xlabel=f"Wrist {xlabel}, deg", ylabel="Maximal isometric torque, N m", ylim=(0, None)
+        )
+        ax.legend(fontsize=6.5, loc="upper left")
+    for ax, g in ((axes[1, 0], "flexors"), (axes[1, 1], "extensors")):
+        im = ax.pcolormesh(
+            np.degrees(smap.flexion),
+            np.degrees(smap.deviation),
+            np.abs(smap.group_torque[g]).T,
+            shading="nearest",
+        )
+        fig.colorbar(im, ax=ax, label=f"{g} torque, N m")
+        ax.set(
+            xlabel="Wrist flexion, deg",
+            ylabel="Ulnar deviation, deg",
+            title=f"{g.capitalize()}: " + ", ".join(m.upper() for m in smap.members[g]),
+        )
+    fig.suptitle("Wrist strength map: five prime movers at MVC (capstan paths)", fontsize=10)
+    _save(fig, path)

@@ -1,0 +1,154 @@
+"""The wrist prime movers (issue 13): scaled by the thesis's rule from one source, and the
+strength map's bookkeeping."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from forearm_sim.experiments import strength
+from forearm_sim.muscle import prime_movers as pm
+from forearm_sim.muscle import reconstruction
+from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.parameters import Provenance, fpl
+from forearm_sim.muscle.scaling import ecrb
+
+ALL = ("ecrb", *pm.NAMES)
+
+
+def _params(name):
+    return ecrb() if name == "ecrb" else pm.prime_mover(name)
+
+
+@pytest.mark.parametrize("name", pm.NAMES)
+def test_scaling_rule_holds(name):
+    """Po = specific tension x PCSA; a/Po, b/Lo and Ps/Po as FPL's; SECf stiffness by the
+    PCSA ratio / fibre-length ratio (ch.3 §2.4); relative to ECRB, the source's ratios."""
+    p, ref, e, row, anchor = (
+        pm.prime_mover(name),
+        fpl(),
+        ecrb(),
+        pm.source_table()[name],
+        pm.source_table()["ecrb"],
+    )
+    assert p.max_isometric_force == pytest.approx(ref.specific_tension * p.pcsa, rel=1e-12)
+    assert p.hill_a / p.max_isometric_force == pytest.approx(ref.hill_a / ref.max_isometric_force)
+    assert p.hill_b / p.optimal_fiber_length == pytest.approx(ref.hill_b / ref.optimal_fiber_length)
+    k = (p.pcsa / ref.pcsa) / (p.optimal_fiber_length / ref.optimal_fiber_length)
+    assert p.secf_stiffness_passive == pytest.approx(ref.secf_stiffness_passive * k)
+    assert p.secf_stiffness_gain == pytest.approx(ref.secf_stiffness_gain * k)
+    assert p.max_isometric_force / e.max_isometric_force == pytest.approx(
+        row.max_isometric_force / anchor.max_isometric_force, rel=1e-12
+    )
+    assert p.optimal_fiber_length / e.optimal_fiber_length == pytest.approx(
+        row.optimal_fiber_length / anchor.optimal_fiber_length, rel=1e-12
+    )
+    # Same tendon stress at Po as ECRB's tendon (the documented analogy).
+    assert p.max_isometric_force / p.tendon_csa == pytest.approx(
+        e.max_isometric_force / e.tendon_csa, rel=1e-12
+    )
+
+
+@pytest.mark.parametrize("name", pm.NAMES)
+def test_anchored_at_the_neutral_wrist(name):
+    """The anchoring: the neutral wrist's musculotendon length is 0.296 m x the source's
+    length ratio to ECRB, and equals Lo + Po/k_f(1) + tendon length under Po; there the
+    kinematic F-L argument is 1.01 (the resting length), so MVC force = FL(1.01) Po and
+    the CC is within 0.05 % of Lo (it carries 0.9985 Po, not Po)."""
+    p = pm.prime_mover(name)
+    m = Musculotendon(p)
+    row, anchor = pm.source_table()[name], pm.source_table()["ecrb"]
+    neutral = reconstruction.ECRB_NEUTRAL_MTU_LENGTH * row.mtu_length / anchor.mtu_length
+    assert m.reference_mtu_length() == pytest.approx(neutral, rel=1e-12)
+    force = m.steady_force(neutral, 1.0)
+    fl_rest = math.exp(-(((1.01 - 1.0) / p.fl_width_long) ** 2))
+    assert force == pytest.approx(fl_rest * p.max_isometric_force, rel=1e-6)
+    assert m.equilibrium(neutral, 1.0).cc_length == pytest.approx(p.optimal_fiber_length, rel=5e-4)
+
+
+@pytest.mark.parametrize("name", pm.NAMES)
+def test_every_value_has_provenance_naming_the_source(name):
+    p = pm.prime_mover(name)
+    assert "Gonzalez" in p.notes["pcsa"].source
+    assert "Gonzalez" in p.notes["optimal_fiber_length"].source
+    assert p.notes["tendon_csa"].provenance is Provenance.RECONSTRUCTED
+
+
+def test_moment_arm_signs_say_what_each_muscle_does():
+    """Anatomy: FCR and FCU flex, ECRB, ECRL and ECU extend; ECRB, ECRL and FCR deviate
+    radially, ECU and FCU ulnarly (a muscle shortens when the joint moves its way)."""
+    arms = {m: pm.moment_arms(m) for m in ALL}
+    assert {m for m, (f, _) in arms.items() if f < 0} == {"fcr", "fcu"}
+    assert {m for m, (_, d) in arms.items() if d < 0} == {"ecu", "fcu"}
+    # ECRB keeps the thesis's 15.0 / 11.7 mm, not the source's 16.3 / 13.9 mm.
+    assert arms["ecrb"] == (pytest.approx(15.0e-3), pytest.approx(11.7e-3))
+    src = pm.source_table()["ecrb"]
+    assert (src.dl_dflexion, src.dl_ddeviation) == (
+        pytest.approx(16.3e-3, abs=5e-5),
+        pytest.approx(13.9e-3, abs=5e-5),
+    )
+
+
+def test_unknown_prime_mover_is_refused_naming_the_choices():
+    with pytest.raises(ValueError, match="ecrl, ecu, fcr, fcu"):
+        pm.prime_mover("ecrx")
+
+
+def _map(flexion, deviation):
+    muscles = [
+        strength.StrengthMuscle(n, Musculotendon(_params(n)), pm.moment_arms(n)) for n in ALL
+    ]
+    return muscles, strength.strength_map(muscles, flexion, deviation)
+
+
+def test_strength_map_groups_and_torque_bookkeeping():
+    flexion = np.radians(np.arange(-70, 71, 10))
+    deviation = np.radians(np.arange(-25, 36, 10))
+    muscles, smap = _map(flexion, deviation)
+    assert smap.members == {
+        "flexors": ("fcr", "fcu"),
+        "extensors": ("ecrb", "ecrl", "ecu"),
+        "ulnar_deviators": ("ecu", "fcu"),
+        "radial_deviators": ("ecrb", "ecrl", "fcr"),
+    }
+    for m in muscles:  # torque = -F dL/dq, about both axes, everywhere
+        np.testing.assert_allclose(smap.torque[m.name][0], -smap.force[m.name] * m.dl_dq[0])
+        np.testing.assert_allclose(smap.torque[m.name][1], -smap.force[m.name] * m.dl_dq[1])
+    np.testing.assert_allclose(
+        smap.group_torque["extensors"],
+        sum(smap.torque[n][0] for n in ("ecrb", "ecrl", "ecu")),
+    )
+    assert np.all(smap.group_torque["flexors"] > 0) and np.all(smap.group_torque["extensors"] < 0)
+    cols = smap.columns
+    assert len(cols["flexion_rad"]) == flexion.size * deviation.size
+    assert set(map(len, cols.values())) == {flexion.size * deviation.size}
+
+
+def test_mvc_force_peaks_where_the_muscle_is_at_lo():
+    """On the kinematic F-L axis the MVC force peaks where L_k = Lo, i.e. 0.01 Lo shorter
+    than at neutral: at flexion q* = -0.01 Lo / (dL/dflexion) (deviation 0); and it is
+    below Po everywhere."""
+    flexion = np.radians(np.arange(-70, 70.01, 0.1))
+    _, smap = _map(flexion, np.array([0.0]))
+    for n in ALL:
+        p = _params(n)
+        f = smap.force[n][:, 0]
+        assert f.max() <= p.max_isometric_force * (1 + 1e-9)
+        q_star = -0.01 * p.optimal_fiber_length / pm.moment_arms(n)[0]
+        assert flexion[int(np.argmax(f))] == pytest.approx(q_star, abs=math.radians(0.1))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    flexion=st.floats(math.radians(-70), math.radians(70)),
+    deviation=st.floats(math.radians(-25), math.radians(35)),
+)
+def test_torque_signs_at_any_posture(flexion, deviation):
+    """A tensile muscle force can only move the joint the way that shortens the muscle."""
+    muscles, smap = _map(np.array([flexion]), np.array([deviation]))
+    for m in muscles:
+        assert smap.force[m.name][0, 0] >= 0
+        for axis in (0, 1):
+            assert smap.torque[m.name][axis][0, 0] * m.dl_dq[axis] <= 0
