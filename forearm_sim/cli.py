@@ -227,6 +227,19 @@ def _cmd_stimulate(args) -> int:
     return 0
 
 
+def _cmd_strength(args) -> int:
+    from forearm_sim.reporting import report
+
+    smap = report.strength(Path(args.out), step_deg=args.step_deg, **_folder(args))
+    for group, s in smap.to_json()["groups"].items():
+        print(
+            f"  {group}: {s['peak_torque_Nm']:.2f} N m peak at {s['peak_flexion_deg']:+.0f} deg "
+            f"flexion, {s['peak_deviation_deg']:+.0f} deg ulnar ({', '.join(s['members'])})"
+        )
+    print(f"wrote {args.out}/strength.csv, summary.json, strength_map.png, moment_arms.png")
+    return 0
+
+
 def _cmd_stiffness(args) -> int:
     from forearm_sim.reporting import report
 
@@ -550,6 +563,19 @@ def build_parser() -> argparse.ArgumentParser:
     _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_stimulate)
+    p = sub.add_parser(
+        "strength",
+        help="wrist strength map: MVC torque of each wrist muscle and group over postures",
+    )
+    p.add_argument(
+        "--step-deg",
+        type=float,
+        default=5.0,
+        help="grid step of flexion (-70..70 deg) and deviation (-25..35 deg), deg "
+        "(default 5, range 0.5-35)",
+    )
+    _out_options(p)
+    p.set_defaults(func=_cmd_strength)
     p = sub.add_parser(
         "backhand", help="replay a backhand stroke: ECRB force and lengths (figs. 4.1-4.7)"
     )

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import enum
+import functools
 import math
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
@@ -34,7 +35,7 @@ from typing import Literal
 
 from forearm_sim import thesis
 from forearm_sim.geometry.paths import Capstan
-from forearm_sim.muscle import reconstruction
+from forearm_sim.muscle import prime_movers, reconstruction
 from forearm_sim.muscle.musculotendon import Musculotendon
 from forearm_sim.muscle.parameters import ActivationPreset, MuscleParameters, fpl
 from forearm_sim.muscle.scaling import ecrb
@@ -278,3 +279,67 @@ register(
         },
     )
 )
+
+# The other prime movers (issue 13): parameters scaled by the thesis's rule from the
+# OpenSim wrist model's architecture (forearm_sim.muscle.prime_movers), constant moment
+# arms at that model's neutral-wrist values (capstans, as the thesis did for ECRB). Each
+# capstan pair puts the tendon on the muscle's side of the wrist: e2 of the deviation
+# capstan radial (+y) or ulnar (-y), of the flexion capstan dorsal (+z) or palmar (-z);
+# ``axial`` moves the tendon's plane to the muscle's other side (dorsal/palmar on the
+# deviation capstan, radial/ulnar on the flexion capstan). Signs follow from the
+# geometry: the flexors' flexion capstans and the ulnar deviators' deviation capstans
+# turn with the joint's axis, so those angles shorten them.
+_SIDES = {  # name: (deviation e2_y, deviation axial, flexion e2_z, flexion axial, insertion)
+    "ecrl": (+1.0, 0.010, +1.0, -0.018, (0.035, 0.012, 0.010)),  # base of MC2, dorsal
+    "ecu": (-1.0, -0.010, +1.0, 0.014, (0.030, -0.014, 0.008)),  # base of MC5, dorsal
+    "fcr": (+1.0, -0.010, -1.0, 0.010, (0.035, 0.010, -0.010)),  # base of MC2, palmar
+    "fcu": (-1.0, 0.010, -1.0, -0.012, (0.015, -0.012, -0.010)),  # pisiform, palmar
+}
+_COLOURS = {
+    "ecrl": "0.9 0.55 0.2 1",
+    "ecu": "0.8 0.3 0.7 1",
+    "fcr": "0.25 0.5 0.9 1",
+    "fcu": "0.2 0.7 0.45 1",
+}
+
+for _name in prime_movers.NAMES:
+    _dev_y, _dev_axial, _fe_z, _fe_axial, _insertion = _SIDES[_name]
+    _dl_dfe, _dl_ddev = prime_movers.moment_arms(_name)
+    register(
+        MuscleEntry(
+            name=_name,
+            full_name=prime_movers.source_table()[_name].full_name,
+            model=Model.WRIST,
+            joint="flexion",
+            parameters=functools.partial(prime_movers.prime_mover, _name),
+            rule=(
+                "scaled from FPL by PCSA and fibre length (ch.3 §2.4), morphometry from "
+                "the OpenSim wrist model as ratios to ECRB (muscle.prime_movers)"
+            ),
+            centroids=f"{_name}_centroids.csv",
+            capstans={
+                "deviation": Capstan(
+                    name=f"{_name}_rud",
+                    radius=abs(_dl_ddev),
+                    e1=(1, 0, 0),
+                    e2=(0, _dev_y, 0),
+                    axial=_dev_axial,
+                    arc0=math.radians(80.0),
+                    approach=0.025,
+                ),
+                "flexion": Capstan(
+                    name=f"{_name}_fe",
+                    radius=abs(_dl_dfe),
+                    e1=(1, 0, 0),
+                    e2=(0, 0, _fe_z),
+                    axial=_fe_axial,
+                    arc0=math.radians(90.0),
+                    approach=0.005,
+                ),
+            },
+            insertion=_insertion,
+            reference_posture={"flexion": 0.0, "deviation": 0.0},
+            activation=ActivationPreset.ISOMETRIC,
+            rgba=_COLOURS[_name],
+        )
+    )

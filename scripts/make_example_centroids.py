@@ -16,6 +16,12 @@ Targets:
 * ECRB (forearm supinated, wrist neutral): belly 206.8 mm (Lo 78.6 mm / 0.38), tendon
   89.2 mm so that the musculotendon path is 0.296 m at neutral, tendon CSA 11.5 mm^2,
   Po 199.4 N (no pennation).
+* ECRL, ECU, FCR, FCU (forearm supinated, wrist neutral; :mod:`forearm_sim.muscle.
+  prime_movers`): belly = musculotendon length at neutral - tendon slack length, tendon
+  = slack length - 45 mm (the path beyond the last slice, over the wrist), tendon CSA and
+  Po of the scaled muscle, the source's pennation; the tendon ends on the muscle's side of
+  the wrist (radial/ulnar, dorsal/palmar) at its deviation capstan's approach line
+  (``forearm_sim.registry``), 30 mm proximal of the capitate.
 """
 
 from __future__ import annotations
@@ -139,6 +145,36 @@ def main():
         tendon_dir=(-1.0, -0.3),
         end_position=-30.0,
     )
+
+    from forearm_sim import registry
+    from forearm_sim.muscle import prime_movers
+    from forearm_sim.muscle.musculotendon import reference_mtu_length
+
+    for name in prime_movers.NAMES:
+        p = prime_movers.prime_mover(name)
+        dev = registry.muscle(name).capstans["deviation"]
+        approach = dev.approach_site()
+        mtu_mm = reference_mtu_length(p) * 1e3
+        belly = mtu_mm - p.tendon_slack_length * 1e3
+        tendon = p.tendon_slack_length * 1e3 - 45.0
+        side = 1.0 if approach[1] > 0 else -1.0  # radial +, ulnar -
+        face = 1.0 if approach[2] > 0 else -1.0  # dorsal +, palmar -
+        make(
+            name,
+            posture="forearm supinated, wrist neutral (0 deg, 0 deg)",
+            n_muscle=int(0.9 * belly / PITCH),
+            n_tendon=int(0.9 * tendon / PITCH),
+            muscle_mm=belly,
+            tendon_mm=tendon,
+            csa_mm2=p.tendon_csa * 1e6,
+            po=p.max_isometric_force,
+            fibre_mm=p.optimal_fiber_length * 1e3,
+            pennation=p.pennation_angle,
+            end_xy=(approach[1] * 1e3, approach[2] * 1e3),
+            muscle_dir=(-side, -0.4 * face),
+            tendon_dir=(-side, -0.3 * face),
+            end_position=-30.0,
+        )
 
 
 if __name__ == "__main__":

@@ -222,7 +222,7 @@ def test_capstan_arcs_stay_between_0_and_180_deg_over_the_ranges():
         for entry in registry.MUSCLES.values()
         for joint, cap in entry.capstans.items()
     ]
-    assert len(cases) == 3
+    assert len(cases) == 11  # FPL: ip; five wrist muscles: deviation, flexion
     for cap, (lo, hi), lengthens in cases:
         for deg in (lo, hi):
             arc = math.degrees(cap.arc(math.radians(deg), lengthens=lengthens))

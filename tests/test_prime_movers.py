@@ -152,3 +152,88 @@ def test_torque_signs_at_any_posture(flexion, deviation):
         assert smap.force[m.name][0, 0] >= 0
         for axis in (0, 1):
             assert smap.torque[m.name][axis][0, 0] * m.dl_dq[axis] <= 0
+
+
+def test_the_wrist_model_carries_every_prime_mover_with_the_sources_moment_arms():
+    """Signs from the generated paths (tendon Jacobian), equal to the source's dL/dq at
+    neutral (ECRB: the thesis's), to 1e-9 relative over the whole range (capstans)."""
+    import mujoco
+
+    from forearm_sim import models
+
+    model = models.load_wrist()
+    data = mujoco.MjData(model)
+    flexion = model.joint("flexion").qposadr[0]
+    deviation = model.joint("deviation").qposadr[0]
+    for f in np.radians((-70.0, 0.0, 70.0)):
+        for d in np.radians((-30.0, 0.0, 45.0)):
+            data.qpos[flexion], data.qpos[deviation] = f, d
+            mujoco.mj_forward(model, data)
+            for name in ALL:
+                arms = models.moment_arms(model, data, name)
+                want = pm.moment_arms(name)
+                assert (arms["flexion"], arms["deviation"]) == (
+                    pytest.approx(want[0], rel=1e-9),
+                    pytest.approx(want[1], rel=1e-9),
+                ), name
+
+
+def test_backhand_replay_reports_every_muscles_length_change_and_drives_only_ecrb():
+    """The shipped strokes have ECRB's EMG only: the other prime movers are replayed for
+    their lengths (kinematics alone, r theta on capstans) and reported as not driven."""
+    from forearm_sim.experiments import backhand as bh
+
+    stroke = bh.builtin_stroke("advanced")
+    replays = bh.replay_all(stroke, [bh.Variant.DYNAMIC])
+    cols = bh.columns(replays)
+    summary = bh.summary(replays, stroke)["muscles"]
+    for name in pm.NAMES:
+        r = replays[name][bh.Variant.DYNAMIC]
+        assert not r.driven and r.force is None
+        assert f"dynamic_{name}_force_N" not in cols
+        assert summary[name]["driven"] is False
+        arm_fe, arm_dev = pm.moment_arms(name)
+        expected = arm_fe * r.flexion + arm_dev * r.deviation
+        np.testing.assert_allclose(r.length_change_from_rest, expected, rtol=0, atol=1e-5)
+        np.testing.assert_allclose(
+            cols[f"dynamic_{name}_length_change_from_rest_m"], r.length_change_from_rest
+        )
+    assert replays["ecrb"][bh.Variant.DYNAMIC].driven
+
+
+def test_strength_command_writes_the_map_and_refuses_a_bad_step(tmp_path, capsys):
+    import json
+
+    from conftest import cli_in_process
+
+    from forearm_sim.io import tables
+
+    out = tmp_path / "s"
+    rc, err = cli_in_process(capsys, "strength", "--out", out, "--step-deg", "10")
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    names = [f"{m}_torque_flexion_Nm" for m in ALL]
+    table = tables.read_table(
+        out / "strength.csv",
+        required=(
+            "flexion_rad",
+            "deviation_rad",
+            "flexors_torque_Nm",
+            "extensors_torque_Nm",
+            *names,
+        ),
+    )
+    c = table.columns
+    assert len(c["flexion_rad"]) == 15 * 6  # -70..70 by 10 deg x -20..30 by 10 deg
+    np.testing.assert_allclose(
+        c["flexors_torque_Nm"], c["fcr_torque_flexion_Nm"] + c["fcu_torque_flexion_Nm"], rtol=1e-9
+    )
+    peak = np.max(np.abs(c["extensors_torque_Nm"]))
+    assert summary["groups"]["extensors"]["peak_torque_Nm"] == pytest.approx(peak, rel=1e-9)
+    assert summary["published"]["flexors"]["mean_Nm"] == 12.2
+    for f in ("strength_map.png", "moment_arms.png", "manifest.json"):
+        assert (out / f).is_file()
+    bad = tmp_path / "bad"
+    rc, err = cli_in_process(capsys, "strength", "--out", bad, "--step-deg", "0.1")
+    assert rc == 2 and "--step-deg must be in [0.5, 35] deg" in err
+    assert not bad.exists()

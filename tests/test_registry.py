@@ -109,10 +109,12 @@ def _jacobian_at_neutral(muscle):
 
 
 def test_registry_lists_the_shipped_muscles_and_rejects_unknown_ones():
-    assert registry.names() == ("fpl", "ecrb")
-    assert registry.names("wrist") == ("ecrb",)
-    with pytest.raises(ValueError, match="unknown muscle 'fcr'; choose one of fpl, ecrb"):
-        registry.muscle("fcr")
+    assert registry.names() == ("fpl", "ecrb", "ecrl", "ecu", "fcr", "fcu")
+    assert registry.names("wrist") == ("ecrb", "ecrl", "ecu", "fcr", "fcu")
+    with pytest.raises(
+        ValueError, match="unknown muscle 'pl'; choose one of fpl, ecrb, ecrl, ecu, fcr, fcu"
+    ):
+        registry.muscle("pl")
     with pytest.raises(ValueError, match="joint 'ip' is not in the wrist model"):
         registry.MuscleEntry(**{**registry.muscle("ecrb").__dict__, "name": "x", "joint": "ip"})
 
@@ -123,7 +125,7 @@ def test_a_taken_name_is_refused():
 
 
 def test_generated_wrist_carries_the_new_muscle_with_signs_from_its_path(syn_models):
-    assert registry.names("wrist") == ("ecrb", "syn")
+    assert registry.names("wrist") == ("ecrb", "ecrl", "ecu", "fcr", "fcu", "syn")
     syn, ecrb = _jacobian_at_neutral("syn"), _jacobian_at_neutral("ecrb")
     # The capstans give the moment arms to 1e-4 relative; the signs are the path's:
     # flexion and ulnar deviation shorten the palmar-ulnar muscle, lengthen ECRB.
@@ -138,7 +140,7 @@ def test_stimulation_experiment_runs_the_new_muscle(syn_models, capsys, tmp_path
     c, s = r.columns, r.summary
     # Locked wrist: each lock holds sum_i F_i dL_i/dθ (the muscle torque is -F dL/dθ).
     # ECRB is attached but not stimulated; its (passive) force counts too.
-    arms = {m: _jacobian_at_neutral(m) for m in ("syn", "ecrb")}
+    arms = {m: _jacobian_at_neutral(m) for m in registry.names("wrist")}
     k = int(np.argmax(c["syn_force_N"]))
     for joint in ("flexion", "deviation"):
         expected = sum(c[f"{m}_force_N"][k] * arms[m][joint] for m in arms)

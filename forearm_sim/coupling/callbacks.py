@@ -945,23 +945,46 @@ def _error(code, h, model, data):
     )
 
 
-def initialize(model: mujoco.MjModel, data: mujoco.MjData, *, activation: float = 0.0) -> None:
+def initialize(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    *,
+    activation: float | Mapping[str, float] = 0.0,
+) -> None:
     """Sets every muscle to static equilibrium at the data's posture.
 
+    ``activation``: one value for every muscle, or muscle name -> activation with the
+    muscles not named at 0 (a model with several muscles where one is held active).
     Call after ``mj_resetData`` or after setting ``qpos``; then ``mj_forward``. (A state
     left zero by a reset is re-initialised at activation 0 by the step itself.)
     """
+    activations = _activations(model, activation)
     mujoco.mj_kinematics(model, data)
     mujoco.mj_tendon(model, data)
     for h in muscles_of(model):
-        l_cc, status = equilibrium_kernel(h.packed, h.mtu_length(data), float(activation))
+        a = activations[h.name]
+        l_cc, status = equilibrium_kernel(h.packed, h.mtu_length(data), float(a))
         if status != STATUS_OK:
             raise ValueError(
                 f"no equilibrium for muscle {h.name} at mtu_length={h.mtu_length(data)!r} m, "
-                f"activation={activation!r}"
+                f"activation={a!r}"
             )
-        data.act[h.act_adr[0]] = activation
+        data.act[h.act_adr[0]] = a
         data.act[h.act_adr[1]] = l_cc
+
+
+def _activations(model, activation) -> dict[str, float]:
+    """Muscle name -> activation from one value or a mapping (unnamed muscles at 0)."""
+    names = [h.name for h in muscles_of(model)]
+    if not isinstance(activation, Mapping):
+        return dict.fromkeys(names, activation)
+    unknown = sorted(set(activation) - set(names))
+    if unknown:
+        raise ValueError(
+            f"activation names {', '.join(unknown)}, not a muscle of this model "
+            f"(muscles: {', '.join(names)})"
+        )
+    return {n: activation.get(n, 0.0) for n in names}
 
 
 @dataclasses.dataclass(frozen=True)

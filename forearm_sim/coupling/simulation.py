@@ -72,14 +72,22 @@ class Rig:
     def close(self) -> None:
         callbacks.detach(self.model)
 
-    def reset(self, qpos: dict[str, float] | None = None, *, activation: float = 0.0) -> None:
-        """Resets data, sets joint angles (rad) and puts the muscles at equilibrium."""
+    def reset(
+        self,
+        qpos: dict[str, float] | None = None,
+        *,
+        activation: float | Mapping[str, float] = 0.0,
+    ) -> None:
+        """Resets data, sets joint angles (rad) and puts the muscles at equilibrium, each
+        at its ``activation`` (one value for all, or muscle name -> value, others at 0),
+        with that stimulation in ``ctrl``."""
         mujoco.mj_resetData(self.model, self.data)
         for joint, value in (qpos or {}).items():
             self.data.qpos[self.model.joint(joint).qposadr[0]] = value
         callbacks.initialize(self.model, self.data, activation=activation)
-        for h in self.muscles.values():
-            self.data.ctrl[h.stimulation_id] = activation
+        for name, h in self.muscles.items():
+            a = activation.get(name, 0.0) if isinstance(activation, Mapping) else activation
+            self.data.ctrl[h.stimulation_id] = a
         mujoco.mj_forward(self.model, self.data)
 
     def joint(self, name: str) -> tuple[int, int]:

@@ -109,7 +109,10 @@ def isometric(
     try:
         h = rig.muscles[muscle]
         u = stimulation_schedule(time, stimulation, h.muscle.activation.delay)
-        rig.reset(dict(entry.reference_posture), activation=0.0 if relaxed_start else u(0.0))
+        rig.reset(
+            dict(entry.reference_posture),
+            activation={muscle: 0.0 if relaxed_start else u(0.0)},
+        )
         _lock_all(rig, entry)
         rec = _recorder(rrd, rig)
         cols = run(rig, float(time[-1]), stimulation={muscle: u}, recorder=rec)  # from t = 0
@@ -404,7 +407,7 @@ def stretch(
             activation = activation_for_torque(h.muscle, l0, torque_nm, arm)
         elif not (0 < activation <= 1):
             raise ParameterError(f"activation must be in (0, 1], got {activation!r}", "activation")
-        rig.reset(dict(entry.reference_posture), activation=activation)
+        rig.reset(dict(entry.reference_posture), activation={muscle: activation})
         f0 = h.force(rig.data)
         # +1 where the joint's positive turn lengthens the muscle (dL/dθ > 0).
         lengthens = math.copysign(1.0, _signed_moment_arm(rig, entry, joint))

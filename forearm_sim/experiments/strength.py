@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from forearm_sim.errors import ParameterError
 from forearm_sim.muscle.musculotendon import Musculotendon
 
 FLEXION_RANGE = (math.radians(-70.0), math.radians(70.0))
@@ -156,3 +157,53 @@ DELP_1996 = {
 moments of 10 healthy adult males (shoulder abducted 90°, elbow flexed 90°), peak over the
 range. They are the moments of *all* muscles crossing the wrist — the finger flexors and
 extensors and the thumb muscles too — where the map has the five prime movers only."""
+
+
+def wrist_muscles() -> list[StrengthMuscle]:
+    """Every registered wrist muscle with its signed moment arms read from the generated
+    model's tendon Jacobian at the neutral wrist (capstans: the same at every posture)."""
+    import mujoco
+
+    from forearm_sim import models, registry
+
+    model = models.load_wrist()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    out = []
+    for entry in registry.of_model(registry.Model.WRIST):
+        arms = models.moment_arms(model, data, entry.name)
+        out.append(
+            StrengthMuscle(entry.name, entry.musculotendon(), (arms["flexion"], arms["deviation"]))
+        )
+    return out
+
+
+def wrist_strength_map(step_deg: float = 5.0) -> StrengthMap:
+    """The map of every wrist muscle over the source's range (flexion ±70°, deviation
+    -25° radial to 35° ulnar) every ``step_deg`` degrees (0 included)."""
+    if not (math.isfinite(step_deg) and 0.5 <= step_deg <= 35.0):
+        raise ParameterError(f"step_deg must be in [0.5, 35] deg, got {step_deg!r}", "step_deg")
+
+    def grid(lo, hi):
+        lo_deg, hi_deg = math.degrees(lo), math.degrees(hi)
+        k = np.arange(math.ceil(lo_deg / step_deg - 1e-9), math.floor(hi_deg / step_deg + 1e-9) + 1)
+        return np.radians(k * step_deg)
+
+    return strength_map(wrist_muscles(), grid(*FLEXION_RANGE), grid(*DEVIATION_RANGE))
+
+
+def moment_arm_sources() -> dict[str, tuple[np.ndarray, dict[str, np.ndarray]]]:
+    """The source's dL/dq of each prime mover over flexion and over deviation (shipped
+    data), axis -> (angle rad, muscle -> dL/dq m/rad)."""
+    from importlib import resources
+
+    from forearm_sim.io import tables
+    from forearm_sim.muscle import prime_movers
+
+    names = ("ecrb", *prime_movers.NAMES)
+    out = {}
+    for axis in ("flexion", "deviation"):
+        path = resources.files("forearm_sim.data") / f"wrist_moment_arms_{axis}.csv"
+        t = tables.read_table(path, required=(f"{axis}_rad", *(f"{m}_m" for m in names)))
+        out[axis] = (t.columns[f"{axis}_rad"], {m: t.columns[f"{m}_m"] for m in names})
+    return out

@@ -251,6 +251,7 @@ class _Backhand:
     stroke: object  # backhand.Stroke
     replays: dict  # Variant -> backhand.Replay, of the figures' muscle
     muscle: str  # the first driven muscle (ECRB for the thesis's strokes)
+    every: dict  # muscle -> Variant -> backhand.Replay, every wrist muscle
 
 
 def backhand(
@@ -303,6 +304,7 @@ def backhand(
             stroke,
             every[muscle],
             muscle,
+            every,
         )
 
     def draw(d: Path, r: _Backhand) -> None:
@@ -323,6 +325,14 @@ def backhand(
             d / "fig4_3_length_change.png",
             title=f"{fig.format(3)}{label} length change {what}",
         )
+        figures.backhand_length_change(
+            {
+                m.upper(): by.get(replay.Variant.DYNAMIC, next(iter(by.values())))
+                for m, by in r.every.items()
+            },
+            d / "fig4_3_all_muscles.png",
+            title=f"{fig.format(3)}length change of every wrist muscle\n{what}",
+        )
         figures.backhand_variants(
             replays, f"{label} force by variant ({name})", d / "fig4_4_variants.png"
         )
@@ -337,7 +347,76 @@ def backhand(
 ISOMETRIC_SHAPES = ("slow", "fast")
 STRETCH_AMPLITUDES_DEG = (3.0, 10.0)
 BACKHAND_GROUPS = ("novice", "advanced")
+
+
 # reproduce's steps in the order it runs them, so a progress display knows the total.
+def strength(out: Path, *, step_deg: float = 5.0, **folder):
+    """The wrist strength map into ``out``: strength.csv (one row per posture),
+    summary.json, the map's figure and the prime movers' moment arms beside the source's.
+    ``folder``: :func:`forearm_sim.io.output.write_run`'s ``command``, ``inputs`` and
+    ``force``. Returns the :class:`forearm_sim.experiments.strength.StrengthMap`."""
+    from forearm_sim.experiments import strength as st
+    from forearm_sim.io.output import write_csv
+
+    smap = st.wrist_strength_map(step_deg)
+    arms = {m.name: m.dl_dq for m in st.wrist_muscles()}
+    source = st.moment_arm_sources()
+    summary = {"experiment": "strength", "step_deg": step_deg, **smap.to_json()}
+    summary["published"] = {
+        g: {"mean_Nm": v.mean, "sd_Nm": v.sd, "where": v.where} for g, v in st.DELP_1996.items()
+    }
+    write_run(
+        out,
+        lambda rrd: RunResult("strength", summary),
+        record=False,
+        **folder,
+        figures=[
+            lambda d, r: write_csv(d / "strength.csv", smap.columns),
+            lambda d, r: figures.strength_map(smap, st.DELP_1996, d / "strength_map.png"),
+            lambda d, r: figures.wrist_moment_arms(
+                {m: a for m, a in arms.items() if m in source["flexion"][1]},
+                source,
+                d / "moment_arms.png",
+            ),
+        ],
+    )
+    return smap
+
+
+def _strength_section(smap) -> list[str]:
+    from forearm_sim.experiments import strength as st
+
+    lines = [
+        "## Wrist strength map: the five prime movers at MVC",
+        "",
+        "ECRL, ECU, FCR and FCU are scaled from FPL by the thesis's rule with the OpenSim "
+        "wrist model's architecture as ratios to its ECRB (Gonzalez, Buchanan & Delp 1997; "
+        "Lieber et al. 1990), on capstans at that model's neutral-wrist moment arms "
+        "(`strength/moment_arms.png` sets them beside the source's over the range). Group "
+        "torques are the sums of the fully active members' torques (`strength/`). The "
+        "published values are maximal moments of 10 healthy adult males (Delp, Grierson & "
+        "Buchanan 1996, J Biomech 29:1371): the moments of *every* muscle crossing the "
+        "wrist, the finger and thumb flexors and extensors included, which the map lacks; "
+        "those add most to flexion (FDS, FDP, FPL, PL). Our subject is the thesis's (ECRB Po "
+        "199.4 N at 51.4 N/cm^2), theirs are ten men measured in vivo.",
+        "",
+        "| group (members) | ours: peak (posture) | ours: neutral | Delp et al. 1996: "
+        "mean ± SD | agreement |",
+        "|---|---|---|---|---|",
+    ]
+    summary = smap.to_json()["groups"]
+    for g, m in st.DELP_1996.items():
+        s = summary[g]
+        lines.append(
+            f"| {g.replace('_', ' ')} ({', '.join(x.upper() for x in s['members'])}) | "
+            f"{s['peak_torque_Nm']:.2f} N m ({s['peak_flexion_deg']:+.0f}° flexion, "
+            f"{s['peak_deviation_deg']:+.0f}° ulnar) | {s['neutral_torque_Nm']:.2f} N m | "
+            f"{m.mean} ± {m.sd} N m ({m.where}) | {COMPARISON} |"
+        )
+    lines.append("")
+    return lines
+
+
 REPRODUCE_STEPS = (
     "element curves (figs. 2.1, 2.3, 2.5, 2.9, 3.5)",
     "MVC torque-angle (thumb)",
@@ -348,6 +427,7 @@ REPRODUCE_STEPS = (
     "ECRB stimulation train (fig. 3.15)",
     *(f"ECRB quick stretch {a:g} deg in 100 ms (fig. 3.16)" for a in STRETCH_AMPLITUDES_DEG),
     *(f"backhand replay, {g} (figs. 4.1-4.7)" for g in BACKHAND_GROUPS),
+    "wrist strength map (five prime movers)",
 )
 DONE = "done"  # reproduce's last progress call
 
@@ -704,6 +784,9 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         {g: r[next(iter(r))] for g, r in strokes.items()}, out / "fig4_3_backhand_length_change.png"
     )
 
+    progress(next(steps))  # wrist strength map
+    strength_lines = _strength_section(strength(out / "strength"))
+
     lines = [
         "# forearm-sim reproduction report",
         "",
@@ -721,14 +804,16 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         "",
         *stiffness_lines,
         *sensitivity_lines,
+        *strength_lines,
     ]
     lines += [
         "Figures: `element_curves/` (2.1, 2.3, 2.5, 2.9, 3.5), `mvc_torque_angle/`, "
         "`isometric_*/` (3.6, 3.7), `fig3_12_14_inertia.png`, `stiffness_protocol/` (2.6, "
         "2.10), `stimulate_ecrb/` (3.15), `fig3_16_quick_stretch.png`, `backhand_*/`, "
         "`fig4_2_backhand_force.png` and `fig4_3_backhand_length_change.png` (4.1-4.7), "
-        "`sensitivity/` (appendix A). Global sensitivity (Sobol, Morris) is `forearm-sim "
-        "sweep`, which writes its own `report.md`. "
+        "`sensitivity/` (appendix A), `strength/` (the wrist strength map). Global "
+        "sensitivity (Sobol, Morris) is `forearm-sim sweep`, which writes its own "
+        "`report.md`. "
         + (
             "Recordings were skipped (--quick)."
             if quick
