@@ -21,12 +21,20 @@ def _cmd_info(args) -> int:
     from forearm_sim import registry
 
     names = [args.muscle] if args.muscle else registry.names()
-    data = {"muscles": {n: registry.parameters(n).info() for n in names}}
+    entries = {n: registry.muscle(n) for n in names}
+    data = {
+        "muscles": {n: e.parameters().info() for n, e in entries.items()},
+        "registry": {
+            n: {"full_name": e.full_name, "model": e.model.value, "joint": e.joint, "rule": e.rule}
+            for n, e in entries.items()
+        },
+    }
     if args.json:
         print(json.dumps(data, indent=2))
         return 0
     for name, params in data["muscles"].items():
-        print(f"{name.upper()}")
+        e = entries[name]
+        print(f"{name.upper()} — {e.full_name} ({e.model.value} model; {e.rule})")
         for key, q in params.items():
             value = q["value"]
             text = f"{value:.6g}" if isinstance(value, float) else str(value)

@@ -42,7 +42,9 @@ UNITS = {
 def test_info_json_schema(capsys):
     assert main(["info", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert set(data["muscles"]) == {"fpl", "ecrb"}
+    assert set(data["muscles"]) == {"fpl", "ecrb", "ecrl", "ecu", "fcr", "fcu"}
+    assert data["registry"]["fcu"]["full_name"] == "flexor carpi ulnaris"
+    assert data["registry"]["fpl"]["model"] == "thumb"
     for muscle in data["muscles"].values():
         for name in REQUIRED:
             q = muscle[name]

@@ -237,3 +237,52 @@ def test_strength_command_writes_the_map_and_refuses_a_bad_step(tmp_path, capsys
     rc, err = cli_in_process(capsys, "strength", "--out", bad, "--step-deg", "0.1")
     assert rc == 2 and "--step-deg must be in [0.5, 35] deg" in err
     assert not bad.exists()
+
+
+def _stroke_file(path, extra: dict, *, drop_unnamed=False):
+    """The shipped advanced stroke with extra EMG columns (name -> function of ECRB's)."""
+    from importlib import resources
+
+    lines = (resources.files("forearm_sim.data") / "backhand_advanced.csv").read_text().splitlines()
+    i = next(k for k, line in enumerate(lines) if not line.startswith("#"))
+    header = lines[i].split(",")
+    e = header.index("emg")
+    keep = [k for k in range(len(header)) if not (drop_unnamed and k == e)]
+    out = lines[:i] + [",".join([header[k] for k in keep] + list(extra))]
+    for line in lines[i + 1 :]:
+        cells = line.split(",")
+        out.append(",".join([cells[k] for k in keep] + [f(cells[e]) for f in extra.values()]))
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+def test_a_stroke_drives_every_muscle_it_has_an_emg_column_for(tmp_path):
+    from forearm_sim.experiments import backhand as bh
+
+    both = bh.load_stroke(
+        _stroke_file(tmp_path / "a.csv", {"emg_fcr": lambda u: f"{float(u) / 2}"})
+    )
+    assert set(both.emg) == {"ecrb", "fcr"}
+    np.testing.assert_allclose(both.emg["fcr"], both.emg["ecrb"] / 2, rtol=1e-12)
+    replays = bh.replay_all(both, [bh.Variant.DYNAMIC])
+    assert [m for m, r in replays.items() if r[bh.Variant.DYNAMIC].driven] == ["ecrb", "fcr"]
+    shipped = bh.replay_all(bh.builtin_stroke("advanced"), [bh.Variant.DYNAMIC])
+    np.testing.assert_array_equal(  # ECRB's force does not depend on FCR being driven
+        replays["ecrb"][bh.Variant.DYNAMIC].force, shipped["ecrb"][bh.Variant.DYNAMIC].force
+    )
+    only = bh.load_stroke(
+        _stroke_file(tmp_path / "b.csv", {"emg_ecu": lambda u: u}, drop_unnamed=True)
+    )
+    assert set(only.emg) == {"ecu"}  # ECRB not driven: no EMG for it
+
+
+def test_per_muscle_emg_errors_name_file_line_and_column(tmp_path):
+    from forearm_sim.errors import InputFileError
+    from forearm_sim.experiments import backhand as bh
+
+    twice = _stroke_file(tmp_path / "twice.csv", {"emg_ecrb": lambda u: u})
+    with pytest.raises(InputFileError, match="both an unnamed EMG column and 'emg_ecrb'"):
+        bh.load_stroke(twice)
+    high = _stroke_file(tmp_path / "high.csv", {"emg_fcu": lambda u: f"{float(u) + 1.0}"})
+    with pytest.raises(InputFileError, match=r"high\.csv.*line \d+.*emg_fcu.*within \[0, 1\]"):
+        bh.load_stroke(high)

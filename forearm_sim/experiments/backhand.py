@@ -531,8 +531,10 @@ def load_stroke(
 ) -> Stroke:
     """A stroke from a CSV (angles and EMG in one file, or the EMG in ``emg``) or an
     OpenSim .mot/.sto (the EMG in ``emg``, a CSV or .sto/.mot, or in its own column
-    ``emg_column``). See :func:`forearm_sim.io.tables.read_stroke` for the formats and
-    limits (``max_duration``, s; default ``tables.MAX_DURATION_S``)."""
+    ``emg_column``). A CSV's unnamed EMG (``emg``/``emg_raw_V``) is ECRB's; columns
+    ``emg_<muscle>`` (processed, 0-1) drive the other wrist muscles. See
+    :func:`forearm_sim.io.tables.read_stroke` for the formats and limits
+    (``max_duration``, s; default ``tables.MAX_DURATION_S``)."""
     from pathlib import Path
 
     from forearm_sim.errors import InputFileError
@@ -548,7 +550,19 @@ def load_stroke(
         emg_max=emg_max,
         angle_range=model_angle_ranges(),
         max_duration=tables.MAX_DURATION_S if max_duration is None else max_duration,
+        muscles=registry.names(registry.Model.WRIST),
     )
+    emg_by_muscle = kin.pop("muscle_emg")
+    unnamed = kin.pop("emg")
+    if unnamed is not None:
+        if recorded_muscle() in emg_by_muscle:
+            raise InputFileError(
+                path,
+                f"both an unnamed EMG column and 'emg_{recorded_muscle()}': they are the "
+                f"same muscle's ({recorded_muscle()}); keep one",
+            )
+        emg_by_muscle = {recorded_muscle(): unnamed, **emg_by_muscle}
+    kin["emg"] = emg_by_muscle
     shared = min(kin["kin_time"][-1], kin["emg_time"][-1]) - max(
         kin["kin_time"][0], kin["emg_time"][0]
     )

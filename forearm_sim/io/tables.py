@@ -601,6 +601,7 @@ def read_stroke(
     emg_max=None,
     angle_range=None,
     max_duration=MAX_DURATION_S,
+    muscles: tuple[str, ...] = (),
 ) -> dict:
     """A stroke: wrist angles, EMG and impact time.
 
@@ -612,11 +613,17 @@ def read_stroke(
     from a ``# impact_s: T`` comment (``impact_s=T`` in an OpenSim header) or an
     ``impact`` column (1 at the impact sample).
 
+    A CSV stroke may also hold one processed EMG column per muscle, ``emg_<muscle>`` (0-1)
+    for each name in ``muscles``, beside or instead of the unnamed ``emg``/``emg_raw_V``.
+
     Args:
         angle_range: Optional {"flexion_deg": (lo, hi), "deviation_deg": (lo, hi)} in deg.
+        muscles: Muscle names whose ``emg_<muscle>`` columns are read.
 
     Returns:
-        dict(kin_time, flexion, deviation (rad), emg_time, emg, impact (s or None)).
+        dict(kin_time, flexion, deviation (rad), emg_time, emg (the unnamed trace, or None
+        when the file has only per-muscle columns), muscle_emg (muscle -> trace, on
+        emg_time), impact (s or None)).
     """
     fmt = TableFormat.of(path)
     opensim = fmt is TableFormat.OPENSIM
@@ -629,10 +636,11 @@ def read_stroke(
     angles = (flexion_column, deviation_column) if opensim else ANGLE_KEYS
     signal = _Signal("emg", emg_column)
     inside = signal.request() if emg is None else {}
+    per_muscle = tuple(f"emg_{m}" for m in muscles) if emg is None and not opensim else ()
     table = read_table(
         path,
         required=(fmt.time_column, *angles, *inside.get("required", ())),
-        optional=("impact", *inside.get("optional", ())),
+        optional=("impact", *inside.get("optional", ()), *per_muscle),
         exclusive=inside.get("exclusive", ()),
     )
     scale = 1.0
@@ -647,8 +655,18 @@ def read_stroke(
         if angle_range:
             _check_angle(table, column, deg, angle_range[key], radians=scale != 1.0)
         out[name] = np.radians(deg)
+    out["muscle_emg"] = {}
+    for column, muscle in zip(per_muscle, muscles):
+        if column in table.columns:
+            out["emg_time"], out["muscle_emg"][muscle] = _envelope(
+                table, _Signal(column, column), None, False, max_duration
+            )
     if emg is None:
-        out["emg_time"], out["emg"] = _envelope(table, signal, emg_max, False, max_duration)
+        unnamed = (signal.column, signal.default, RAW_EMG_COLUMN)
+        if out["muscle_emg"] and not any(c in table.columns for c in unnamed if c):
+            out["emg"] = None  # per-muscle columns only
+        else:
+            out["emg_time"], out["emg"] = _envelope(table, signal, emg_max, False, max_duration)
     else:
         out["emg_time"], out["emg"] = read_emg(
             emg, column=emg_column, emg_max=emg_max, max_duration=max_duration
