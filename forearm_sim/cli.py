@@ -502,7 +502,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument(
         "--preset", choices=["slow", "fast"], help="built-in stimulation shape (figs. 3.6, 3.7)"
     )
-    g.add_argument("--stim", help="CSV: time_s and stimulation (0-1) or emg_raw_V")
+    g.add_argument(
+        "--stim",
+        help="stimulation file: CSV (time_s and stimulation 0-1, or emg_raw_V in V) or "
+        "OpenSim .sto/.mot (time and the same columns)",
+    )
     _mvc_options(p)
     _limit_options(p)
     _start_option(p)
@@ -645,7 +649,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--stim",
-        help="stimulation CSV (time_s and stimulation 0-1 or emg_raw_V); default: the "
+        help="stimulation CSV or .sto/.mot (time_s/time and stimulation 0-1 or emg_raw_V "
+        "in V); default: the "
         "reconstructed twitch-like contraction (base peak 0.557 Po)",
     )
     _mvc_options(p)

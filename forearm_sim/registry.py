@@ -17,7 +17,7 @@ file, then ``python scripts/generate_models.py`` to rebuild the models.
 Example:
     >>> from forearm_sim import registry
     >>> registry.names("wrist")
-    ('ecrb',)
+    ('ecrb', 'ecrl', 'ecu', 'fcr', 'fcu')
     >>> registry.muscle("ecrb").moment_arm("flexion")
     0.015
 """

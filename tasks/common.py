@@ -65,10 +65,12 @@ class MusclePhysics(mujoco.Physics):
     def set_stimulation(self, name, u) -> None:
         self.data.ctrl[callbacks.muscle(self.model.ptr, name).stimulation_id] = u
 
-    def initialize_muscles(self, activation=0.0) -> None:
+    def initialize_muscles(self, activation: float | Mapping[str, float] = 0.0) -> None:
+        """Every muscle at equilibrium at ``activation`` (one value, or muscle name ->
+        value with the others at 0), that stimulation in ``ctrl``."""
         callbacks.initialize(self.model.ptr, self.data.ptr, activation=activation)
         for h in self.muscles():
-            self.data.ctrl[h.stimulation_id] = activation
+            self.data.ctrl[h.stimulation_id] = _value(activation, h.name)
 
     def delay_line(self, name) -> np.ndarray:
         """The stimulations in flight for a muscle, oldest first (a view into ``act``).
@@ -123,10 +125,11 @@ class MuscleTask(base.Task):
             name=",".join(f"{m}_stimulation" for m in self.muscles),
         )
 
-    def reset_delay(self, physics, u0=0.0):
-        """Fills the delay lines with ``u0`` (one entry per control step of the delay)."""
+    def reset_delay(self, physics, u0: float | Mapping[str, float] = 0.0):
+        """Fills the delay lines with ``u0`` (one entry per control step of the delay; one
+        value, or muscle name -> value with the others at 0)."""
         for name in self.muscles:
-            self._line(physics, name)[:] = u0
+            self._line(physics, name)[:] = _value(u0, name)
 
     def _line(self, physics, name):
         line = physics.delay_line(name)
@@ -167,3 +170,8 @@ def environment(physics, task, environment_kwargs, *, time_limit):
     kwargs = dict(time_limit=time_limit, control_timestep=CONTROL_TIMESTEP, legacy_step=False)
     kwargs.update(environment_kwargs)
     return control.Environment(physics, task, **kwargs)
+
+
+def _value(value: float | Mapping[str, float], name: str) -> float:
+    """One muscle's share of a value given for all muscles or per muscle (others 0)."""
+    return value.get(name, 0.0) if isinstance(value, Mapping) else value

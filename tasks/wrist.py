@@ -97,8 +97,10 @@ class Stretch(MuscleTask):
         mjcf.set_servo(model, "flexion_motor", kp=2000.0, inertia=reconstruction.WRIST_HAND_INERTIA)
         mjcf.enable_motor(model)
         _lock(physics, "deviation_lock")
-        physics.initialize_muscles(0.13)
-        self.reset_delay(physics, 0.13)
+        # ECRB holds (the thesis's stretch); the other muscles start relaxed.
+        hold = {MUSCLES[0]: 0.13}
+        physics.initialize_muscles(hold)
+        self.reset_delay(physics, hold)
         super().initialize_episode(physics)
 
     def before_step(self, action, physics):

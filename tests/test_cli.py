@@ -403,3 +403,28 @@ def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere(monkeypatch, 
     step(DONE)
     bar = term.getvalue()
     assert "\r" in bar and "2/2" in bar and not re.search(r"^\[ *\d+\.\d s\]", bar, re.M)
+
+
+def test_every_option_says_its_default_and_numeric_ones_their_range():
+    """Issue 11: a help line per option, with its default (when it has one) and, for a
+    number, its valid range."""
+    import argparse
+
+    from forearm_sim.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    checked = 0
+    for command, p in sub.choices.items():
+        for a in p._actions:
+            if not a.option_strings or a.dest == "help":
+                continue
+            flag, text = f"{command} {a.option_strings[-1]}", a.help or ""
+            assert text, f"{flag} has no help"
+            if a.default not in (None, False, argparse.SUPPRESS) and not a.required:
+                assert "default" in text.lower(), f"{flag}: help does not give the default"
+            if a.type in (float, int):
+                marks = ("range", "> 0", ">= ", "in (", "in [", "0-", "positive")
+                assert any(m in text for m in marks), f"{flag}: help gives no range"
+            checked += 1
+    assert checked > 40

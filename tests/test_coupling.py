@@ -472,11 +472,12 @@ def _wrist_with(names):
         if n in names
     )
     spec = mujoco.MjSpec.from_string(xml.replace("<tendon>", "<tendon>" + fixed, 1))
-    if "ecrb" not in names:
-        for suffix in ("", "_stimulation", "_activation", "_cc_length"):
-            spec.delete(spec.actuator("ecrb" + suffix))
-        spec.delete(spec.sensor("ecrb_force"))
-        spec.delete(spec.numeric("forearm_sim:ecrb"))
+    for shipped in registry.names(registry.Model.WRIST):  # keep only the named ones
+        if shipped not in names:
+            for suffix in ("", "_stimulation", "_activation", "_cc_length"):
+                spec.delete(spec.actuator(shipped + suffix))
+            spec.delete(spec.sensor(shipped + "_force"))
+            spec.delete(spec.numeric("forearm_sim:" + shipped))
     for n in names:
         if n != "ecrb":
             callbacks.add_muscle(spec, n)
@@ -507,7 +508,7 @@ def test_several_muscles_on_one_model_step_each_as_it_would_alone():
     together = simulate(_wrist_with(names))
     assert len(together) == 3
     for n in names:
-        alone = simulate(_wrist_with((n,)) if n != "ecrb" else mjcf.load_wrist())
+        alone = simulate(_wrist_with((n,)))
         assert together[n] == alone[n], n
         assert together[n].activation > 0.3
 

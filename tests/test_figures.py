@@ -123,7 +123,7 @@ def test_user_stroke_figures_carry_no_thesis_figure_number(tmp_path):
         report.backhand(tmp_path / "nov", group="novice", record=False)
     finally:
         mp.undo()
-    mine, novice = titles[:5], titles[5:]
+    mine, novice = titles[:6], titles[6:]  # six backhand figures per replay
     assert all("Fig." not in x and "reconstructed" not in x for x in mine), mine
     assert all("mine.csv" in x for x in mine[:3])
     assert novice[0] == "Fig. 4.1 backhand inputs (novice, reconstructed)"

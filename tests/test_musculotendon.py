@@ -13,7 +13,6 @@ from numpy.testing import assert_allclose
 from forearm_sim.muscle import curves
 from forearm_sim.muscle.musculotendon import (
     N_OUT,
-    OUT_FORCE,
     OUT_STATUS,
     MuscleState,
     Musculotendon,
@@ -111,7 +110,7 @@ def test_series_stiffness_identity_from_small_length_steps(u):
     f0 = m.force(s, L0)
     dl, dt = 1e-6, 1e-7  # so quick that the CC barely moves
     _, out = m.step(s, u, L0 + dl, dt)
-    k_total = (out[OUT_FORCE] - f0) / dl
+    k_total = (out.force - f0) / dl
     kt = m.params.tendon_stiffness_line
     kf_recovered = kt * k_total / (kt - k_total)
     p = m.params

@@ -84,5 +84,7 @@ def test_bad_morphometry_names_the_parameter(fpl_params, arg):
 
 
 def test_unknown_muscle():
-    with pytest.raises(ValueError, match="unknown muscle 'fcr'; choose one of fpl, ecrb"):
-        muscle("fcr")
+    with pytest.raises(
+        ValueError, match="unknown muscle 'pl'; choose one of fpl, ecrb, ecrl, ecu, fcr, fcu"
+    ):
+        muscle("pl")

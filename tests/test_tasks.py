@@ -15,7 +15,8 @@ from forearm_sim import tasks
 def test_task_specs_values_determinism_and_reset(name):
     env = tasks.load(name, task_kwargs={"random": 7})
     spec = env.action_spec()
-    assert spec.shape == (1,) and np.all(spec.minimum == 0) and np.all(spec.maximum == 1)
+    n = len(env.task.muscles)  # one stimulation per muscle: 1 thumb, 5 wrist
+    assert spec.shape == (n,) and np.all(spec.minimum == 0) and np.all(spec.maximum == 1)
     ts = env.reset()
     first_state = env.physics.data.act.copy()
     obs_spec = env.observation_spec()
@@ -159,14 +160,16 @@ def test_tasks_take_muscle_parameter_changes():
     changed = tasks.load("wrist_stimulation", changes={"max_isometric_force": 250.0})
     for env in (base, changed):
         env.reset()
-    (h,) = changed.physics.muscles()
-    assert h.muscle.params.max_isometric_force == 250.0
+    h, *others = changed.physics.muscles()  # changes apply to the first (ECRB)
+    assert h.name == "ecrb" and h.muscle.params.max_isometric_force == 250.0
+    assert others and all(o.muscle.params.max_isometric_force != 250.0 for o in others)
     assert base.physics.muscles()[0].muscle.params.max_isometric_force == pytest.approx(199.4)
     # The stepping (native callbacks reading the model) uses the changed muscle: with the
     # same stimulation the force scales with Po.
     for _ in range(300):
-        f_base = base.step(np.ones(1)).observation["muscle_force"][0]
-        f_changed = changed.step(np.ones(1)).observation["muscle_force"][0]
+        ecrb_only = np.eye(1, base.action_spec().shape[0]).ravel()  # stimulate ECRB alone
+        f_base = base.step(ecrb_only).observation["muscle_force"][0]
+        f_changed = changed.step(ecrb_only).observation["muscle_force"][0]
     assert f_base > 50.0
     np.testing.assert_allclose(f_changed / f_base, 250.0 / 199.4, rtol=0.02)
     with pytest.raises(ValueError, match="unknown parameter 'po'"):

@@ -269,7 +269,7 @@ def impulse_momentum(
         omega += -force * r * dt / inertia_kgm2
         theta += omega * dt
         state, step = muscle.step(state, u(time[k]), length(theta), dt)
-        force = step[3]
+        force = step.force
         out[k] = theta
     return out
 

@@ -392,6 +392,42 @@ def simulate_kernel(p, time, u, l_mtu, a0, l0, out):
 
 
 @dataclasses.dataclass(frozen=True)
+class StepOutput:
+    """What one implicit step (:meth:`Musculotendon.step`) ends with, SI units.
+
+    Attributes:
+        activation: Active state at the step's end.
+        cc_length: CC length, m.
+        cc_velocity: CC velocity over the step, m/s (lengthening > 0).
+        force: Musculotendon force, N.
+        secf_stretch: SECf stretch, m.
+        tendon_length: m.
+        iterations: Newton iterations the force balance took.
+    """
+
+    activation: float
+    cc_length: float
+    cc_velocity: float
+    force: float
+    secf_stretch: float
+    tendon_length: float
+    iterations: int
+
+    @classmethod
+    def of(cls, out: np.ndarray) -> StepOutput:
+        """From the kernel's output vector (``OUT_*`` indices)."""
+        return cls(
+            float(out[OUT_ACT]),
+            float(out[OUT_LCC]),
+            float(out[OUT_VCC]),
+            float(out[OUT_FORCE]),
+            float(out[OUT_XF]),
+            float(out[OUT_LT]),
+            int(out[OUT_ITER]),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
 class MuscleState:
     """State of a musculotendon.
 
@@ -589,7 +625,9 @@ class Musculotendon:
         """One implicit step. ``stimulation`` is the (already delayed) u over the step.
 
         Returns:
-            (new state, output vector of shape (8,): see ``OUT_*`` indices).
+            (new state, :class:`StepOutput`). The compiled :func:`step_kernel` behind it
+            writes the same numbers into a vector (``OUT_*`` indices) for loops that
+            must not allocate.
 
         Raises:
             ValueError: stimulation outside [0, 1], state activation outside [0, 1], CC
@@ -620,7 +658,7 @@ class Musculotendon:
                 l_mtu=mtu_length,
                 dt=dt,
             )
-        return MuscleState(out[OUT_ACT], out[OUT_LCC]), out
+        return MuscleState(out[OUT_ACT], out[OUT_LCC]), StepOutput.of(out)
 
     def simulate(
         self,
