@@ -308,9 +308,53 @@ def sweep_figures(repeats: int = 50) -> dict:
     }
 
 
+def wrist_muscles(seconds: float = 1.0, repeats: int = 5) -> dict:
+    """Wall ms per simulated second of the free wrist (0.5 ms steps) with every registered
+    wrist muscle stimulated at u = 0.6, against the same wrist with ECRB alone (the others
+    deleted from its spec), and their ratio (issue 13's goal: <= 2.5 for five muscles)."""
+    import mujoco
+
+    from forearm_sim import models as mjcf
+    from forearm_sim import registry
+    from forearm_sim.coupling import callbacks
+
+    def wrist(keep):
+        spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
+        for name in registry.names(registry.Model.WRIST):
+            if name not in keep:
+                for suffix in ("", "_stimulation", "_activation", "_cc_length"):
+                    spec.delete(spec.actuator(name + suffix))
+                spec.delete(spec.sensor(name + "_force"))
+                spec.delete(spec.numeric("forearm_sim:" + name))
+        model = spec.compile()  # self-describing: its muscles attach from the numerics
+        model.opt.timestep = 5e-4
+        return model
+
+    out = {}
+    every = registry.names(registry.Model.WRIST)
+    for key, keep in (("wrist_all", every), ("wrist_ecrb", ("ecrb",))):
+        model = wrist(keep)
+        data = mujoco.MjData(model)
+        hs = callbacks.muscles_of(model)
+
+        def setup(model=model, data=data, hs=hs):
+            mujoco.mj_resetData(model, data)
+            callbacks.initialize(model, data)
+            for h in hs:
+                data.ctrl[h.stimulation_id] = 0.6
+
+        out[f"{key}_ms_per_sim_s"] = _ms_per_sim_s(
+            model, data, setup, seconds=seconds, repeats=repeats
+        )
+        out[f"{key}_muscles"] = len(hs)
+    out["wrist_all_over_ecrb"] = out["wrist_all_ms_per_sim_s"] / out["wrist_ecrb_ms_per_sim_s"]
+    return out
+
+
 def run() -> dict:
     result = muscle_step_us()
     result.update(mujoco_coupling())
+    result.update(wrist_muscles())
     result.update(run_over_bare_loop())
     result.update(rollout_speedup())
     result.update(replay_ms_per_stroke())

@@ -6,6 +6,12 @@ stimulation protocol. The action is one stimulation per wrist muscle of the regi
   (margin 0.3 N m).
 * ``wrist_stimulation``: both axes locked at neutral (the transducer set-up); reward:
   extension torque at the dorsal transducer within 0.1 N m of 1.0 N m (margin 1 N m).
+* ``wrist_posture``: the free wrist, every muscle relaxed at neutral; each episode draws
+  a target posture uniformly within flexion ±40 deg and deviation -15 (radial) to 25
+  (ulnar) deg, to reach and hold. Reward: ``rewards.tolerance`` of the angular distance to
+  the target (the norm of the flexion and deviation errors), 1 within 5 deg, falling
+  with a Gaussian to 0.1 at 30 deg beyond. Observations add the target and every muscle's
+  musculotendon length.
 """
 
 from __future__ import annotations
@@ -138,6 +144,44 @@ class Stimulation(MuscleTask):
         return rewards.tolerance(
             physics.extension_torque(), bounds=(self.target - 0.1, self.target + 0.1), margin=1.0
         )
+
+
+class Posture(MuscleTask):
+    muscles = MUSCLES
+    joints = ("flexion", "deviation")
+    flexion_range = (math.radians(-40.0), math.radians(40.0))
+    deviation_range = (math.radians(-15.0), math.radians(25.0))
+    within = math.radians(5.0)
+    margin = math.radians(30.0)
+
+    def initialize_episode(self, physics):
+        self.target = np.array(
+            [self.random.uniform(*self.flexion_range), self.random.uniform(*self.deviation_range)]
+        )
+        physics.initialize_muscles(0.0)
+        self.reset_delay(physics, 0.0)
+        super().initialize_episode(physics)
+
+    def error(self, physics) -> float:
+        """Angular distance from the target posture, rad."""
+        posture = np.array([physics.flexion_angle(), physics.deviation_angle()])
+        return float(np.linalg.norm(posture - self.target))
+
+    def get_observation(self, physics):
+        obs = super().get_observation(physics)
+        obs["target"] = self.target.copy()
+        obs["mtu_length"] = np.array([physics.muscle_reading(m).mtu_length for m in self.muscles])
+        return obs
+
+    def get_reward(self, physics):
+        return rewards.tolerance(self.error(physics), bounds=(0.0, self.within), margin=self.margin)
+
+
+@register("wrist_posture")
+def posture(task_kwargs, environment_kwargs, changes=None):
+    task = Posture(**task_kwargs)
+    physics = make_physics(changes=changes)
+    return environment(physics, task, environment_kwargs, time_limit=2.0)
 
 
 @register("wrist_stretch")

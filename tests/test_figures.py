@@ -24,7 +24,9 @@ def captured(monkeypatch, tmp_path):
         figs.append(fig)
 
     monkeypatch.setattr(figures, "_save", keep)
-    return figs
+    yield figs
+    for fig in figs:  # the tests have read them; close them as _save would have
+        figures.plt.close(fig)
 
 
 @pytest.fixture(scope="module")
@@ -115,6 +117,7 @@ def test_user_stroke_figures_carry_no_thesis_figure_number(tmp_path):
 
     def keep(fig, path):
         titles.append(fig.axes[0].get_title())
+        figures.plt.close(fig)  # _save closes what it saves; so must its stand-in
 
     mp = pytest.MonkeyPatch()
     mp.setattr(figures, "_save", keep)

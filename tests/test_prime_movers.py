@@ -286,3 +286,60 @@ def test_per_muscle_emg_errors_name_file_line_and_column(tmp_path):
     high = _stroke_file(tmp_path / "high.csv", {"emg_fcu": lambda u: f"{float(u) + 1.0}"})
     with pytest.raises(InputFileError, match=r"high\.csv.*line \d+.*emg_fcu.*within \[0, 1\]"):
         bh.load_stroke(high)
+
+
+def test_moment_arms_by_finite_differences_of_tendon_length_match_the_source():
+    """Issue 13's check: at neutral, dL/dq by central differences of MuJoCo's tendon length
+    is the source's within 1 mm for each new muscle; ECRB's stays 15.0 / 11.7 mm."""
+    import mujoco
+
+    from forearm_sim import models
+
+    model = models.load_wrist()
+    data = mujoco.MjData(model)
+    h = 1e-6  # rad
+
+    def length(name, joint, dq):
+        data.qpos[:] = 0.0
+        data.qpos[model.joint(joint).qposadr[0]] = dq
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_tendon(model, data)
+        return data.ten_length[model.tendon(name).id]
+
+    for name in ALL:
+        src = pm.source_table()[name]
+        for joint, source in (("flexion", src.dl_dflexion), ("deviation", src.dl_ddeviation)):
+            fd = (length(name, joint, h) - length(name, joint, -h)) / (2 * h)
+            if name == "ecrb":
+                thesis_arm = {"flexion": 15.0e-3, "deviation": 11.7e-3}[joint]
+                assert fd == pytest.approx(thesis_arm, abs=1e-6), (name, joint)
+            else:
+                assert fd == pytest.approx(source, abs=1e-3), (name, joint)
+                assert fd == pytest.approx(source, rel=1e-6), (name, joint)  # capstan: exact
+
+
+@pytest.mark.parametrize("dt", [5e-4, 1e-3, 2e-3])
+def test_the_five_muscle_wrist_is_as_stable_as_ecrb_alone(dt):
+    """Free wrist, every muscle fully stimulated for 0.5 s (co-contraction, then a slide
+    to where the torques balance or to a stop): no MuJoCo warning (step_checked raises on
+    one) and a finite state at 0.5, 1 and 2 ms, the steps at which the one-muscle models
+    are tested stable (test_coupling)."""
+    import mujoco
+
+    from forearm_sim import models
+    from forearm_sim.coupling import callbacks
+    from forearm_sim.coupling.simulation import step_checked
+
+    model = models.load_wrist()
+    model.opt.timestep = dt
+    data = mujoco.MjData(model)
+    callbacks.initialize(model, data)
+    hs = callbacks.muscles_of(model)
+    assert [h.name for h in hs] == list(ALL)
+    for h in hs:
+        data.ctrl[h.stimulation_id] = 1.0
+    for _ in range(int(round(0.5 / dt))):
+        step_checked(model, data)
+    assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.act))
+    forces = [callbacks.read(h, data).force for h in hs]
+    assert all(f > 0.3 * _params(h.name).max_isometric_force for f, h in zip(forces, hs))

@@ -174,3 +174,31 @@ def test_tasks_take_muscle_parameter_changes():
     np.testing.assert_allclose(f_changed / f_base, 250.0 / 199.4, rtol=0.02)
     with pytest.raises(ValueError, match="unknown parameter 'po'"):
         tasks.load("thumb_stretch", changes={"po": 1.0})
+
+
+def test_wrist_posture_rewards_the_target_and_the_muscles_move_the_wrist_their_way():
+    """The posture task: reward 1 at the target (within 5 deg), ~0.1 at 35 deg off;
+    flexors alone flex the wrist to its stop and extensors extend it, without a MuJoCo
+    warning (the steps raise on one), five muscles in the action and observations."""
+    env = tasks.load("wrist_posture", task_kwargs={"random": 11})
+    ts = env.reset()
+    assert env.action_spec().shape == (5,) and ts.observation["mtu_length"].shape == (5,)
+    target = ts.observation["target"]
+    assert -0.7 <= target[0] <= 0.7 and -0.27 <= target[1] <= 0.44
+    physics, task = env.physics, env.task
+    with physics.reset_context():
+        physics.named.data.qpos["flexion"], physics.named.data.qpos["deviation"] = target
+    assert task.get_reward(physics) == 1.0
+    with physics.reset_context():
+        physics.named.data.qpos["flexion"] = target[0] + np.radians(35.0)
+        physics.named.data.qpos["deviation"] = target[1]
+    assert task.get_reward(physics) == pytest.approx(0.1, abs=1e-6)
+    names = list(task.muscles)
+    for group, sign in ((("fcr", "fcu"), +1), (("ecrb", "ecrl", "ecu"), -1)):
+        env.reset()
+        action = np.array([1.0 if m in group else 0.0 for m in names])
+        for _ in range(400):  # 0.4 s
+            ts = env.step(action)
+        flexion = env.physics.flexion_angle()
+        assert sign * flexion > np.radians(60.0), (group, flexion)
+        assert np.all(np.isfinite(ts.observation["muscle_force"]))
