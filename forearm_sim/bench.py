@@ -63,10 +63,9 @@ def _ms_per_sim_s(model, data, setup, *, seconds: float = 1.0, repeats: int = 5)
 
 def _without_hill(spec):
     """Removes the FPL Hill muscle (actuators, force sensor, numeric) from a thumb spec."""
-    for suffix in ("", "_stimulation", "_activation", "_cc_length"):
-        spec.delete(spec.actuator("fpl" + suffix))
-    spec.delete(spec.sensor("fpl_force"))
-    spec.delete(spec.numeric("forearm_sim:fpl"))
+    from forearm_sim.coupling import callbacks
+
+    callbacks.remove_muscle(spec, "fpl")
     return spec
 
 
@@ -322,10 +321,7 @@ def wrist_muscles(seconds: float = 1.0, repeats: int = 5) -> dict:
         spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
         for name in registry.names(registry.Model.WRIST):
             if name not in keep:
-                for suffix in ("", "_stimulation", "_activation", "_cc_length"):
-                    spec.delete(spec.actuator(name + suffix))
-                spec.delete(spec.sensor(name + "_force"))
-                spec.delete(spec.numeric("forearm_sim:" + name))
+                callbacks.remove_muscle(spec, name)
         model = spec.compile()  # self-describing: its muscles attach from the numerics
         model.opt.timestep = 5e-4
         return model

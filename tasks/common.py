@@ -69,8 +69,9 @@ class MusclePhysics(mujoco.Physics):
         """Every muscle at equilibrium at ``activation`` (one value, or muscle name ->
         value with the others at 0), that stimulation in ``ctrl``."""
         callbacks.initialize(self.model.ptr, self.data.ptr, activation=activation)
+        by_muscle = callbacks.activations(self.model.ptr, activation)
         for h in self.muscles():
-            self.data.ctrl[h.stimulation_id] = _value(activation, h.name)
+            self.data.ctrl[h.stimulation_id] = by_muscle[h.name]
 
     def delay_line(self, name) -> np.ndarray:
         """The stimulations in flight for a muscle, oldest first (a view into ``act``).
@@ -128,8 +129,9 @@ class MuscleTask(base.Task):
     def reset_delay(self, physics, u0: float | Mapping[str, float] = 0.0):
         """Fills the delay lines with ``u0`` (one entry per control step of the delay; one
         value, or muscle name -> value with the others at 0)."""
+        by_muscle = callbacks.activations(physics.model.ptr, u0)  # names and range checked
         for name in self.muscles:
-            self._line(physics, name)[:] = _value(u0, name)
+            self._line(physics, name)[:] = by_muscle[name]
 
     def _line(self, physics, name):
         line = physics.delay_line(name)
@@ -170,8 +172,3 @@ def environment(physics, task, environment_kwargs, *, time_limit):
     kwargs = dict(time_limit=time_limit, control_timestep=CONTROL_TIMESTEP, legacy_step=False)
     kwargs.update(environment_kwargs)
     return control.Environment(physics, task, **kwargs)
-
-
-def _value(value: float | Mapping[str, float], name: str) -> float:
-    """One muscle's share of a value given for all muscles or per muscle (others 0)."""
-    return value.get(name, 0.0) if isinstance(value, Mapping) else value

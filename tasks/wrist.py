@@ -74,12 +74,12 @@ MUSCLES = registry.names(registry.Model.WRIST)
 
 def make_physics(*, changes=None) -> Physics:
     """The wrist physics with its muscles' delay lines; ``changes``: parameter name ->
-    value (:func:`forearm_sim.muscle.variation.with_changes`) for the first muscle (ECRB)."""
+    value (:func:`forearm_sim.muscle.variation.with_changes`) for ECRB."""
     import mujoco
 
     muscles = {
-        e.name: e.musculotendon(changes=changes if i == 0 else None)
-        for i, e in enumerate(registry.of_model(registry.Model.WRIST))
+        e.name: e.musculotendon(changes=changes if e.name == "ecrb" else None)
+        for e in registry.of_model(registry.Model.WRIST)
     }
     spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
     add_delay_lines(spec, muscles)
@@ -104,7 +104,7 @@ class Stretch(MuscleTask):
         mjcf.enable_motor(model)
         _lock(physics, "deviation_lock")
         # ECRB holds (the thesis's stretch); the other muscles start relaxed.
-        hold = {MUSCLES[0]: 0.13}
+        hold = {"ecrb": 0.13}
         physics.initialize_muscles(hold)
         self.reset_delay(physics, hold)
         super().initialize_episode(physics)
@@ -117,7 +117,7 @@ class Stretch(MuscleTask):
 
     def get_reward(self, physics):
         return rewards.tolerance(
-            physics.muscle_extension_torque(MUSCLES[0]),
+            physics.muscle_extension_torque("ecrb"),
             bounds=(self.hold_torque - 0.03, self.hold_torque + 0.03),
             margin=0.3,
         )

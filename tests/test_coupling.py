@@ -474,10 +474,7 @@ def _wrist_with(names):
     spec = mujoco.MjSpec.from_string(xml.replace("<tendon>", "<tendon>" + fixed, 1))
     for shipped in registry.names(registry.Model.WRIST):  # keep only the named ones
         if shipped not in names:
-            for suffix in ("", "_stimulation", "_activation", "_cc_length"):
-                spec.delete(spec.actuator(shipped + suffix))
-            spec.delete(spec.sensor(shipped + "_force"))
-            spec.delete(spec.numeric("forearm_sim:" + shipped))
+            callbacks.remove_muscle(spec, shipped)
     for n in names:
         if n != "ecrb":
             callbacks.add_muscle(spec, n)

@@ -140,18 +140,39 @@ def test_mvc_force_peaks_where_the_muscle_is_at_lo():
         assert flexion[int(np.argmax(f))] == pytest.approx(q_star, abs=math.radians(0.1))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(
     flexion=st.floats(math.radians(-70), math.radians(70)),
     deviation=st.floats(math.radians(-25), math.radians(35)),
 )
-def test_torque_signs_at_any_posture(flexion, deviation):
-    """A tensile muscle force can only move the joint the way that shortens the muscle."""
+def test_map_torques_are_the_models_generalized_forces_at_any_posture(flexion, deviation):
+    """Independent of the map's formula: at a random posture, each muscle's map torque is
+    -F times dL/dq from central differences of MuJoCo's tendon length there (the model's
+    geometry, not the map's moment arms), to 1e-6 relative; F is in [0, Po]."""
+    import mujoco
+
+    from forearm_sim import models
+
     muscles, smap = _map(np.array([flexion]), np.array([deviation]))
-    for m in muscles:
-        assert smap.force[m.name][0, 0] >= 0
-        for axis in (0, 1):
-            assert smap.torque[m.name][axis][0, 0] * m.dl_dq[axis] <= 0
+    model = models.load_wrist()
+    data = mujoco.MjData(model)
+    q = {"flexion": flexion, "deviation": deviation}
+    h = 1e-6
+
+    def lengths(joint, dq):
+        for j, v in q.items():
+            data.qpos[model.joint(j).qposadr[0]] = v + (dq if j == joint else 0.0)
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_tendon(model, data)
+        return {m.name: data.ten_length[model.tendon(m.name).id] for m in muscles}
+
+    for axis, joint in enumerate(("flexion", "deviation")):
+        plus, minus = lengths(joint, h), lengths(joint, -h)
+        for m in muscles:
+            force = smap.force[m.name][0, 0]
+            assert 0.0 <= force <= _params(m.name).max_isometric_force
+            dl_dq = (plus[m.name] - minus[m.name]) / (2 * h)
+            assert smap.torque[m.name][axis][0, 0] == pytest.approx(-force * dl_dq, rel=1e-6)
 
 
 def test_the_wrist_model_carries_every_prime_mover_with_the_sources_moment_arms():
@@ -343,3 +364,36 @@ def test_the_five_muscle_wrist_is_as_stable_as_ecrb_alone(dt):
     assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.act))
     forces = [callbacks.read(h, data).force for h in hs]
     assert all(f > 0.3 * _params(h.name).max_isometric_force for f, h in zip(forces, hs))
+
+
+def test_per_muscle_activations_and_removals_refuse_what_is_not_there(tmp_path):
+    import mujoco
+
+    from forearm_sim import models
+    from forearm_sim.coupling import callbacks
+    from forearm_sim.errors import InputFileError
+    from forearm_sim.experiments import backhand as bh
+
+    model = models.load_wrist()
+    assert callbacks.activations(model, {"fcu": 0.3}) == {
+        "ecrb": 0.0, "ecrl": 0.0, "ecu": 0.0, "fcr": 0.0, "fcu": 0.3
+    }  # fmt: skip
+    with pytest.raises(ValueError, match="activation names ecbr, not a muscle of this model"):
+        callbacks.activations(model, {"ecbr": 0.13})
+    with pytest.raises(ValueError, match=r"activation of fcr must be a finite number in \[0, 1\]"):
+        callbacks.activations(model, {"fcr": 1.5})
+    spec = mujoco.MjSpec.from_file(str(models.path(models.WRIST)))
+    with pytest.raises(ValueError, match="the spec has no muscle 'pl'"):
+        callbacks.remove_muscle(spec, "pl")
+    callbacks.remove_muscle(spec, "fcu")  # the last: the others keep their ids
+    assert [h.name for h in callbacks.muscles_of(spec.compile())] == [
+        "ecrb", "ecrl", "ecu", "fcr"
+    ]  # fmt: skip
+    callbacks.remove_muscle(spec, "ecrl")  # one before others: they must be attached again
+    from forearm_sim.errors import MuscleStateError
+
+    with pytest.raises(MuscleStateError, match="does not match its model"):
+        callbacks.muscles_of(spec.compile())
+    only = _stroke_file(tmp_path / "only.csv", {"emg_ecu": lambda u: u}, drop_unnamed=True)
+    with pytest.raises(InputFileError, match="normalise raw EMG.*per-muscle columns"):
+        bh.load_stroke(only, emg_max=1e-3)

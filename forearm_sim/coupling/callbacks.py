@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import weakref
 import zlib
 from collections.abc import Mapping
@@ -883,6 +884,26 @@ def add_muscle(spec: mujoco.MjSpec, name: str, *, tendon: str | None = None) -> 
             setattr(a, key, value)
 
 
+def remove_muscle(spec: mujoco.MjSpec, name: str) -> None:
+    """Removes a Hill muscle from a spec: its four actuators, its numeric and, where the
+    generator added it, its ``<name>_force`` sensor (the tendon stays: a path without a
+    muscle). The inverse of :func:`add_muscle`. The muscles after it in the spec move to
+    other actuator ids: after compiling they refuse to step until :func:`attach` gives
+    them their parameters again (the last muscle, or all but the first, needs no attach).
+
+    Raises:
+        ValueError: the spec has no muscle ``name``.
+    """
+    if spec.numeric(NUMERIC_PREFIX + name) is None:
+        raise ValueError(f"the spec has no muscle {name!r} (no numeric {NUMERIC_PREFIX}{name})")
+    for suffix in ("", "_stimulation", "_activation", "_cc_length"):
+        spec.delete(spec.actuator(name + suffix))
+    sensor = spec.sensor(name + "_force")
+    if sensor is not None:
+        spec.delete(sensor)
+    spec.delete(spec.numeric(NUMERIC_PREFIX + name))
+
+
 def detach(model: mujoco.MjModel) -> None:
     """Forgets the Python view of a model's muscles (the model keeps its muscles)."""
     _REGISTRY.forget(model)
@@ -958,11 +979,11 @@ def initialize(
     Call after ``mj_resetData`` or after setting ``qpos``; then ``mj_forward``. (A state
     left zero by a reset is re-initialised at activation 0 by the step itself.)
     """
-    activations = _activations(model, activation)
+    by_muscle = activations(model, activation)
     mujoco.mj_kinematics(model, data)
     mujoco.mj_tendon(model, data)
     for h in muscles_of(model):
-        a = activations[h.name]
+        a = by_muscle[h.name]
         l_cc, status = equilibrium_kernel(h.packed, h.mtu_length(data), float(a))
         if status != STATUS_OK:
             raise ValueError(
@@ -973,18 +994,29 @@ def initialize(
         data.act[h.act_adr[1]] = l_cc
 
 
-def _activations(model, activation) -> dict[str, float]:
-    """Muscle name -> activation from one value or a mapping (unnamed muscles at 0)."""
+def activations(model: mujoco.MjModel, activation) -> dict[str, float]:
+    """Muscle name -> activation from one value for all muscles or a mapping (the muscles
+    not named at 0).
+
+    Raises:
+        ValueError: a name that is not one of the model's muscles, or a value that is not
+            a finite number in [0, 1] (both named).
+    """
     names = [h.name for h in muscles_of(model)]
-    if not isinstance(activation, Mapping):
-        return dict.fromkeys(names, activation)
-    unknown = sorted(set(activation) - set(names))
-    if unknown:
-        raise ValueError(
-            f"activation names {', '.join(unknown)}, not a muscle of this model "
-            f"(muscles: {', '.join(names)})"
-        )
-    return {n: activation.get(n, 0.0) for n in names}
+    if isinstance(activation, Mapping):
+        unknown = sorted(set(activation) - set(names))
+        if unknown:
+            raise ValueError(
+                f"activation names {', '.join(unknown)}, not a muscle of this model "
+                f"(muscles: {', '.join(names)})"
+            )
+        out = {n: activation.get(n, 0.0) for n in names}
+    else:
+        out = dict.fromkeys(names, activation)
+    for n, a in out.items():
+        if not (isinstance(a, (int, float)) and math.isfinite(a) and 0.0 <= a <= 1.0):
+            raise ValueError(f"activation of {n} must be a finite number in [0, 1], got {a!r}")
+    return {n: float(a) for n, a in out.items()}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -85,9 +85,9 @@ class Rig:
         for joint, value in (qpos or {}).items():
             self.data.qpos[self.model.joint(joint).qposadr[0]] = value
         callbacks.initialize(self.model, self.data, activation=activation)
+        by_muscle = callbacks.activations(self.model, activation)
         for name, h in self.muscles.items():
-            a = activation.get(name, 0.0) if isinstance(activation, Mapping) else activation
-            self.data.ctrl[h.stimulation_id] = a
+            self.data.ctrl[h.stimulation_id] = by_muscle[name]
         mujoco.mj_forward(self.model, self.data)
 
     def joint(self, name: str) -> tuple[int, int]:

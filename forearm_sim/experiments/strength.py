@@ -178,9 +178,12 @@ def wrist_muscles() -> list[StrengthMuscle]:
     return out
 
 
-def wrist_strength_map(step_deg: float = 5.0) -> StrengthMap:
-    """The map of every wrist muscle over the source's range (flexion ±70°, deviation
-    -25° radial to 35° ulnar) every ``step_deg`` degrees (0 included)."""
+def wrist_strength_map(
+    step_deg: float = 5.0, muscles: list[StrengthMuscle] | None = None
+) -> StrengthMap:
+    """The map of every wrist muscle (or of ``muscles``, default :func:`wrist_muscles`)
+    over the source's range (flexion ±70°, deviation -25° radial to 35° ulnar) every
+    ``step_deg`` degrees (0 included)."""
     if not (math.isfinite(step_deg) and 0.5 <= step_deg <= 35.0):
         raise ParameterError(f"step_deg must be in [0.5, 35] deg, got {step_deg!r}", "step_deg")
 
@@ -189,7 +192,8 @@ def wrist_strength_map(step_deg: float = 5.0) -> StrengthMap:
         k = np.arange(math.ceil(lo_deg / step_deg - 1e-9), math.floor(hi_deg / step_deg + 1e-9) + 1)
         return np.radians(k * step_deg)
 
-    return strength_map(wrist_muscles(), grid(*FLEXION_RANGE), grid(*DEVIATION_RANGE))
+    muscles = wrist_muscles() if muscles is None else muscles
+    return strength_map(muscles, grid(*FLEXION_RANGE), grid(*DEVIATION_RANGE))
 
 
 def moment_arm_sources() -> dict[str, tuple[np.ndarray, dict[str, np.ndarray]]]:

@@ -614,7 +614,8 @@ def read_stroke(
     ``impact`` column (1 at the impact sample).
 
     A CSV stroke may also hold one processed EMG column per muscle, ``emg_<muscle>`` (0-1)
-    for each name in ``muscles``, beside or instead of the unnamed ``emg``/``emg_raw_V``.
+    for each name in ``muscles``, beside or instead of the unnamed ``emg``/``emg_raw_V``
+    (CSV strokes only: a motion file's EMG comes from ``emg``/``emg_column``).
 
     Args:
         angle_range: Optional {"flexion_deg": (lo, hi), "deviation_deg": (lo, hi)} in deg.
@@ -664,6 +665,12 @@ def read_stroke(
     if emg is None:
         unnamed = (signal.column, signal.default, RAW_EMG_COLUMN)
         if out["muscle_emg"] and not any(c in table.columns for c in unnamed if c):
+            if emg_max is not None:
+                raise table.error(
+                    "--emg-max/--mvc-emg normalise raw EMG, but the file's EMG is processed "
+                    f"per-muscle columns ({', '.join(f'emg_{m}' for m in out['muscle_emg'])})",
+                    row=None,
+                )
             out["emg"] = None  # per-muscle columns only
         else:
             out["emg_time"], out["emg"] = _envelope(table, signal, emg_max, False, max_duration)

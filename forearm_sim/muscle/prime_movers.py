@@ -5,7 +5,7 @@ The thesis built ECRB by scaling FPL's relationships with PCSA and fibre length 
 prime movers comes from one source that carries all of them, architecture and paths
 alike: the OpenSim wrist model of Gonzalez, Buchanan & Delp (1997, J Biomech 30:705),
 whose architecture is Lieber et al.'s (1990, J Hand Surg 15A:244); the numbers read from
-it are in ``forearm_sim/data/wrist_prime_movers.csv`` with their provenance.
+it are in ``forearm_sim/data/wrist_prime_movers.toml`` with their provenance.
 
 That model's subject is not the thesis's: its ECRB has Po 122.9 N, Lo 58.5 mm, a 0.282 m
 musculotendon and moment arms 16.3 mm (extension) / 13.9 mm (radial) at neutral, the
@@ -35,6 +35,7 @@ import sys
 from importlib import resources
 
 from forearm_sim import thesis
+from forearm_sim.errors import InputFileError
 from forearm_sim.muscle import reconstruction, scaling
 from forearm_sim.muscle.parameters import MuscleParameters, Note, Provenance, fpl
 
@@ -69,9 +70,24 @@ class SourceMuscle:
 
 @functools.lru_cache(maxsize=1)
 def source_table() -> dict[str, SourceMuscle]:
-    """The source's muscles by name (ECRB included, as the anchor of the ratios)."""
-    text = (resources.files("forearm_sim.data") / DATA_FILE).read_text()
-    return {name: SourceMuscle(name=name, **row) for name, row in tomllib.loads(text).items()}
+    """The source's muscles by name (ECRB included, as the anchor of the ratios).
+
+    Raises:
+        InputFileError: the data file is not TOML or a section lacks or adds a field.
+    """
+    path = resources.files("forearm_sim.data") / DATA_FILE
+    try:
+        tables = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFileError(DATA_FILE, f"not valid TOML: {exc}") from None
+    fields = {f.name for f in dataclasses.fields(SourceMuscle)} - {"name"}
+    out = {}
+    for name, row in tables.items():
+        if not isinstance(row, dict) or set(row) != fields:
+            got = sorted(row) if isinstance(row, dict) else row
+            raise InputFileError(DATA_FILE, f"[{name}] must hold {sorted(fields)}, got {got}")
+        out[name] = SourceMuscle(name=name, **row)
+    return out
 
 
 def prime_mover(name: str, reference: MuscleParameters | None = None) -> MuscleParameters:
@@ -155,5 +171,7 @@ def moment_arms(name: str) -> tuple[float, float]:
     values at the neutral wrist (ECRB: the thesis's 15.0 / 11.7 mm, reconstruction 5)."""
     if name == "ecrb":
         return reconstruction.ECRB_EXTENSION_MOMENT_ARM, reconstruction.ECRB_RADIAL_MOMENT_ARM
+    if name not in NAMES:
+        raise ValueError(f"unknown prime mover {name!r}; choose one of ecrb, {', '.join(NAMES)}")
     row = source_table()[name]
     return row.dl_dflexion, row.dl_ddeviation

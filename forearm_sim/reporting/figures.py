@@ -489,15 +489,15 @@ def strength_map(smap, measured: dict, path: Path) -> None:
     """Group MVC torques over flexion (deviation 0) and deviation (flexion 0) beside the
     published peaks, and the flexor/extensor group torque over the posture grid."""
     fig, axes = plt.subplots(2, 2, figsize=(9, 7))
-    i0 = int(np.argmin(np.abs(smap.deviation)))
-    j0 = int(np.argmin(np.abs(smap.flexion)))
+    i_dev = int(np.argmin(np.abs(smap.deviation)))  # deviation 0
+    j_fe = int(np.argmin(np.abs(smap.flexion)))  # flexion 0
     for ax, groups, xs, sl, xlabel in (
-        (axes[0, 0], ("flexors", "extensors"), smap.flexion, np.s_[:, i0], "flexion"),
+        (axes[0, 0], ("flexors", "extensors"), smap.flexion, np.s_[:, i_dev], "flexion"),
         (
             axes[0, 1],
             ("radial_deviators", "ulnar_deviators"),
             smap.deviation,
-            np.s_[j0, :],
+            np.s_[j_fe, :],
             "ulnar deviation",
         ),
     ):

@@ -358,8 +358,9 @@ def strength(out: Path, *, step_deg: float = 5.0, **folder):
     from forearm_sim.experiments import strength as st
     from forearm_sim.io.output import write_csv
 
-    smap = st.wrist_strength_map(step_deg)
-    arms = {m.name: m.dl_dq for m in st.wrist_muscles()}
+    muscles = st.wrist_muscles()
+    smap = st.wrist_strength_map(step_deg, muscles)
+    arms = {m.name: m.dl_dq for m in muscles}
     source = st.moment_arm_sources()
     summary = {"experiment": "strength", "step_deg": step_deg, **smap.to_json()}
     summary["published"] = {
