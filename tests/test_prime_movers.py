@@ -397,3 +397,19 @@ def test_per_muscle_activations_and_removals_refuse_what_is_not_there(tmp_path):
     only = _stroke_file(tmp_path / "only.csv", {"emg_ecu": lambda u: u}, drop_unnamed=True)
     with pytest.raises(InputFileError, match="normalise raw EMG.*per-muscle columns"):
         bh.load_stroke(only, emg_max=1e-3)
+
+
+@pytest.mark.parametrize("name", pm.NAMES)
+def test_stimulate_runs_each_prime_mover_with_its_torques_from_its_path(name):
+    """Issue 13: `stimulate` for each new muscle (wrist locked at neutral): torques about
+    both axes with the signs of its action (extensors extend, ulnar deviators deviate
+    ulnarly) and their ratio equal to its moment-arm ratio (all else is relaxed)."""
+    from forearm_sim.experiments import mujoco_runs
+
+    s = mujoco_runs.stimulate(muscle=name).summary
+    dl_fe, dl_dev = pm.moment_arms(name)
+    # extension torque > 0 for an extensor (flexion lengthens it: dL/dflexion > 0)
+    assert math.copysign(1.0, s["peak_extension_torque_Nm"]) == math.copysign(1.0, dl_fe)
+    assert math.copysign(1.0, s["peak_deviation_torque_Nm"]) == math.copysign(1.0, dl_dev)
+    assert s["torque_ratio"] == pytest.approx(dl_fe / dl_dev, rel=5e-3)  # signed
+    assert s["peak_force_N"] > 0.9 * pm.prime_mover(name).max_isometric_force
