@@ -107,21 +107,12 @@ def prime_mover(name: str, reference: MuscleParameters | None = None) -> MuscleP
     lo = thesis.ECRB_OPTIMAL_FIBER_LENGTH * row.optimal_fiber_length / anchor.optimal_fiber_length
     mtu_length = reconstruction.ECRB_NEUTRAL_MTU_LENGTH * row.mtu_length / anchor.mtu_length
     tendon_csa = reconstruction.ECRB_TENDON_CSA * force_ratio
-    stiffness_ratio = (pcsa / reference.pcsa) / (lo / reference.optimal_fiber_length)
-    slack = scaling.tendon_slack_length_for(
-        reference,
-        mtu_length=mtu_length,
-        max_isometric_force=reference.specific_tension * pcsa,
-        optimal_fiber_length=lo,
-        secf_stiffness_max=reference.secf_stiffness_max * stiffness_ratio,
-        tendon_csa=tendon_csa,
-    )
-    params = scaling.scale_muscle(
+    params = scaling.anchored_muscle(
         reference,
         name=name,
         pcsa=pcsa,
         optimal_fiber_length=lo,
-        tendon_slack_length=slack,
+        mtu_length=mtu_length,
         tendon_csa=tendon_csa,
         pennation_angle=row.pennation_angle,
         source=SOURCE,

@@ -129,6 +129,43 @@ def scale_muscle(
     )
 
 
+def anchored_muscle(
+    reference: MuscleParameters,
+    *,
+    name: str,
+    pcsa: float,
+    optimal_fiber_length: float,
+    mtu_length: float,
+    tendon_csa: float,
+    pennation_angle: float,
+    source: str,
+) -> MuscleParameters:
+    """:func:`scale_muscle` with the tendon slack length from the anchoring: the CC at Lo
+    under MVC at the reference posture, where the musculotendon is ``mtu_length``, m
+    (:func:`tendon_slack_length_for`). Every wrist muscle is built this way."""
+    stiffness_ratio = (pcsa / reference.pcsa) / (
+        optimal_fiber_length / reference.optimal_fiber_length
+    )
+    slack = tendon_slack_length_for(
+        reference,
+        mtu_length=mtu_length,
+        max_isometric_force=reference.specific_tension * pcsa,
+        optimal_fiber_length=optimal_fiber_length,
+        secf_stiffness_max=reference.secf_stiffness_max * stiffness_ratio,
+        tendon_csa=tendon_csa,
+    )
+    return scale_muscle(
+        reference,
+        name=name,
+        pcsa=pcsa,
+        optimal_fiber_length=optimal_fiber_length,
+        tendon_slack_length=slack,
+        tendon_csa=tendon_csa,
+        pennation_angle=pennation_angle,
+        source=source,
+    )
+
+
 def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
     """Extensor carpi radialis brevis scaled from FPL (chapter 3).
 
@@ -138,23 +175,12 @@ def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
     6) from which the tendon slack length follows.
     """
     reference = reference or fpl()
-    pcsa = thesis.ECRB_MAX_ISOMETRIC_FORCE / reference.specific_tension
-    lo = thesis.ECRB_OPTIMAL_FIBER_LENGTH
-    stiffness_ratio = (pcsa / reference.pcsa) / (lo / reference.optimal_fiber_length)
-    slack = tendon_slack_length_for(
-        reference,
-        mtu_length=reconstruction.ECRB_NEUTRAL_MTU_LENGTH,
-        max_isometric_force=reference.specific_tension * pcsa,
-        optimal_fiber_length=lo,
-        secf_stiffness_max=reference.secf_stiffness_max * stiffness_ratio,
-        tendon_csa=reconstruction.ECRB_TENDON_CSA,
-    )
-    params = scale_muscle(
+    params = anchored_muscle(
         reference,
         name="ecrb",
-        pcsa=pcsa,
-        optimal_fiber_length=lo,
-        tendon_slack_length=slack,
+        pcsa=thesis.ECRB_MAX_ISOMETRIC_FORCE / reference.specific_tension,
+        optimal_fiber_length=thesis.ECRB_OPTIMAL_FIBER_LENGTH,
+        mtu_length=reconstruction.ECRB_NEUTRAL_MTU_LENGTH,
         tendon_csa=reconstruction.ECRB_TENDON_CSA,
         pennation_angle=0.0,
         source="ch.3 table 3.1 (MRI)",
