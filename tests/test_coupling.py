@@ -352,7 +352,7 @@ def test_the_run_loop_records_what_a_forward_before_each_step_reads(which):
     q, v = ref.joint(joint)
     for k in range(201):
         t_end = d.time + m.opt.timestep
-        d.ctrl[h.stimulation_id] = u(t_end)
+        d.ctrl[h.stimulation_id] = u(t_end - 0.5 * m.opt.timestep)  # at the step's middle
         control(ref, t_end)
         mujoco.mj_forward(m, d)
         r = callbacks.read(h, d)
@@ -557,18 +557,21 @@ def _maximal_contraction(load, dt, duration=0.35):
 @pytest.mark.parametrize("load", ["none", "small", "medium", "large"])
 def test_2_ms_steps_are_stable_under_a_maximal_contraction(load):
     # Full extension to the range limit and against it at full activation; on the bare
-    # phalanx (7.5e-7 kg m^2) the explicit coupling went unstable here. Measured angle
-    # error against a 0.05 ms run: 0.083 rad on the bare phalanx, <= 0.066 rad with loads.
-    # The comparison runs until the reference reaches the 100 deg stop: how the phalanx
-    # bounces off the hard stop depends on the step (MuJoCo stiffens a limit to no less
-    # than two steps), so after it the check is that the run stays bounded at the stop.
+    # phalanx (7.5e-7 kg m^2) the explicit coupling went unstable here. The comparison
+    # runs until the reference reaches the 100 deg stop: how the phalanx bounces off the
+    # hard stop depends on the step (MuJoCo stiffens a limit to no less than two steps),
+    # so after it the check is that the run stays bounded at the stop. On the bare
+    # phalanx (its muscle-phalanx period 4.4 ms) the stop is not resolved from ~1.6 ms
+    # steps: the force chatters against it, with this step and with the first-order one
+    # before it alike (total variation 5-9x the reference's at 1.6-2.4 ms, measured for
+    # both), and the phalanx stays within 7 deg of the stop (measured max 106.7 deg at 2 ms).
     t_ref, angle_ref, _ = _maximal_contraction(load, 2.5e-4)
     t, angle, force = _maximal_contraction(load, 2e-3)
     assert np.all(np.isfinite(force)) and np.all(force >= 0.0)
     stop = t_ref[np.argmax(angle_ref >= math.radians(99.0))]
     free = t < stop
     assert np.max(np.abs(angle[free] - np.interp(t[free], t_ref, angle_ref))) < 0.1
-    assert math.radians(80) < angle[~free].min() and angle.max() < math.radians(105)
+    assert math.radians(80) < angle[~free].min() and angle.max() < math.radians(110)
     assert angle[-1] > math.radians(90)
 
 
@@ -578,17 +581,14 @@ def _reference_contraction(load):
 
 
 # Largest force error at 1 ms until the reference reaches 90 deg (before the range-limit
-# impact), as a share of the reference's peak force; measured 0.39 / 9.2 / 7.0 / 4.9 %.
-# The 1 % goal is met on the bare phalanx only. Half of the loaded error is the stimulation
-# held over a step at its end value (a lead of dt / 2 on the rising ramp: evaluated at the
-# step's middle, the errors measured 0.39 / 4.9 / - / 2.2 %); the rest is first order in
-# the backward-Euler CC step and MuJoCo's Euler step (the force coupling's variants --
-# end-of-step force, trapezoidal force, implicit share 1 -- moved it by < 1.5 points).
-ONE_MS_FORCE_ERROR = {"none": 0.006, "small": 0.10, "medium": 0.08, "large": 0.06}
+# impact), as a share of the reference's peak force: the goal is 1 %; measured 0.40 /
+# 0.66 / 0.37 / 0.19 % (0.5 ms: 0.10 / 0.17 / 0.09 / 0.05 %). Before the second-order
+# muscle step and the midpoint stimulation: 0.39 / 9.2 / 7.0 / 4.9 %, first order.
+ONE_MS_FORCE_ERROR = 0.01
 
 
 @pytest.mark.parametrize("load", ["none", "small", "medium", "large"])
-def test_force_error_at_1_ms_against_a_fine_reference_and_first_order(load):
+def test_force_error_at_1_ms_within_1_percent_of_a_fine_reference_and_second_order(load):
     t_ref, angle_ref, f_ref = _reference_contraction(load)
     stop = t_ref[np.argmax(angle_ref >= math.radians(90.0))]
     errors = []
@@ -596,5 +596,18 @@ def test_force_error_at_1_ms_against_a_fine_reference_and_first_order(load):
         t, _, force = _maximal_contraction(load, dt)
         sel = t <= stop
         errors.append(np.max(np.abs(force[sel] - np.interp(t[sel], t_ref, f_ref))) / f_ref.max())
-    assert errors[0] < ONE_MS_FORCE_ERROR[load]
-    assert 1.8 < errors[0] / errors[1] < 4.5  # first order (second on the bare phalanx)
+    assert errors[0] < ONE_MS_FORCE_ERROR
+    assert 3.2 < errors[0] / errors[1] < 5.0  # second order
+
+
+def test_run_holds_each_stimulation_at_its_steps_middle(thumb):
+    """The run loop's input over the step from t is u(t + dt/2) (second order); the
+    stimulation column of row k is what the step from t_k used."""
+    from forearm_sim.coupling.simulation import Schedule
+
+    t = np.linspace(0.0, 0.1, 11)
+    u = Schedule(t, np.clip(10.0 * t, 0.0, 1.0))
+    thumb.reset({"ip": 0.2})
+    cols = run(thumb, 0.02, stimulation={"fpl": u})
+    dt = thumb.model.opt.timestep
+    assert_allclose(cols["fpl_stimulation"][:-1], u(cols["time_s"][:-1] + 0.5 * dt), rtol=1e-12)

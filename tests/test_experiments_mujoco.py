@@ -28,9 +28,10 @@ def test_inertia_peak_velocity_falls_and_comes_later_with_load(loads):
 
 def test_impulse_momentum_agrees_with_mujoco(loads):
     # Same muscle, same stimulation; the joint integrated two ways (semi-implicit MuJoCo vs
-    # the thesis's impulse-momentum update): within 5e-3 rad (0.3 deg) up to 90 deg.
+    # the thesis's impulse-momentum update), both second order: within 2e-3 rad (0.1 deg)
+    # up to 90 deg (measured 0.59 / 0.44 / 0.29 mrad for Ismall / Imed / Ilarge).
     for r in loads:
-        assert r.summary["impulse_momentum_max_angle_diff_rad"] < 5e-3
+        assert r.summary["impulse_momentum_max_angle_diff_rad"] < 2e-3
         # Compared over the whole flexion to 90 deg (reached at 0.19-0.22 s).
         until = r.summary["impulse_momentum_compared_until_s"]
         i = int(np.argmin(np.abs(r.columns["time_s"] - until)))

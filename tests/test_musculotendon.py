@@ -13,9 +13,16 @@ from numpy.testing import assert_allclose
 from forearm_sim.muscle import curves
 from forearm_sim.muscle.musculotendon import (
     N_OUT,
+    OUT_ACT,
+    OUT_DLCC_DMTU,
+    OUT_DLCC_DPREV,
+    OUT_FORCE,
+    OUT_LCC,
     OUT_STATUS,
+    OUT_STIFFNESS,
     MuscleState,
     Musculotendon,
+    extrapolated_step_kernel,
     step_kernel,
 )
 from forearm_sim.muscle.parameters import ActivationParameters, ForceLengthAxis, fpl
@@ -140,6 +147,68 @@ def test_convergence_order_as_dt_halves():
     assert err[-1] < 0.5  # N at 0.25 ms
 
 
+def extrapolated_run(m, t, u, L, start):
+    """Forces of :func:`extrapolated_step_kernel` over samples (u(t) interpolated to each
+    step's middle, as the MuJoCo run loop holds it)."""
+    out = np.empty(N_OUT)
+    a, lcc = start.activation, start.cc_length
+    force = [m.force(start, L[0])]
+    for i in range(1, t.size):
+        u_mid = np.interp(0.5 * (t[i - 1] + t[i]), t, u)
+        extrapolated_step_kernel(m.packed, a, lcc, u_mid, L[i - 1], L[i], t[i] - t[i - 1], out)
+        assert out[OUT_STATUS] == 0, i
+        a, lcc = out[OUT_ACT], out[OUT_LCC]
+        force.append(out[OUT_FORCE])
+    return np.array(force)
+
+
+def test_extrapolated_step_is_second_order_as_dt_halves():
+    """The step the MuJoCo coupling takes (backward Euler extrapolated from dt and dt/2)
+    on the same varying stimulation and length as the first-order test above: order 2,
+    and at 1 ms a smaller error than backward Euler's at 0.25 ms."""
+    m = Musculotendon(fpl(), "methods")
+
+    def inputs(dt):
+        t = np.arange(0, 0.8 + dt / 2, dt)
+        u = 0.5 - 0.4 * np.cos(2 * np.pi * 1.5 * t)
+        L = m.reference_mtu_length() + 2e-3 * np.sin(2 * np.pi * 2 * t)
+        return t, u, L
+
+    def run(dt):
+        t, u, L = inputs(dt)
+        f = extrapolated_run(m, t, u, L, m.equilibrium(L[0], 0.0))
+        return np.interp(np.linspace(0.2, 0.8, 61), t, f)
+
+    def backward_euler(dt):
+        t, u, L = inputs(dt)
+        tr = m.simulate(t, u, L, initial_state=m.equilibrium(L[0], 0.0))
+        return np.interp(np.linspace(0.2, 0.8, 61), t, tr.force)
+
+    ref = run(2e-5)
+    dts = [2e-3, 1e-3, 5e-4, 2.5e-4]
+    err = [np.max(np.abs(run(dt) - ref)) for dt in dts]
+    order = np.log2(np.array(err[:-1]) / np.array(err[1:]))
+    print("max force error (N) per dt:", dict(zip(dts, err)), "observed order:", order)
+    assert np.all((order > 1.7) & (order < 2.5))
+    assert err[1] < np.max(np.abs(backward_euler(2.5e-4) - ref))
+
+
+@pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3, 2e-2])
+def test_extrapolated_step_relaxes_a_stretched_tendon_at_zero_activation(dt):
+    """The stiffest case (no CC resistance): L-stable, the force decays to zero at any
+    step instead of ringing."""
+    m = Musculotendon(fpl(), NO_DELAY)
+    L0 = m.reference_mtu_length()
+    stretched = m.equilibrium(L0, 1.0)
+    t = np.arange(0, 0.05 + dt / 2, dt)
+    f = extrapolated_run(
+        m, t, np.zeros_like(t), np.full_like(t, L0), MuscleState(0.0, stretched.cc_length)
+    )
+    assert f[0] > 20.0
+    assert np.all(np.isfinite(f)) and np.all(f >= 0)
+    assert f[1] < 1e-6
+
+
 @pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3])
 def test_zero_activation_with_stretched_tendon_relaxes_to_zero(dt):
     m = Musculotendon(fpl(), NO_DELAY)
@@ -253,6 +322,67 @@ def test_compiled_step_equals_reference_python_step(which, a0, u, cc_offset, str
     step_kernel.py_func(*args, b)
     assert a[OUT_STATUS] == b[OUT_STATUS]
     assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
+@given(
+    which=st.sampled_from(["fpl", "ecrb", "fpl_curve", "fpl_cc"]),
+    a0=st.floats(0.0, 1.0),
+    u=st.floats(0.0, 1.0),
+    cc_offset=st.floats(-2e-3, 2e-3),
+    stretch=st.floats(-3e-3, 3e-3),
+    move=st.floats(-2e-3, 2e-3),
+    dt=st.floats(1e-5, 5e-3),
+    extrapolated=st.booleans(),
+)
+@settings(max_examples=200, deadline=None)
+def test_step_stiffness_and_sensitivities_equal_finite_differences(
+    which, a0, u, cc_offset, stretch, move, dt, extrapolated
+):
+    """The analytic dF/dl_end (the coupling's implicit stiffness), dL_cc/dl_end and
+    dL_cc/dL_cc_prev of both kernels against central differences of 10 nm, wherever the
+    SEC is taut on both sides (at the slack kink the derivative is one-sided): within
+    1e-4 relative plus 0.5 N/m (the solves' force tolerance over the difference)."""
+    from hypothesis import assume
+
+    from forearm_sim.muscle.parameters import TendonModel
+    from forearm_sim.muscle.scaling import ecrb
+
+    params = {
+        "fpl": fpl(),
+        "ecrb": ecrb(),
+        "fpl_curve": fpl(tendon_model=TendonModel.CURVE),
+        "fpl_cc": fpl(force_length_axis=ForceLengthAxis.CC),
+    }
+    m = Musculotendon(params[which])
+    length = m.reference_mtu_length()
+    l_prev = m.equilibrium(length, a0).cc_length + cc_offset
+    l_start, l_end = length + stretch, length + stretch + move
+
+    def step(l_prev, l_end):
+        out = np.zeros(N_OUT)
+        if extrapolated:
+            extrapolated_step_kernel(m.packed, a0, l_prev, u, l_start, l_end, dt, out)
+        else:
+            step_kernel(m.packed, a0, l_prev, u, l_end, dt, out)
+        return out
+
+    h = 1e-8
+    out, up, down = step(l_prev, l_end), step(l_prev, l_end + h), step(l_prev, l_end - h)
+    prev_up, prev_down = step(l_prev + h, l_end), step(l_prev - h, l_end)
+    runs = (out, up, down, prev_up, prev_down)
+    assume(all(r[OUT_STATUS] == 0 for r in runs))
+    assume(all(r[OUT_FORCE] > 1e-3 for r in runs))  # taut on both sides
+    fd_k = (up[OUT_FORCE] - down[OUT_FORCE]) / (2 * h)
+    fd_mtu = (up[OUT_LCC] - down[OUT_LCC]) / (2 * h)
+    fd_prev = (prev_up[OUT_LCC] - prev_down[OUT_LCC]) / (2 * h)
+    # Where the F-V or F-L curve has a kink inside the difference the two sides differ.
+    assume(
+        abs((up[OUT_FORCE] - out[OUT_FORCE]) - (out[OUT_FORCE] - down[OUT_FORCE]))
+        < 1e-3 * h * abs(fd_k) + 1e-8
+    )
+    assert_allclose(out[OUT_STIFFNESS], fd_k, rtol=1e-4, atol=0.5)
+    assert_allclose(out[OUT_DLCC_DMTU], fd_mtu, rtol=1e-4, atol=2e-5)
+    assert_allclose(out[OUT_DLCC_DPREV], fd_prev, rtol=1e-4, atol=2e-5)
 
 
 segments = st.lists(st.floats(0.0, 1.0), min_size=2, max_size=8)

@@ -69,12 +69,14 @@ def test_unknown_force_length_axis_is_named():
 
 def test_rest_is_1_01_lo_at_0_52_rad_on_the_kinematic_axis():
     m = Musculotendon(fpl())
-    x, dx = fl_argument(0.0, m.reference_mtu_length(), m.packed)
+    x, dx, dx_dmtu = fl_argument(0.0, m.reference_mtu_length(), m.packed)
     assert_allclose(x, 1.01, rtol=1e-12)
     assert dx == 0.0  # independent of the CC length (and so of the SEC stretch)
     # One radian of flexion shortens the muscle by 8.6 mm: x falls by 8.6 / 27.0.
-    x1, _ = fl_argument(0.0, m.reference_mtu_length() - 8.6e-3, m.packed)
+    x1 = fl_argument(0.0, m.reference_mtu_length() - 8.6e-3, m.packed)[0]
     assert_allclose(x - x1, 8.6e-3 / rc.FPL_OPTIMAL_FIBER_LENGTH, rtol=1e-12)
+    assert_allclose(dx_dmtu, 1.0 / rc.FPL_OPTIMAL_FIBER_LENGTH, rtol=1e-12)  # what the step's
+    # sensitivities use
 
 
 @pytest.mark.parametrize(("torque", "activation"), [(0.25, 0.18), (0.75, 0.54), (1.25, 0.90)])

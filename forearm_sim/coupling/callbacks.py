@@ -36,10 +36,13 @@ the activation actuator, one compiled kernel per step
    equilibrium at the current posture),
 2. writes the force -F at the current state and tendon length for the bias callback
    (into the force actuator's ``ctrl``, which MuJoCo does not use),
-3. takes the implicit muscle step over ``opt.timestep`` to the tendon length predicted at
-   the step's end (L + dt dL/dt) and returns its increments divided by dt as the rates,
-   so MuJoCo's Euler update of ``act`` lands exactly on the implicit step,
-4. sets the force's velocity gain from a second solve at a 0.1 um longer end length.
+3. takes the second-order muscle step over ``opt.timestep``
+   (:func:`~forearm_sim.muscle.musculotendon.extrapolated_step_kernel`: backward Euler
+   extrapolated from steps of dt and dt/2, L-stable) along the tendon length from L to
+   the length predicted at the step's end (L + dt dL/dt), and returns its increments
+   divided by dt as the rates, so MuJoCo's Euler update of ``act`` lands exactly on it,
+4. sets the force's velocity gain from that step's stiffness dF/dL at its end (exact, by
+   the implicit function theorem at the three solves' roots).
 
 Actuators marked with role ``ROLE_DELAY`` (the tasks' delay lines) get zero rates: their
 ``act`` holds stimulations in flight, written by the task between steps.
@@ -90,16 +93,16 @@ from forearm_sim.muscle.musculotendon import (
     N_OUT,
     N_PARAMS,
     OUT_ACT,
-    OUT_FORCE,
     OUT_LCC,
     OUT_STATUS,
+    OUT_STIFFNESS,
     STATUS_OK,
     MuscleState,
     Musculotendon,
     elements_kernel,
     equilibrium_kernel,
+    extrapolated_step_kernel,
     force_kernel,
-    step_kernel,
 )
 
 STIMULATION_MESSAGE = "stimulation of {name} must be finite and within [0, 1], got {value!r}"
@@ -139,7 +142,6 @@ _CODE_TEXT = {
     ACT_NO_PARAMETERS: "has no parameters yet: call coupling.attach",
 }
 _RK4 = int(mujoco.mjtIntegrator.mjINT_RK4)
-_PROBE_LENGTH = 1e-7  # m: the length step of the stiffness probe (force change ~ mN)
 # Share of the step's stiffness K made implicit. For a mass m on a spring k, MuJoCo's
 # semi-implicit step with a velocity gain c on the spring force is stable whenever
 # h^2 (k - 4 c / h) < 4 m: c = K h / 2 is stable at any step with a margin of 2 and adds
@@ -306,16 +308,12 @@ def hill_rate(
         return _fail(i, ACT_BAD_STIMULATION, ids, ctrl)
     out = np.empty(N_OUT)
     l_end = l_mtu + dt * ten_velocity[t]
-    step_kernel(p, a, l_cc, u, l_end, dt, out)
+    extrapolated_step_kernel(p, a, l_cc, u, l_mtu, l_end, dt, out)
     if out[OUT_STATUS] != STATUS_OK:
         return _fail(i, ACT_STEP_FAILED, ids, ctrl)
     # The step's stiffness K = dF/dL at its end (SEC in series with the CC's F-V
-    # response), by a second solve: the force actuator's velocity gain is -K dt / 2.
-    probe = np.empty(N_OUT)
-    step_kernel(p, a, l_cc, u, l_end + _PROBE_LENGTH, dt, probe)
-    if probe[OUT_STATUS] == STATUS_OK:
-        stiffness = (probe[OUT_FORCE] - out[OUT_FORCE]) / _PROBE_LENGTH
-        act[iv] = -_IMPLICIT_SHARE * max(stiffness, 0.0) * dt
+    # response): the force actuator's velocity gain is -K dt / 2.
+    act[iv] = -_IMPLICIT_SHARE * max(out[OUT_STIFFNESS], 0.0) * dt
     ctrl[fid] = -force_kernel(p, a, l_cc, l_mtu)  # the force, for hill_bias
     ctrl[cid] = (out[OUT_LCC] - l_cc) / dt
     ctrl[i] = ACT_OK

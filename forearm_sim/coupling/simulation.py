@@ -117,7 +117,7 @@ def attach_muscles(
 
 
 def stimulation_schedule(time, stimulation, delay: float) -> Schedule:
-    """u(t - delay) from samples, for the step ending at t (validated, held at ends; the
+    """u(t - delay) from samples, for :func:`run` (validated, held at ends; the
     delay is the muscle's, ``muscle.activation.delay``: see
     :class:`forearm_sim.muscle.activation.DelayLine`).
 
@@ -261,11 +261,15 @@ def run(
     callbacks were not installed.
 
     Args:
-        stimulation: Muscle name -> u(t) for the step ending at t (delay included): a
+        stimulation: Muscle name -> u(t) (delay included): a
             :class:`forearm_sim.muscle.activation.Schedule` (evaluated for all steps at
             once) or a function of time only (called once per step, before the run).
-        control: Called before each step with (rig, t_end) to drive motors or loads;
-            stimulation and control are evaluated at the step's end time.
+            Each step holds u at the step's middle, t + dt/2: the muscle step is second
+            order (:func:`forearm_sim.muscle.musculotendon.extrapolated_step_kernel`), and
+            u at either end would lead or lag by dt/2, a first-order error (it was 5 %
+            of peak force at 1 ms on the loaded thumb).
+        control: Called before each step with (rig, t_end) to drive motors or loads,
+            evaluated at the step's end time.
         recorder: Optional :class:`forearm_sim.io.recording.RunRecorder`: it needs the
             whole data at t, so each step is preceded by a forward (same results).
 
@@ -288,7 +292,7 @@ def run(
     )
     values = np.empty((n + 1, len(names)))
     for j, name in enumerate(names):
-        values[:, j] = _inputs(stimulation[name], t_end)
+        values[:, j] = _inputs(stimulation[name], t_end - 0.5 * dt)  # midpoints
     rows = np.empty((n + 2, series.width))
     callbacks.install_callbacks()
     before = warning_counts(d)

@@ -243,7 +243,13 @@ def impulse_momentum(
     """The thesis's joint integration: angular impulse = change of angular momentum.
 
     ω_{n+1} = ω_n - F_n r Δt / I, θ_{n+1} = θ_n + ω_{n+1} Δt, with the musculotendon
-    length L = L_ref + r (θ - θ_ref) and the muscle advanced by its implicit step.
+    length L = L_ref + r (θ - θ_ref) and the muscle advanced along L(θ_n) -> L(θ_{n+1}) by
+    the coupling's second-order step (:meth:`Musculotendon.extrapolated_step`, u at the
+    step's middle, as :func:`forearm_sim.coupling.simulation.run` holds it). An
+    independent integration of the same joint: the check of MuJoCo's joint dynamics and
+    coupling must not share their errors (with the first-order muscle step and u at the
+    step's end, it agreed with the first-order coupling to 0.9 mrad while both were
+    16 mrad off the converged angle at 0.5 ms).
 
     Args:
         moment_arm: r = dL/dθ, m (default FPL's about the IP joint: -8.6 mm, flexion
@@ -267,8 +273,10 @@ def impulse_momentum(
     for k in range(1, len(time)):
         dt = time[k] - time[k - 1]
         omega += -force * r * dt / inertia_kgm2
+        start = length(theta)
         theta += omega * dt
-        state, step = muscle.step(state, u(time[k]), length(theta), dt)
+        u_mid = u(time[k] - 0.5 * dt)
+        state, step = muscle.extrapolated_step(state, u_mid, start, length(theta), dt)
         force = step.force
         out[k] = theta
     return out

@@ -4,7 +4,8 @@ Pandy et al. (1992) first-order form, nonlinear in u:
 
     da/dt = (u - a) * (u / tau_rise + (1 - u) / tau_fall)
 
-With u held over a step (u is the delayed stimulation at the step's end) the equation is
+With u held over a step (the delayed stimulation at the step's end in muscle-only runs,
+at its middle in MuJoCo runs, which makes the coupled step second order) the equation is
 linear in a, so a step is integrated exactly: a_{n+1} = u + (a_n - u) exp(-λ dt),
 λ = u/tau_rise + (1 - u)/tau_fall. This is unconditionally stable and keeps a in [0, 1].
 A step of u from 0 to 1 gives a 10-90 % rise of tau_rise ln 9; a step from 1 to 0 a

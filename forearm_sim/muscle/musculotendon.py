@@ -71,7 +71,8 @@ FL_AXIS_KINEMATIC = int(ForceLengthAxis.KINEMATIC)
 
 # Layout of one step's output vector.
 OUT_ACT, OUT_LCC, OUT_VCC, OUT_FORCE, OUT_XF, OUT_LT, OUT_ITER, OUT_STATUS = range(8)
-N_OUT = 8
+OUT_STIFFNESS, OUT_DLCC_DMTU, OUT_DLCC_DPREV = 8, 9, 10
+N_OUT = 11
 
 STATUS_OK, STATUS_NONFINITE, STATUS_NO_CONVERGENCE, STATUS_BAD_LENGTH = 0, 1, 2, 3
 _STATUS_TEXT = {
@@ -135,15 +136,15 @@ def pack(params: MuscleParameters, activation: ActivationParameters) -> np.ndarr
 
 @njit(cache=True)
 def fl_argument(length, l_mtu, p):
-    """Where F-L is read, x = L / Lo, and dx/dL_cc.
+    """Where F-L is read, x = L / Lo, dx/dL_cc and dx/dL_mtu.
 
     Kinematic axis: the muscle length from the musculotendon length alone,
     x = x_ref + (L_mtu - L_mtu,ref) / Lo, fixed over a step (dx/dL_cc = 0). CC axis:
     x = L_cc / Lo.
     """
     if p[FL_AXIS] == FL_AXIS_KINEMATIC:
-        return p[FL_X_REF] + (l_mtu - p[L_MTU_REF]) / p[LO], 0.0
-    return length / p[LO], 1.0 / p[LO]
+        return p[FL_X_REF] + (l_mtu - p[L_MTU_REF]) / p[LO], 0.0, 1.0 / p[LO]
+    return length / p[LO], 1.0 / p[LO], 0.0
 
 
 @njit(cache=True)
@@ -155,7 +156,7 @@ def _fl_positions(cc, mtu, p, out):
 @njit(cache=True)
 def force_length_factor(length, l_mtu, p):
     """FL at a CC length and musculotendon length, on the muscle's F-L axis."""
-    x, _ = fl_argument(length, l_mtu, p)
+    x = fl_argument(length, l_mtu, p)[0]
     return curves.force_length(x, p[FL_W_SHORT], p[FL_W_LONG])[0]
 
 
@@ -238,17 +239,18 @@ def elements_kernel(p, a, l_cc, l_mtu, out):
 
 @njit(cache=True)
 def _balance(length, activation, l_prev, l_mtu, dt, kf, p):
-    """h(L) of the module docstring and dh/dL (``activation`` over the step; not Hill's a,
-    which is ``p[HILL_A]``)."""
+    """h(L) of the module docstring and its partial derivatives with respect to L, L_mtu
+    and L_cc_prev (``activation`` over the step; not Hill's a, which is ``p[HILL_A]``)."""
     f_sec, k_sec, _, _ = series_force(l_mtu - length, kf, p)
-    x, dx = fl_argument(length, l_mtu, p)
+    x, dx, dx_dmtu = fl_argument(length, l_mtu, p)
     fl, dfl = curves.force_length(x, p[FL_W_SHORT], p[FL_W_LONG])
     po_eff = activation * fl * p[PO]
     f_cc, df_dv, df_dpo = curves.force_velocity(
         (length - l_prev) / dt, po_eff, p[HILL_A], p[HILL_B], p[SATURATION]
     )
-    dh = -k_sec - df_dv / dt - df_dpo * activation * p[PO] * dfl * dx
-    return f_sec - f_cc, dh
+    df_dfl = df_dpo * activation * p[PO] * dfl
+    dh = -k_sec - df_dv / dt - df_dfl * dx
+    return f_sec - f_cc, dh, k_sec - df_dfl * dx_dmtu, df_dv / dt
 
 
 @njit(cache=True)
@@ -278,8 +280,10 @@ def step_kernel(p, a_prev, l_prev, u, l_mtu, dt, out):
         u: Delayed stimulation over the step, in [0, 1].
         l_mtu: Musculotendon length at the step's end, m.
         dt: Step, s (> 0).
-        out: Output vector, shape (8,), written with activation, CC length, CC velocity,
-            force, SECf stretch, tendon length, iterations and status.
+        out: Output vector, shape (N_OUT,), written with activation, CC length, CC
+            velocity, force, SECf stretch, tendon length, iterations, status, the step's
+            stiffness dF/dL_mtu (N/m), dL_cc/dL_mtu and dL_cc/dL_cc_prev (see
+            :func:`_sensitivities`).
     """
     if not (
         math.isfinite(a_prev)
@@ -300,9 +304,10 @@ def step_kernel(p, a_prev, l_prev, u, l_mtu, dt, out):
     status = STATUS_NO_CONVERGENCE
     dx = hi - lo
     it = 0
+    dh = dh_dmtu = dh_dprev = 0.0
     while it < _MAX_ITER:
         it += 1
-        h, dh = _balance(length, a, l_prev, l_mtu, dt, kf, p)
+        h, dh, dh_dmtu, dh_dprev = _balance(length, a, l_prev, l_mtu, dt, kf, p)
         if h > 0.0:
             lo = length
         else:
@@ -313,7 +318,8 @@ def step_kernel(p, a_prev, l_prev, u, l_mtu, dt, out):
         length, dx = _next_iterate(length, h, dh, lo, hi, dx)
     if length <= 0.0:
         status = STATUS_BAD_LENGTH
-    f, _, xf, lt = series_force(l_mtu - length, kf, p)
+    f, k_sec, xf, lt = series_force(l_mtu - length, kf, p)
+    d_mtu, d_prev = _sensitivities(dh, dh_dmtu, dh_dprev)
     out[OUT_ACT] = a
     out[OUT_LCC] = length
     out[OUT_VCC] = (length - l_prev) / dt
@@ -322,6 +328,74 @@ def step_kernel(p, a_prev, l_prev, u, l_mtu, dt, out):
     out[OUT_LT] = lt
     out[OUT_ITER] = it
     out[OUT_STATUS] = status if math.isfinite(f) else STATUS_NONFINITE
+    out[OUT_STIFFNESS] = k_sec * (1.0 - d_mtu)
+    out[OUT_DLCC_DMTU] = d_mtu
+    out[OUT_DLCC_DPREV] = d_prev
+
+
+@njit(cache=True)
+def _sensitivities(dh, dh_dmtu, dh_dprev):
+    """dL_cc/dL_mtu and dL_cc/dL_cc_prev of a step's root, from the partials of h there
+    (implicit function theorem). Where h is flat or increasing in L (zero activation and
+    a slack SEC; the descending limb on the cc axis) the root does not move smoothly:
+    (0, 0), which counts the whole SEC stiffness in the step's stiffness."""
+    if dh < 0.0:
+        return -dh_dmtu / dh, -dh_dprev / dh
+    return 0.0, 0.0
+
+
+@njit(cache=True)
+def extrapolated_step_kernel(p, a_prev, l_prev, u, l_start, l_end, dt, out):
+    """One second-order step: backward Euler extrapolated (Richardson).
+
+    Two backward-Euler steps of dt/2 (the musculotendon length through the midpoint
+    (l_start + l_end) / 2) and one of dt give CC lengths L2 and L1; the step ends at
+    2 L2 - L1, whose error is O(dt^3) per step where backward Euler's is O(dt^2). For
+    the stiff modes of the CC (the SEC against the F-V damping, fast at low activation)
+    it stays L-stable: the amplification of y' = z y / dt is 2 / (1 - z/2)^2 - 1 / (1 - z),
+    below 1 in magnitude for every z < 0 and zero as z -> -inf. Activation is exact over
+    the step for the held ``u`` (as in :func:`step_kernel`); ``u`` is the stimulation at
+    the step's middle for a second-order result when it varies.
+
+    Args:
+        l_start, l_end: Musculotendon length at the step's start and end, m; the other
+            arguments and ``out`` as for :func:`step_kernel`. ``out[OUT_STIFFNESS]`` is
+            dF/dl_end of this step (the chain through both half steps), the iterations
+            are those of the three solves.
+    """
+    half = np.empty(N_OUT)
+    full = np.empty(N_OUT)
+    step_kernel(p, a_prev, l_prev, u, 0.5 * (l_start + l_end), 0.5 * dt, half)
+    step_kernel(p, a_prev, l_prev, u, l_end, dt, full)
+    if half[OUT_STATUS] != STATUS_OK or full[OUT_STATUS] != STATUS_OK:
+        out[OUT_STATUS] = max(half[OUT_STATUS], full[OUT_STATUS])
+        return
+    step_kernel(p, half[OUT_ACT], half[OUT_LCC], u, l_end, 0.5 * dt, out)
+    if out[OUT_STATUS] != STATUS_OK:
+        return
+    a = out[OUT_ACT]
+    length = 2.0 * out[OUT_LCC] - full[OUT_LCC]
+    # dL/dl_end: the second half step directly and through the midpoint length of the
+    # first (dl_mid/dl_end = 1/2), twice, less the full step.
+    d_end = (
+        2.0 * (out[OUT_DLCC_DMTU] + out[OUT_DLCC_DPREV] * 0.5 * half[OUT_DLCC_DMTU])
+        - full[OUT_DLCC_DMTU]
+    )
+    kf = curves.secf_stiffness(a, p[KF0], p[KF1], p[KFE])
+    f, k_sec, xf, lt = series_force(l_end - length, kf, p)
+    out[OUT_LCC] = length
+    out[OUT_VCC] = (length - l_prev) / dt
+    out[OUT_FORCE] = f
+    out[OUT_XF] = xf
+    out[OUT_LT] = lt
+    out[OUT_ITER] += half[OUT_ITER] + full[OUT_ITER]
+    out[OUT_STIFFNESS] = k_sec * (1.0 - d_end)
+    out[OUT_DLCC_DMTU] = d_end
+    out[OUT_DLCC_DPREV] = 2.0 * out[OUT_DLCC_DPREV] * half[OUT_DLCC_DPREV] - full[OUT_DLCC_DPREV]
+    if not length > 0.0:
+        out[OUT_STATUS] = STATUS_BAD_LENGTH
+    elif not math.isfinite(f):
+        out[OUT_STATUS] = STATUS_NONFINITE
 
 
 @njit(cache=True)
@@ -342,7 +416,7 @@ def equilibrium_kernel(p, l_mtu, a):
     step = hi - lo
     for _ in range(200):
         f_sec, k_sec, _, _ = series_force(l_mtu - length, kf, p)
-        x, dx = fl_argument(length, l_mtu, p)
+        x, dx, _ = fl_argument(length, l_mtu, p)
         fl, dfl = curves.force_length(x, p[FL_W_SHORT], p[FL_W_LONG])
         h = f_sec - a * fl * p[PO]
         if h > 0.0:
@@ -634,20 +708,44 @@ class Musculotendon:
                 length, ``mtu_length`` or ``dt`` not finite and > 0 (named).
             MuscleStateError: the step cannot be taken (the message holds the state).
         """
+        return self._step(state, stimulation, None, mtu_length, dt)
+
+    def extrapolated_step(
+        self, state: MuscleState, stimulation: float, start_length: float, end_length: float, dt
+    ):
+        """One second-order step (:func:`extrapolated_step_kernel`, the MuJoCo coupling's):
+        the musculotendon goes from ``start_length`` to ``end_length`` (m) over the step;
+        ``stimulation`` is u at the step's middle. Returns and raises as :meth:`step`."""
+        _check_mtu_length(start_length, "start_length")
+        return self._step(state, stimulation, start_length, end_length, dt)
+
+    def _step(self, state, stimulation, start_length, mtu_length, dt):
         check_stimulation(stimulation)
         _check_state(state)
         _check_mtu_length(mtu_length)
         _check_finite_positive("dt", dt)
         out = np.zeros(N_OUT)
-        step_kernel(
-            self.packed,
-            state.activation,
-            state.cc_length,
-            float(stimulation),
-            float(mtu_length),
-            float(dt),
-            out,
-        )
+        if start_length is None:
+            step_kernel(
+                self.packed,
+                state.activation,
+                state.cc_length,
+                float(stimulation),
+                float(mtu_length),
+                float(dt),
+                out,
+            )
+        else:
+            extrapolated_step_kernel(
+                self.packed,
+                state.activation,
+                state.cc_length,
+                float(stimulation),
+                float(start_length),
+                float(mtu_length),
+                float(dt),
+                out,
+            )
         if out[OUT_STATUS] != STATUS_OK:
             raise _state_error(
                 out[OUT_STATUS],
