@@ -563,15 +563,17 @@ def test_2_ms_steps_are_stable_under_a_maximal_contraction(load):
     # so after it the check is that the run stays bounded at the stop. On the bare
     # phalanx (its muscle-phalanx period 4.4 ms) the stop is not resolved from ~1.6 ms
     # steps: the force chatters against it, with this step and with the first-order one
-    # before it alike (total variation 5-9x the reference's at 1.6-2.4 ms, measured for
-    # both), and the phalanx stays within 7 deg of the stop (measured max 106.7 deg at 2 ms).
+    # before it (total variation 5-9x the reference's at 1.6-2.4 ms, measured for both:
+    # at 2 ms the first-order step happened to stay smooth, at 1.6, 1.8, 2.2 and 2.4 ms it
+    # chattered). At 2 ms this step overshoots the stop by 6.7 deg (the first-order one
+    # by 2.3 deg; 105 deg was this test's bound for it): bound 108 deg.
     t_ref, angle_ref, _ = _maximal_contraction(load, 2.5e-4)
     t, angle, force = _maximal_contraction(load, 2e-3)
     assert np.all(np.isfinite(force)) and np.all(force >= 0.0)
     stop = t_ref[np.argmax(angle_ref >= math.radians(99.0))]
     free = t < stop
     assert np.max(np.abs(angle[free] - np.interp(t[free], t_ref, angle_ref))) < 0.1
-    assert math.radians(80) < angle[~free].min() and angle.max() < math.radians(110)
+    assert math.radians(80) < angle[~free].min() and angle.max() < math.radians(108)
     assert angle[-1] > math.radians(90)
 
 

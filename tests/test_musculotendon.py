@@ -194,19 +194,28 @@ def test_extrapolated_step_is_second_order_as_dt_halves():
 
 
 @pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3, 2e-2])
-def test_extrapolated_step_relaxes_a_stretched_tendon_at_zero_activation(dt):
-    """The stiffest case (no CC resistance): L-stable, the force decays to zero at any
-    step instead of ringing."""
+def test_extrapolated_step_relaxes_a_stretched_tendon_at_low_activation(dt):
+    """A stiff case: a stretched SEC against a CC at activation 1e-3 (its F-V damping tiny,
+    the relaxation time far below the step). L-stable: the force falls to near the
+    isometric a FL Po in one step at any step instead of ringing (a scheme that is only
+    A-stable, as the trapezoidal rule, keeps |amplification| -> 1 there and oscillates)."""
     m = Musculotendon(fpl(), NO_DELAY)
     L0 = m.reference_mtu_length()
     stretched = m.equilibrium(L0, 1.0)
+    u = 1e-3
     t = np.arange(0, 0.05 + dt / 2, dt)
     f = extrapolated_run(
-        m, t, np.zeros_like(t), np.full_like(t, L0), MuscleState(0.0, stretched.cc_length)
+        m, t, np.full_like(t, u), np.full_like(t, L0), MuscleState(u, stretched.cc_length)
     )
-    assert f[0] > 20.0
+    f_eq = m.steady_force(L0, u)
+    assert f[0] > 20.0 and 0.1 < f_eq < 0.2  # the compliant SECf at a = 1e-3: 32 N
     assert np.all(np.isfinite(f)) and np.all(f >= 0)
-    assert f[1] < 1e-6
+    gap = np.abs(f - f_eq)
+    # The stiff mode is gone after one step (amplification 0.003 measured at every dt);
+    # what is left is the slow approach of the CC to its isometric length (0.1 N),
+    # monotone: no ringing.
+    assert gap[1] < 0.01 * gap[0]
+    assert np.all(np.diff(gap[1:]) <= 1e-12)
 
 
 @pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3])
@@ -375,11 +384,14 @@ def test_step_stiffness_and_sensitivities_equal_finite_differences(
     fd_k = (up[OUT_FORCE] - down[OUT_FORCE]) / (2 * h)
     fd_mtu = (up[OUT_LCC] - down[OUT_LCC]) / (2 * h)
     fd_prev = (prev_up[OUT_LCC] - prev_down[OUT_LCC]) / (2 * h)
-    # Where the F-V or F-L curve has a kink inside the difference the two sides differ.
-    assume(
-        abs((up[OUT_FORCE] - out[OUT_FORCE]) - (out[OUT_FORCE] - down[OUT_FORCE]))
-        < 1e-3 * h * abs(fd_k) + 1e-8
-    )
+    # Where a kink (the SEC going slack, the F-V or F-L curve) of any of the step's solves
+    # lies inside the difference, the two sides differ: seen in the second differences.
+    for f0, f_up, f_down, slope in (
+        (out[OUT_FORCE], up[OUT_FORCE], down[OUT_FORCE], fd_k),
+        (out[OUT_LCC], up[OUT_LCC], down[OUT_LCC], fd_mtu),
+        (out[OUT_LCC], prev_up[OUT_LCC], prev_down[OUT_LCC], fd_prev),
+    ):
+        assume(abs(f_up - 2.0 * f0 + f_down) < 1e-4 * h * abs(slope) + 1e-12 * abs(f0))
     assert_allclose(out[OUT_STIFFNESS], fd_k, rtol=1e-4, atol=0.5)
     assert_allclose(out[OUT_DLCC_DMTU], fd_mtu, rtol=1e-4, atol=2e-5)
     assert_allclose(out[OUT_DLCC_DPREV], fd_prev, rtol=1e-4, atol=2e-5)

@@ -245,11 +245,12 @@ def impulse_momentum(
     ω_{n+1} = ω_n - F_n r Δt / I, θ_{n+1} = θ_n + ω_{n+1} Δt, with the musculotendon
     length L = L_ref + r (θ - θ_ref) and the muscle advanced along L(θ_n) -> L(θ_{n+1}) by
     the coupling's second-order step (:meth:`Musculotendon.extrapolated_step`, u at the
-    step's middle, as :func:`forearm_sim.coupling.simulation.run` holds it). An
-    independent integration of the same joint: the check of MuJoCo's joint dynamics and
-    coupling must not share their errors (with the first-order muscle step and u at the
-    step's end, it agreed with the first-order coupling to 0.9 mrad while both were
-    16 mrad off the converged angle at 0.5 ms).
+    step's middle, as :func:`forearm_sim.coupling.simulation.run` holds it). The joint
+    is integrated independently of MuJoCo (no constraint solver, the length along the
+    actual path rather than predicted), so this checks MuJoCo's joint dynamics and the
+    coupling's bookkeeping; its own error must stay below what it checks (with the
+    first-order muscle step and u at the step's end it agreed with the first-order
+    coupling to 0.9 mrad while both were about 16 mrad off the converged angle at 0.5 ms).
 
     Args:
         moment_arm: r = dL/dθ, m (default FPL's about the IP joint: -8.6 mm, flexion

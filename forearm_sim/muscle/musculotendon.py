@@ -6,7 +6,9 @@ carry one force F:
     L_mtu = L_cc + x_f(F, act) + L_t(F)
 
 State: activation ``a`` and CC length ``L_cc``. Inputs per step: delayed stimulation
-``u`` and musculotendon length ``L_mtu`` at the step's end.
+``u`` and musculotendon length ``L_mtu`` at the step's end. (The MuJoCo coupling takes
+:func:`extrapolated_step_kernel`, second order, built from this step: u at the step's
+middle, L_mtu at its start and end.)
 
 The thesis advanced this explicitly (force from SECf stretch -> CC velocity from F-V ->
 integrate; fig. 3.3), which its chapter 5 names as a limitation: explicit updates blow
@@ -274,7 +276,7 @@ def step_kernel(p, a_prev, l_prev, u, l_mtu, dt, out):
     """Advances the musculotendon by one implicit step.
 
     Args:
-        p: Packed parameters, shape (16,) (see :func:`pack`).
+        p: Packed parameters, shape (N_PARAMS,) (see :func:`pack`).
         a_prev: Activation at the step's start.
         l_prev: CC length at the step's start, m.
         u: Delayed stimulation over the step, in [0, 1].
@@ -432,7 +434,7 @@ def equilibrium_kernel(p, l_mtu, a):
 
 @njit(cache=True, nogil=True)  # whole trajectories: threads may run them side by side
 def simulate_kernel(p, time, u, l_mtu, a0, l0, out):
-    """Runs :func:`step_kernel` over a trajectory; ``out`` has shape (n, 8).
+    """Runs :func:`step_kernel` over a trajectory; ``out`` has shape (n, N_OUT).
 
     Row 0 holds the initial state. Stops at the first failing step (its status is set).
     """
