@@ -30,6 +30,20 @@ from forearm_sim.muscle.parameters import ActivationParameters, ForceLengthAxis,
 NO_DELAY = ActivationParameters(0.045, 0.090, 0.0)
 
 
+def variant(which):
+    """The muscles the property tests draw from: FPL, ECRB, FPL with the curve tendon and
+    FPL with F-L on the CC axis."""
+    from forearm_sim.muscle.parameters import TendonModel
+    from forearm_sim.muscle.scaling import ecrb
+
+    return {
+        "fpl": fpl,
+        "ecrb": ecrb,
+        "fpl_curve": lambda: fpl(tendon_model=TendonModel.CURVE),
+        "fpl_cc": lambda: fpl(force_length_axis=ForceLengthAxis.CC),
+    }[which]()
+
+
 def held(muscle, u, length, duration=1.5, dt=5e-4):
     t = np.arange(0, duration, dt)
     return muscle.simulate(t, np.full_like(t, u), length)
@@ -127,21 +141,38 @@ def test_series_stiffness_identity_from_small_length_steps(u):
     assert_allclose(kf_recovered, kf, rtol=5e-3)
 
 
+CONVERGENCE_STEPS = [2e-3, 1e-3, 5e-4, 2.5e-4]
+
+
+def varying_contraction(m, dt):
+    """0.8 s of varying stimulation and length, sampled every ``dt``: (t, u, L)."""
+    t = np.arange(0, 0.8 + dt / 2, dt)
+    u = 0.5 - 0.4 * np.cos(2 * np.pi * 1.5 * t)
+    L = m.reference_mtu_length() + 2e-3 * np.sin(2 * np.pi * 2 * t)
+    return t, u, L
+
+
+def backward_euler_forces(m, dt):
+    """Force of ``Musculotendon.simulate`` on :func:`varying_contraction`, 0.2-0.8 s."""
+    t, u, L = varying_contraction(m, dt)
+    tr = m.simulate(t, u, L, initial_state=m.equilibrium(L[0], 0.0))
+    return np.interp(np.linspace(0.2, 0.8, 61), t, tr.force)
+
+
+def errors_and_orders(run, ref):
+    """Largest force error (N) of ``run(dt)`` against ``ref`` per step of
+    CONVERGENCE_STEPS, and the observed order between consecutive steps."""
+    err = [np.max(np.abs(run(dt) - ref)) for dt in CONVERGENCE_STEPS]
+    order = np.log2(np.array(err[:-1]) / np.array(err[1:]))
+    print("max force error (N) per dt:", dict(zip(CONVERGENCE_STEPS, err)), "order:", order)
+    return err, order
+
+
 def test_convergence_order_as_dt_halves():
     m = Musculotendon(fpl(), "methods")
-
-    def run(dt):
-        t = np.arange(0, 0.8 + dt / 2, dt)
-        u = 0.5 - 0.4 * np.cos(2 * np.pi * 1.5 * t)
-        L = m.reference_mtu_length() + 2e-3 * np.sin(2 * np.pi * 2 * t)
-        tr = m.simulate(t, u, L, initial_state=m.equilibrium(L[0], 0.0))
-        return np.interp(np.linspace(0.2, 0.8, 61), t, tr.force)
-
-    ref = run(1e-5)
-    dts = [2e-3, 1e-3, 5e-4, 2.5e-4]
-    err = [np.max(np.abs(run(dt) - ref)) for dt in dts]
-    order = np.log2(np.array(err[:-1]) / np.array(err[1:]))
-    print("max force error (N) per dt:", dict(zip(dts, err)), "observed order:", order)
+    err, order = errors_and_orders(
+        lambda dt: backward_euler_forces(m, dt), backward_euler_forces(m, 1e-5)
+    )
     assert np.all(np.diff(err) < 0)
     assert np.all((order > 0.8) & (order < 1.3))  # backward Euler: first order
     assert err[-1] < 0.5  # N at 0.25 ms
@@ -168,29 +199,15 @@ def test_extrapolated_step_is_second_order_as_dt_halves():
     and at 1 ms a smaller error than backward Euler's at 0.25 ms."""
     m = Musculotendon(fpl(), "methods")
 
-    def inputs(dt):
-        t = np.arange(0, 0.8 + dt / 2, dt)
-        u = 0.5 - 0.4 * np.cos(2 * np.pi * 1.5 * t)
-        L = m.reference_mtu_length() + 2e-3 * np.sin(2 * np.pi * 2 * t)
-        return t, u, L
-
     def run(dt):
-        t, u, L = inputs(dt)
+        t, u, L = varying_contraction(m, dt)
         f = extrapolated_run(m, t, u, L, m.equilibrium(L[0], 0.0))
         return np.interp(np.linspace(0.2, 0.8, 61), t, f)
 
-    def backward_euler(dt):
-        t, u, L = inputs(dt)
-        tr = m.simulate(t, u, L, initial_state=m.equilibrium(L[0], 0.0))
-        return np.interp(np.linspace(0.2, 0.8, 61), t, tr.force)
-
     ref = run(2e-5)
-    dts = [2e-3, 1e-3, 5e-4, 2.5e-4]
-    err = [np.max(np.abs(run(dt) - ref)) for dt in dts]
-    order = np.log2(np.array(err[:-1]) / np.array(err[1:]))
-    print("max force error (N) per dt:", dict(zip(dts, err)), "observed order:", order)
+    err, order = errors_and_orders(run, ref)
     assert np.all((order > 1.7) & (order < 2.5))
-    assert err[1] < np.max(np.abs(backward_euler(2.5e-4) - ref))
+    assert err[1] < np.max(np.abs(backward_euler_forces(m, 2.5e-4) - ref))
 
 
 @pytest.mark.parametrize("dt", [1e-4, 5e-4, 1e-3, 2e-3, 2e-2])
@@ -318,11 +335,7 @@ def test_compiled_step_equals_reference_python_step(which, a0, u, cc_offset, str
     """Over activations, stimulations, off-equilibrium CC lengths, stretches and steps from
     1 us to 20 ms (each muscle and tendon law), not at one point: same status, and every
     output within 1e-12 relative (the kernels differ only by compilation)."""
-    from forearm_sim.muscle.parameters import TendonModel
-    from forearm_sim.muscle.scaling import ecrb
-
-    params = {"fpl": fpl(), "ecrb": ecrb(), "fpl_curve": fpl(tendon_model=TendonModel.CURVE)}
-    m = Musculotendon(params[which])
+    m = Musculotendon(variant(which))
     length = m.reference_mtu_length()
     s = m.equilibrium(length, a0)
     a, b = np.zeros(N_OUT), np.zeros(N_OUT)
@@ -353,16 +366,7 @@ def test_step_stiffness_and_sensitivities_equal_finite_differences(
     1e-4 relative plus 0.5 N/m (the solves' force tolerance over the difference)."""
     from hypothesis import assume
 
-    from forearm_sim.muscle.parameters import TendonModel
-    from forearm_sim.muscle.scaling import ecrb
-
-    params = {
-        "fpl": fpl(),
-        "ecrb": ecrb(),
-        "fpl_curve": fpl(tendon_model=TendonModel.CURVE),
-        "fpl_cc": fpl(force_length_axis=ForceLengthAxis.CC),
-    }
-    m = Musculotendon(params[which])
+    m = Musculotendon(variant(which))
     length = m.reference_mtu_length()
     l_prev = m.equilibrium(length, a0).cc_length + cc_offset
     l_start, l_end = length + stretch, length + stretch + move
@@ -409,16 +413,7 @@ segments = st.lists(st.floats(0.0, 1.0), min_size=2, max_size=8)
 )
 @settings(max_examples=40, deadline=None)
 def test_random_trajectories_are_finite_nonnegative_and_balanced(u_levels, amps, freqs, dt, which):
-    from forearm_sim.muscle.parameters import TendonModel
-    from forearm_sim.muscle.scaling import ecrb
-
-    params = {
-        "fpl": fpl(),
-        "ecrb": ecrb(),
-        "fpl_curve": fpl(tendon_model=TendonModel.CURVE),
-        "fpl_cc": fpl(force_length_axis=ForceLengthAxis.CC),
-    }
-    m = Musculotendon(params[which])
+    m = Musculotendon(variant(which))
     t = np.arange(0, 0.4, dt)
     u = np.array(u_levels)[np.minimum((t / 0.4 * len(u_levels)).astype(int), len(u_levels) - 1)]
     L = m.reference_mtu_length() + sum(a * np.sin(2 * np.pi * f * t) for a, f in zip(amps, freqs))
