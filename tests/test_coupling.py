@@ -613,3 +613,21 @@ def test_run_holds_each_stimulation_at_its_steps_middle(thumb):
     cols = run(thumb, 0.02, stimulation={"fpl": u})
     dt = thumb.model.opt.timestep
     assert_allclose(cols["fpl_stimulation"][:-1], u(cols["time_s"][:-1] + 0.5 * dt), rtol=1e-12)
+
+
+@pytest.mark.parametrize("timestep", [0.032, 0.0, -5e-4, math.nan, math.inf])
+def test_a_rig_refuses_a_timestep_its_muscles_cannot_follow(timestep):
+    # At 32 ms the thumb ran 36-39 deg past its 100 deg stop with no MuJoCo warning: a
+    # silent wrong answer, so Rig refuses steps above the 16 ms the README measures.
+    from forearm_sim.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"timestep must be > 0 and at most 0.016 s"):
+        Rig.thumb(timestep=timestep)
+
+
+def test_a_rig_takes_the_largest_measured_timestep():
+    rig = Rig.wrist(timestep=0.016)
+    try:
+        assert rig.model.opt.timestep == 0.016
+    finally:
+        rig.close()

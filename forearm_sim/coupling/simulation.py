@@ -12,10 +12,15 @@ import numpy as np
 from forearm_sim import models as mjcf
 from forearm_sim import registry
 from forearm_sim.coupling import callbacks
-from forearm_sim.errors import MujocoWarningError
+from forearm_sim.errors import MujocoWarningError, ParameterError
 from forearm_sim.io import tables
 from forearm_sim.muscle.activation import DelayLine, Schedule, check_stimulation
 from forearm_sim.muscle.musculotendon import Musculotendon
+
+# The largest MuJoCo step measured to keep the muscles tracking the joints (README's step
+# limits: 0.18-0.34 rad angle error at 16 ms; at 32 ms runs end far past the range limits
+# without a MuJoCo warning, so a larger step would be a silent wrong answer).
+MAX_TIMESTEP = 0.016
 
 
 @dataclasses.dataclass
@@ -43,13 +48,28 @@ class Rig:
     ) -> Rig:
         """The model of a registered ``muscle`` with all its muscles; ``changes``
         (parameter name -> value, SI, see :func:`forearm_sim.muscle.variation.with_changes`)
-        apply to ``muscle`` only; ``load`` to the thumb only."""
+        apply to ``muscle`` only; ``load`` to the thumb only; ``timestep`` (s, default the
+        model's 0.5 ms) at most :data:`MAX_TIMESTEP`.
+
+        Raises:
+            ParameterError: ``timestep`` not finite, not > 0 or above MAX_TIMESTEP.
+        """
+        if timestep is not None and not (
+            math.isfinite(timestep) and 0.0 < timestep <= MAX_TIMESTEP
+        ):
+            raise ParameterError(
+                f"timestep must be > 0 and at most {MAX_TIMESTEP:g} s, got {timestep!r}: "
+                "above 16 ms the coupled muscle does not track the joint (at 32 ms the "
+                "thumb passed its 100 deg stop by 36-39 deg without a MuJoCo warning; see "
+                "README's step limits)",
+                "timestep",
+            )
         entry = registry.muscle(muscle)
         if entry.model is registry.Model.THUMB:
             model = mjcf.load_thumb(load=load)
         else:
             model = mjcf.compiled(entry.model.file)
-        if timestep:
+        if timestep is not None:
             model.opt.timestep = timestep
         muscles = {
             e.name: e.musculotendon(activation, changes=changes if e is entry else None)
