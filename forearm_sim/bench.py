@@ -347,6 +347,25 @@ def wrist_muscles(seconds: float = 1.0, repeats: int = 5) -> dict:
     return out
 
 
+def estimation_s() -> dict:
+    """Wall time of the virtual subject's full session (11 MVCs, 72 quick releases, 120
+    stretches) recorded into files, and of its estimation from them (with the 200-sample
+    bootstrap), s."""
+    import tempfile
+    from pathlib import Path
+
+    from forearm_sim.experiments import estimation, subject
+    from forearm_sim.io.session import read_session
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subject.write_session(Path(tmp))
+        t1 = time.perf_counter()
+        estimation.estimate(read_session(tmp))
+        t2 = time.perf_counter()
+    return {"subject_session_s": t1 - t0, "estimate_session_s": t2 - t1}
+
+
 def run() -> dict:
     result = muscle_step_us()
     result.update(mujoco_coupling())
@@ -355,5 +374,6 @@ def run() -> dict:
     result.update(rollout_speedup())
     result.update(replay_ms_per_stroke())
     result.update(sweep_figures())
+    result.update(estimation_s())
     result["machine"] = machine()
     return result

@@ -19,23 +19,36 @@ from forearm_sim.errors import MuscleStateError, OutputFolderError, ParameterErr
 
 def _cmd_info(args) -> int:
     from forearm_sim import registry
+    from forearm_sim.io.muscle_file import read_muscle_file
 
-    names = [args.muscle] if args.muscle else registry.names()
-    entries = {n: registry.muscle(n) for n in names}
+    if args.muscle_file is not None:
+        _file_muscle(args)  # --muscle, if given, must be the file's
+        own = read_muscle_file(args.muscle_file)
+        params, rules = {own.name: own}, {own.name: f"muscle file {args.muscle_file}"}
+    else:
+        names = [args.muscle] if args.muscle else registry.names()
+        params = {n: registry.parameters(n) for n in names}
+        rules = {n: registry.muscle(n).rule for n in names}
+    entries = {n: registry.muscle(n) for n in params}
     data = {
-        "muscles": {n: e.parameters().info() for n, e in entries.items()},
+        "muscles": {n: p.info() for n, p in params.items()},
         "registry": {
-            n: {"full_name": e.full_name, "model": e.model.value, "joint": e.joint, "rule": e.rule}
+            n: {
+                "full_name": e.full_name,
+                "model": e.model.value,
+                "joint": e.joint,
+                "rule": rules[n],
+            }
             for n, e in entries.items()
         },
     }
     if args.json:
         print(json.dumps(data, indent=2))
         return 0
-    for name, params in data["muscles"].items():
+    for name, table in data["muscles"].items():
         e = entries[name]
-        print(f"{name.upper()} — {e.full_name} ({e.model.value} model; {e.rule})")
-        for key, q in params.items():
+        print(f"{name.upper()} — {e.full_name} ({e.model.value} model; {rules[name]})")
+        for key, q in table.items():
             value = q["value"]
             text = f"{value:.6g}" if isinstance(value, float) else str(value)
             print(f"  {key:28s} {text:>14s} {q['unit']:6s} {q['provenance']:13s} {q['source']}")
@@ -127,6 +140,22 @@ def _output(args, *inputs):
     return run_output(Path(args.out), **_folder(args, *inputs))
 
 
+def _file_muscle(args, default: str | None = None) -> str | None:
+    """The command's muscle: ``--muscle``, else the ``--muscle-file``'s muscle, else
+    ``default``. Raises ValueError if both are given and differ."""
+    if args.muscle_file is None:
+        return args.muscle or default
+    from forearm_sim.io.muscle_file import read_muscle_file
+
+    name = read_muscle_file(args.muscle_file).name
+    if args.muscle is not None and args.muscle != name:
+        raise ValueError(
+            f"--muscle {args.muscle} and --muscle-file {args.muscle_file} (which holds {name}) "
+            "differ; give one of them, or a muscle file of the --muscle"
+        )
+    return name
+
+
 def _cmd_reproduce(args) -> int:
     from forearm_sim.reporting import report
 
@@ -166,6 +195,7 @@ def _cmd_isometric(args) -> int:
     from forearm_sim.muscle import signals
     from forearm_sim.reporting import figures
 
+    muscle = _file_muscle(args, "fpl")
     name = "isometric" if args.stim else f"isometric_{args.preset}"
     if args.stim:
         t, u = tables.read_stimulation(
@@ -177,14 +207,20 @@ def _cmd_isometric(args) -> int:
 
     def run(rrd):
         return mujoco_runs.isometric(
-            t, u, muscle=args.muscle, name=name, rrd=rrd, relaxed_start=args.relaxed_start
+            t,
+            u,
+            muscle=muscle,
+            name=name,
+            rrd=rrd,
+            relaxed_start=args.relaxed_start,
+            muscle_file=args.muscle_file,
         )
 
     _run(
         args,
         run,
-        [lambda d, r: figures.contraction(r.columns, args.muscle, name, d / "contraction.png")],
-        inputs=(args.stim, args.mvc_emg),
+        [lambda d, r: figures.contraction(r.columns, muscle, name, d / "contraction.png")],
+        inputs=(args.stim, args.mvc_emg, args.muscle_file),
     )
     return 0
 
@@ -195,8 +231,11 @@ def _cmd_inertia(args) -> int:
 
     _run(
         args,
-        lambda rrd: mujoco_runs.inertia(args.load, rrd=rrd, relaxed_start=args.relaxed_start),
+        lambda rrd: mujoco_runs.inertia(
+            args.load, rrd=rrd, relaxed_start=args.relaxed_start, muscle_file=args.muscle_file
+        ),
         [lambda d, r: figures.inertia_kinematics([r], d / "kinematics.png")],
+        inputs=(args.muscle_file,),
     )
     return 0
 
@@ -205,32 +244,40 @@ def _cmd_stretch(args) -> int:
     from forearm_sim.experiments import mujoco_runs
     from forearm_sim.reporting import figures
 
+    muscle = _file_muscle(args)
+    if muscle is None:
+        raise ValueError("give --muscle or --muscle-file (the muscle to stretch)")
     _run(
         args,
         lambda rrd: mujoco_runs.stretch(
-            muscle=args.muscle,
+            muscle=muscle,
             amplitude_deg=args.amplitude_deg,
             duration_ms=args.duration_ms,
             torque_nm=args.torque_Nm,
             activation=args.activation,
             direction=args.direction,
             rrd=rrd,
+            muscle_file=args.muscle_file,
         ),
         [lambda d, r: figures.quick_stretch([r], d / "stretch.png")],
+        inputs=(args.muscle_file,),
     )
     return 0
 
 
 def _cmd_stimulate(args) -> int:
+    from forearm_sim import registry
     from forearm_sim.experiments import mujoco_runs
     from forearm_sim.reporting import figures
 
+    muscle = _file_muscle(args, registry.names(registry.Model.WRIST)[0])
     _run(
         args,
         lambda rrd: mujoco_runs.stimulate(
-            muscle=args.muscle, rrd=rrd, relaxed_start=args.relaxed_start
+            muscle=muscle, rrd=rrd, relaxed_start=args.relaxed_start, muscle_file=args.muscle_file
         ),
         [lambda d, r: figures.stimulation_torques(r, d / "torques.png")],
+        inputs=(args.muscle_file,),
     )
     return 0
 
@@ -296,13 +343,15 @@ def _cmd_sensitivity(args) -> int:
     changes = _float_list(args.changes, "--changes")
     if args.stim is None:
         _refuse_emg_options(args, "the built-in contraction")
-    with _output(args, args.stim, args.mvc_emg) as d:
+    _file_muscle(args)  # --muscle, if given, must be the file's
+    with _output(args, args.stim, args.mvc_emg, args.muscle_file) as d:
         report.sensitivity(
             d,
             stim=args.stim,
             changes_pct=changes,
             emg_max=lambda: _emg_max(args),
             max_duration=args.max_duration,
+            muscle_file=args.muscle_file,
         )
     print(f"wrote {args.out}/sensitivity.csv, summary.json and figures")
     return 0
@@ -351,6 +400,69 @@ def _cmd_sweep(args) -> int:
         f"wrote {out}/indices.csv, summary.json, samples.csv, report.md and figures "
         f"({len(result.x)} samples, {result.evaluated} evaluated now, {result.wall_time_s:.1f} s)"
     )
+    return 0
+
+
+def _changes(text: str) -> dict[str, float]:
+    """``NAME=VALUE,...`` (relative changes: 0.2 = +20 %) as a dict; names are checked by
+    the library (:func:`forearm_sim.muscle.variation.with_changes`)."""
+    out = {}
+    for item in (i.strip() for i in text.split(",")):
+        if not item:
+            continue
+        name, eq, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not eq or not name.strip() or not math.isfinite(number):
+            raise argparse.ArgumentTypeError(
+                f"changes are NAME=VALUE with VALUE a finite number (0.2 = +20 %), got {item!r}"
+            )
+        out[name.strip()] = number
+    return out
+
+
+def _cmd_subject(args) -> int:
+    from forearm_sim import registry
+    from forearm_sim.experiments import subject
+    from forearm_sim.muscle.variation import with_changes
+
+    if args.changes:  # refused before any trial runs: a name or value the muscle cannot take
+        with_changes(registry.muscle("fpl").musculotendon(), args.changes, relative=True)
+    with _output(args) as d:
+        s = subject.write_session(
+            d,
+            changes=args.changes,
+            noise_torque_nm=args.noise_torque_Nm,
+            seed=args.seed,
+            progress=_counter("subject", "condition"),
+        )
+    print(f"wrote {args.out}/trials.csv and {s['trials']} trial files (subject.json: the truth)")
+    return 0
+
+
+def _cmd_estimate(args) -> int:
+    from forearm_sim.experiments import estimation
+    from forearm_sim.io.session import read_session
+    from forearm_sim.reporting import estimation_report
+
+    session = read_session(args.session)
+    result = estimation.estimate(
+        session,
+        moment_arm=args.moment_arm_mm * 1e-3,
+        muscle=args.muscle,
+        bootstrap=args.bootstrap,
+        seed=args.seed,
+    )
+    command = " ".join(["forearm-sim", *args.argv])
+    with _output(args, *session.files) as d:
+        estimation_report.write(d, result, session, command=command)
+    for e in result.entries:
+        print(f"  {e.name}: {e.value:.5g} {e.unit} (95 % CI {e.ci_low:.4g}-{e.ci_high:.4g})")
+    for note in result.notes:
+        print(f"  not identified: {note}")
+    print(f"wrote {args.out}/muscle.toml, estimate.json, report.md and figures")
     return 0
 
 
@@ -453,6 +565,16 @@ def _start_option(parser) -> None:
     )
 
 
+def _muscle_file_option(parser, which: str = "") -> None:
+    parser.add_argument(
+        "--muscle-file",
+        metavar="FILE",
+        help="muscle file (TOML, e.g. a subject's estimated muscle): its muscle"
+        f"{which} replaces the registered one of its name, in that muscle's body (path and "
+        "reference length kept); default: the built-in parameters",
+    )
+
+
 def _emg_max(args):
     from forearm_sim.io import tables
 
@@ -482,7 +604,14 @@ def build_parser() -> argparse.ArgumentParser:
     muscles = registry.names()
     wrist_muscles = registry.names(registry.Model.WRIST)
     p = sub.add_parser("info", help="print every muscle parameter with unit and provenance")
-    p.add_argument("--muscle", choices=muscles, help="one muscle (default: all)")
+    p.add_argument(
+        "--muscle", choices=muscles, help="one muscle (default: all, or the --muscle-file's)"
+    )
+    p.add_argument(
+        "--muscle-file",
+        metavar="FILE",
+        help="muscle file (TOML): print its muscle instead (default: the built-in muscles)",
+    )
     p.add_argument("--json", action="store_true", help="machine-readable output (default text)")
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("reproduce", help="run the thesis experiments on built-in data")
@@ -495,9 +624,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--muscle",
         choices=muscles,
-        default="fpl",
-        help="muscle, held at its reference posture (default fpl)",
+        help="muscle, held at its reference posture (default fpl, or the --muscle-file's)",
     )
+    _muscle_file_option(p)
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument(
         "--preset", choices=["slow", "fast"], help="built-in stimulation shape (figs. 3.6, 3.7)"
@@ -521,14 +650,19 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"load-bar mass at {thesis.LOAD_BAR_RADIUS * 100:g} cm from the IP axis: "
         + ", ".join(f"{k} {v * 1e3:g} g" for k, v in thesis.LOAD_MASSES.items()),
     )
+    _muscle_file_option(p, " (fpl)")
     _start_option(p)
     _format_option(p)
     _out_options(p)
     p.set_defaults(func=_cmd_inertia)
     p = sub.add_parser("stretch", help="torque-motor stretch or release from a hold")
     p.add_argument(
-        "--muscle", choices=muscles, required=True, help="muscle, held at its reference posture"
+        "--muscle",
+        choices=muscles,
+        help="muscle, held at its reference posture (required unless --muscle-file gives "
+        "it; default the --muscle-file's)",
     )
+    _muscle_file_option(p)
     p.add_argument(
         "--amplitude-deg",
         type=float,
@@ -568,9 +702,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--muscle",
         choices=wrist_muscles,
-        default=wrist_muscles[0],
-        help=f"wrist muscle (default {wrist_muscles[0]})",
+        help=f"wrist muscle (default {wrist_muscles[0]}, or the --muscle-file's)",
     )
+    _muscle_file_option(p)
     _start_option(p)
     _format_option(p)
     _out_options(p)
@@ -644,9 +778,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sensitivity", help="appendix A: peak isometric force as each parameter changes"
     )
-    p.add_argument(
-        "--muscle", choices=["fpl"], default="fpl", help="muscle (default fpl; only fpl)"
-    )
+    p.add_argument("--muscle", choices=["fpl"], help="muscle (default fpl; only fpl)")
+    _muscle_file_option(p, " (fpl)")
     p.add_argument(
         "--stim",
         help="stimulation CSV or .sto/.mot (time_s/time and stimulation 0-1 or emg_raw_V "
@@ -676,6 +809,52 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=int, help="local worker processes, >= 1 (default 2)")
     g.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT")
     p.set_defaults(func=_cmd_sweep)
+    p = sub.add_parser(
+        "subject",
+        help="virtual subject: the chapter-2 protocols on a changed FPL, written as a session",
+    )
+    p.add_argument(
+        "--changes",
+        type=_changes,
+        default={},
+        help="relative parameter changes NAME=VALUE,... (e.g. max_isometric_force=0.2,"
+        "hill_a=-0.3; names of forearm_sim.muscle.variation; default none: the thesis's FPL)",
+    )
+    p.add_argument(
+        "--noise-torque-Nm",
+        type=float,
+        default=0.002,
+        help="standard deviation of the torque noise, N m, >= 0 (default 0.002)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="noise seed, >= 0 (default 0)")
+    _out_options(p)
+    p.set_defaults(func=_cmd_subject)
+    p = sub.add_parser(
+        "estimate", help="a subject's FPL from a session of MVCs, quick releases and stretches"
+    )
+    p.add_argument("session", help="session folder: trials.csv and one file per trial")
+    p.add_argument(
+        "--moment-arm-mm",
+        type=_positive,
+        default=thesis.FPL_IP_MOMENT_ARM * 1e3,
+        help=f"the muscle's constant moment arm about the IP joint, mm, > 0 "
+        f"(default {thesis.FPL_IP_MOMENT_ARM * 1e3:g}, the thesis's MRI value)",
+    )
+    p.add_argument(
+        "--muscle",
+        choices=registry.names(registry.Model.THUMB),
+        default="fpl",
+        help="base muscle: what the protocols cannot identify is kept from it (default fpl)",
+    )
+    p.add_argument(
+        "--bootstrap",
+        type=int,
+        default=200,
+        help="bootstrap resamples for the 95 %% intervals, 0-10000 (default 200; 0: none)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="bootstrap seed, >= 0 (default 0)")
+    _out_options(p)
+    p.set_defaults(func=_cmd_estimate)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")
     p.add_argument("--json", action="store_true", help="machine-readable output (default a table)")
     p.set_defaults(func=_cmd_bench)

@@ -36,7 +36,7 @@ from typing import Literal
 from forearm_sim import thesis
 from forearm_sim.geometry.paths import Capstan
 from forearm_sim.muscle import prime_movers, reconstruction
-from forearm_sim.muscle.musculotendon import Musculotendon
+from forearm_sim.muscle.musculotendon import Musculotendon, reference_mtu_length
 from forearm_sim.muscle.parameters import ActivationPreset, MuscleParameters, fpl
 from forearm_sim.muscle.scaling import ecrb
 
@@ -139,10 +139,30 @@ class MuscleEntry:
         activation: ActivationPreset | str | None = None,
         *,
         changes: Mapping[str, float] | None = None,
+        params: MuscleParameters | None = None,
     ) -> Musculotendon:
-        """The muscle with an activation preset (default :attr:`activation`) and optional
-        parameter ``changes`` (:func:`forearm_sim.muscle.variation.with_changes`)."""
-        muscle = Musculotendon(self.parameters(), activation or self.activation)
+        """The muscle with an activation preset (default :attr:`activation`), its
+        parameters ``params`` in place of :attr:`parameters` (e.g. a subject's, from a
+        muscle file: :mod:`forearm_sim.io.muscle_file`) and parameter ``changes`` on top
+        (:func:`forearm_sim.muscle.variation.with_changes`).
+
+        ``params`` keep this muscle's geometry: their ``mtu_reference_length`` is set to
+        :attr:`parameters`' own ``reference_mtu_length()``, whatever ``params`` say. The
+        body does not change with the muscle in it — the path and reference posture are
+        this entry's, so the musculotendon length there is too (as ``with_changes`` fixes
+        it), and a stronger or longer-tendoned muscle moves its CC within the same path.
+
+        Raises:
+            ValueError: ``params`` are another muscle's (``params.name`` is not :attr:`name`).
+        """
+        if params is None:
+            params = self.parameters()
+        elif params.name != self.name:
+            raise ValueError(f"muscle {self.name!r} cannot take the parameters of {params.name!r}")
+        else:
+            reference = reference_mtu_length(self.parameters())
+            params = params.replace(mtu_reference_length=reference)
+        muscle = Musculotendon(params, activation or self.activation)
         if changes:
             from forearm_sim.muscle.variation import with_changes
 

@@ -128,6 +128,16 @@ def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     return dense
 
 
+def set_torque_motor(model: mujoco.MjModel, actuator: str) -> None:
+    """Makes a position servo a pure torque motor: its force is its ``ctrl``, N m, with no
+    position or velocity feedback and no control limits (the quick-release protocol
+    commands torque steps, ch.2 §2.3)."""
+    i = model.actuator(actuator).id
+    model.actuator_gainprm[i, :3] = (1.0, 0.0, 0.0)
+    model.actuator_biasprm[i, :3] = 0.0
+    model.actuator_ctrllimited[i] = 0
+
+
 def set_servo(
     model: mujoco.MjModel, actuator: str, *, kp: float, inertia: float, dampratio: float = 1.0
 ) -> None:

@@ -23,21 +23,28 @@ from forearm_sim.tasks.common import SUITE
 ALL_TASKS = tuple(sorted(SUITE))
 
 
-def load(task_name: str, task_kwargs=None, environment_kwargs=None, *, changes=None):
+def load(
+    task_name: str, task_kwargs=None, environment_kwargs=None, *, changes=None, muscle_file=None
+):
     """Returns a dm_control Environment for a registered task.
 
     Args:
         changes: Muscle parameter name -> value (SI), applied to the task's muscle by
             :func:`forearm_sim.muscle.variation.with_changes`.
+        muscle_file: A muscle file (:mod:`forearm_sim.io.muscle_file`, e.g. a subject's
+            estimated muscle) whose muscle replaces the task model's muscle of its name,
+            geometry kept; ``changes`` apply on top.
 
     Raises:
-        ValueError: unknown task name, or an unknown or impossible parameter change.
+        ValueError: unknown task name, or an unknown or impossible parameter change;
+            a malformed ``muscle_file`` (InputFileError) or one whose muscle is not in
+            the task's model (ParameterError).
     """
     if task_name not in SUITE:
         raise ValueError(f"unknown task {task_name!r}; choose one of {', '.join(ALL_TASKS)}")
     return SUITE[task_name](
         task_kwargs=task_kwargs or {}, environment_kwargs=environment_kwargs or {},
-        changes=changes,
+        changes=changes, muscle_file=muscle_file,
     )  # fmt: skip
 
 

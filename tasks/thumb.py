@@ -17,7 +17,7 @@ from dm_control.utils import rewards
 
 from forearm_sim import models as mjcf
 from forearm_sim import registry, thesis
-from forearm_sim.coupling.simulation import attach_muscles
+from forearm_sim.coupling.simulation import attach_muscles, model_muscles
 from forearm_sim.tasks.common import (
     MusclePhysics,
     MuscleTask,
@@ -51,10 +51,12 @@ class Physics(MusclePhysics):
         return float(np.ravel(self.named.data.actuator_force["ip_motor"])[0])
 
 
-def make_physics(load: str, *, changes=None) -> Physics:
+def make_physics(load: str, *, changes=None, muscle_file=None) -> Physics:
     """The thumb physics with a load and its muscles' delay lines; ``changes``: FPL
-    parameter name -> value (:func:`forearm_sim.muscle.variation.with_changes`)."""
-    muscles = {e.name: e.musculotendon(changes=changes) for e in registry.of_model("thumb")}
+    parameter name -> value (:func:`forearm_sim.muscle.variation.with_changes`);
+    ``muscle_file``: a muscle file whose FPL replaces the registered one, geometry kept
+    (:func:`forearm_sim.coupling.simulation.model_muscles`)."""
+    muscles = model_muscles("thumb", changes=changes, muscle_file=muscle_file)
     spec = mjcf.thumb_spec(load=load)
     add_delay_lines(spec, muscles)
     physics = Physics.from_xml_string(spec.to_xml())
@@ -120,9 +122,9 @@ class Stretch(MuscleTask):
 
 
 def _inertia(load):
-    def factory(task_kwargs, environment_kwargs, changes=None):
+    def factory(task_kwargs, environment_kwargs, changes=None, muscle_file=None):
         task = Inertia(**task_kwargs)
-        physics = make_physics(load, changes=changes)
+        physics = make_physics(load, changes=changes, muscle_file=muscle_file)
         return environment(physics, task, environment_kwargs, time_limit=0.5)
 
     return factory
@@ -133,7 +135,7 @@ for _load in ("small", "medium", "large"):
 
 
 @register("thumb_stretch")
-def stretch(task_kwargs, environment_kwargs, changes=None):
+def stretch(task_kwargs, environment_kwargs, changes=None, muscle_file=None):
     task = Stretch(**task_kwargs)
-    physics = make_physics("medium", changes=changes)
+    physics = make_physics("medium", changes=changes, muscle_file=muscle_file)
     return environment(physics, task, environment_kwargs, time_limit=2.0)

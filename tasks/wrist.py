@@ -23,7 +23,7 @@ from dm_control.utils import rewards
 
 from forearm_sim import models as mjcf
 from forearm_sim import registry, thesis
-from forearm_sim.coupling.simulation import attach_muscles
+from forearm_sim.coupling.simulation import attach_muscles, model_muscles
 from forearm_sim.muscle import reconstruction
 from forearm_sim.tasks.common import (
     MusclePhysics,
@@ -72,15 +72,16 @@ MUSCLES = registry.names(registry.Model.WRIST)
 """The wrist's muscles: every task's action is one stimulation per muscle."""
 
 
-def make_physics(*, changes=None) -> Physics:
+def make_physics(*, changes=None, muscle_file=None) -> Physics:
     """The wrist physics with its muscles' delay lines; ``changes``: parameter name ->
-    value (:func:`forearm_sim.muscle.variation.with_changes`) for ECRB."""
+    value (:func:`forearm_sim.muscle.variation.with_changes`) for ECRB; ``muscle_file``:
+    a muscle file whose muscle replaces the wrist muscle of its name, geometry kept
+    (:func:`forearm_sim.coupling.simulation.model_muscles`)."""
     import mujoco
 
-    muscles = {
-        e.name: e.musculotendon(changes=changes if e.name == "ecrb" else None)
-        for e in registry.of_model(registry.Model.WRIST)
-    }
+    muscles = model_muscles(
+        registry.Model.WRIST, changes=changes, changed="ecrb", muscle_file=muscle_file
+    )
     spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
     add_delay_lines(spec, muscles)
     physics = Physics.from_xml_string(spec.to_xml())
@@ -178,21 +179,21 @@ class Posture(MuscleTask):
 
 
 @register("wrist_posture")
-def posture(task_kwargs, environment_kwargs, changes=None):
+def posture(task_kwargs, environment_kwargs, changes=None, muscle_file=None):
     task = Posture(**task_kwargs)
-    physics = make_physics(changes=changes)
+    physics = make_physics(changes=changes, muscle_file=muscle_file)
     return environment(physics, task, environment_kwargs, time_limit=2.0)
 
 
 @register("wrist_stretch")
-def stretch(task_kwargs, environment_kwargs, changes=None):
+def stretch(task_kwargs, environment_kwargs, changes=None, muscle_file=None):
     task = Stretch(**task_kwargs)
-    physics = make_physics(changes=changes)
+    physics = make_physics(changes=changes, muscle_file=muscle_file)
     return environment(physics, task, environment_kwargs, time_limit=2.0)
 
 
 @register("wrist_stimulation")
-def stimulation(task_kwargs, environment_kwargs, changes=None):
+def stimulation(task_kwargs, environment_kwargs, changes=None, muscle_file=None):
     task = Stimulation(**task_kwargs)
-    physics = make_physics(changes=changes)
+    physics = make_physics(changes=changes, muscle_file=muscle_file)
     return environment(physics, task, environment_kwargs, time_limit=1.5)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Mapping
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -14,6 +15,7 @@ from forearm_sim import registry
 from forearm_sim.coupling import callbacks
 from forearm_sim.errors import MujocoWarningError, ParameterError
 from forearm_sim.io import tables
+from forearm_sim.io.muscle_file import read_muscle_file
 from forearm_sim.muscle.activation import DelayLine, Schedule, check_stimulation
 from forearm_sim.muscle.musculotendon import Musculotendon
 
@@ -45,14 +47,20 @@ class Rig:
         activation: str = "isometric",
         timestep: float | None = None,
         changes: Mapping[str, float] | None = None,
+        muscle_file: str | Path | None = None,
     ) -> Rig:
-        """The model of a registered ``muscle`` with all its muscles; ``changes``
-        (parameter name -> value, SI, see :func:`forearm_sim.muscle.variation.with_changes`)
-        apply to ``muscle`` only; ``load`` to the thumb only; ``timestep`` (s, default the
+        """The model of a registered ``muscle`` with all its muscles; ``muscle_file`` (a
+        muscle file, :mod:`forearm_sim.io.muscle_file`) replaces the model's muscle it
+        names, in that muscle's body (geometry kept: see
+        :meth:`forearm_sim.registry.MuscleEntry.musculotendon`); ``changes`` (parameter
+        name -> value, SI, see :func:`forearm_sim.muscle.variation.with_changes`) apply to
+        ``muscle`` only, on top; ``load`` to the thumb only; ``timestep`` (s, default the
         model's 0.5 ms) at most :data:`MAX_TIMESTEP`.
 
         Raises:
-            ParameterError: ``timestep`` not finite, not > 0 or above MAX_TIMESTEP.
+            ParameterError: ``timestep`` not finite, not > 0 or above MAX_TIMESTEP; the
+                ``muscle_file``'s muscle is not one of the model's.
+            InputFileError: ``muscle_file`` cannot be read or is malformed.
         """
         if timestep is not None and not (
             math.isfinite(timestep) and 0.0 < timestep <= MAX_TIMESTEP
@@ -71,10 +79,13 @@ class Rig:
             model = mjcf.compiled(entry.model.file)
         if timestep is not None:
             model.opt.timestep = timestep
-        muscles = {
-            e.name: e.musculotendon(activation, changes=changes if e is entry else None)
-            for e in registry.of_model(entry.model)
-        }
+        muscles = model_muscles(
+            entry.model,
+            activation=activation,
+            changes=changes,
+            changed=entry.name,
+            muscle_file=muscle_file,
+        )
         hs = attach_muscles(model, muscles)
         return cls(model, mujoco.MjData(model), {h.name: h for h in hs})
 
@@ -125,6 +136,52 @@ class Rig:
         """The standard series at the current state, SI units in the names (the data as
         the last forward left them; :func:`run` records the same series every step)."""
         return _Series(self).sample()
+
+
+def model_muscles(
+    model: registry.Model | registry.ModelName,
+    *,
+    activation: str | None = None,
+    changes: Mapping[str, float] | None = None,
+    changed: str | None = None,
+    muscle_file: str | Path | None = None,
+) -> dict[str, Musculotendon]:
+    """Every registered muscle of ``model`` (registry order), as the rigs and the tasks
+    attach them.
+
+    Args:
+        activation: Activation preset of all of them (default each entry's own).
+        changes: Parameter name -> value, SI
+            (:func:`forearm_sim.muscle.variation.with_changes`), for muscle ``changed``.
+        changed: The muscle ``changes`` apply to (default the model's first).
+        muscle_file: A muscle file (:mod:`forearm_sim.io.muscle_file`) whose muscle
+            replaces the model's muscle of that name, geometry kept
+            (:meth:`forearm_sim.registry.MuscleEntry.musculotendon`); ``changes`` apply
+            on top.
+
+    Raises:
+        ParameterError: the ``muscle_file``'s muscle is not one of the model's.
+        InputFileError: ``muscle_file`` cannot be read or is malformed.
+    """
+    model = registry.Model(model)
+    names = registry.names(model)
+    changed = changed or names[0]
+    own = {}
+    if muscle_file is not None:
+        params = read_muscle_file(muscle_file)
+        if params.name not in names:
+            raise ParameterError(
+                f"muscle_file {str(muscle_file)!r} holds {params.name}, which is not in the "
+                f"{model.value} model (its muscles: {', '.join(names)})",
+                "muscle_file",
+            )
+        own[params.name] = params
+    return {
+        e.name: e.musculotendon(
+            activation, changes=changes if e.name == changed else None, params=own.get(e.name)
+        )
+        for e in registry.of_model(model)
+    }
 
 
 def attach_muscles(

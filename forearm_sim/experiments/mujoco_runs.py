@@ -89,13 +89,16 @@ def isometric(
     timestep: float = 5e-4,
     relaxed_start: bool = False,
     changes: Mapping[str, float] | None = None,
+    muscle_file: str | Path | None = None,
 ) -> Result:
     """Isometric contraction: a registered muscle with its model's joints locked at the
     muscle's reference posture (FPL: IP at 0.52 rad, the optimal angle; ECRB: the neutral
     wrist). ``peak_torque_Nm`` is the largest lock torque about the muscle's joint.
 
     ``changes`` (here and in the other experiments): muscle parameter name -> value, SI
-    (:func:`forearm_sim.muscle.variation.with_changes`).
+    (:func:`forearm_sim.muscle.variation.with_changes`); ``muscle_file``: a muscle file
+    whose muscle replaces the registered one of its name, geometry kept
+    (:meth:`forearm_sim.coupling.simulation.Rig.of`).
 
     Args:
         time, stimulation: The stimulation trace (processed, in [0, 1]); the
@@ -105,7 +108,7 @@ def isometric(
     """
     entry = registry.muscle(muscle)
     joint, arm, angle = entry.joint, entry.moment_arm(), entry.reference_angle()
-    rig = Rig.of(muscle, timestep=timestep, changes=changes)
+    rig = Rig.of(muscle, timestep=timestep, changes=changes, muscle_file=muscle_file)
     try:
         h = rig.muscles[muscle]
         u = stimulation_schedule(time, stimulation, h.muscle.activation.delay)
@@ -156,6 +159,7 @@ def inertia(
     stimulation=None,
     relaxed_start: bool = False,
     changes: Mapping[str, float] | None = None,
+    muscle_file: str | Path | None = None,
 ) -> Result:
     """Maximal FPL flexion from full extension against the load bar (Ismall/Imed/Ilarge).
 
@@ -177,7 +181,13 @@ def inertia(
         raise ValueError(f"unknown load {load!r}; choose one of {', '.join(LOAD_NAMES)}")
     if time is None:
         time, stimulation = maximal_stimulation(duration)
-    rig = Rig.thumb(load=load, activation="methods", timestep=timestep, changes=changes)
+    rig = Rig.thumb(
+        load=load,
+        activation="methods",
+        timestep=timestep,
+        changes=changes,
+        muscle_file=muscle_file,
+    )
     try:
         (h,) = rig.muscles.values()  # the thumb's one muscle, FPL
         entry = registry.muscle(h.name)
@@ -360,6 +370,7 @@ def stretch(
     direction: Direction | str = Direction.STRETCH,
     rrd: Path | None = None,
     changes: Mapping[str, float] | None = None,
+    muscle_file: str | Path | None = None,
 ) -> Result:
     """An isovelocity rotation by the torque motor from an isometric hold.
 
@@ -407,7 +418,7 @@ def stretch(
         )
     dt = STRETCH_TIMESTEP[entry.model]
     joint, arm, theta0 = entry.joint, entry.moment_arm(), entry.reference_angle()
-    rig = Rig.of(muscle, timestep=dt, changes=changes)
+    rig = Rig.of(muscle, timestep=dt, changes=changes, muscle_file=muscle_file)
     try:
         h = rig.muscles[muscle]
         rig.reset(dict(entry.reference_posture))
@@ -555,6 +566,7 @@ def stimulate(
     timestep: float = 5e-4,
     relaxed_start: bool = False,
     changes: Mapping[str, float] | None = None,
+    muscle_file: str | Path | None = None,
 ) -> Result:
     """A wrist muscle (default ECRB) driven by its processed stimulation train, the wrist
     locked at neutral.
@@ -585,6 +597,7 @@ def stimulate(
         timestep=timestep,
         relaxed_start=relaxed_start,
         changes=changes,
+        muscle_file=muscle_file,
     )
     cols = dict(result.columns)
     ext = cols["flexion_constraint_torque_Nm"]

@@ -14,10 +14,14 @@ any stimulation trace; parameters changed by :func:`forearm_sim.muscle.variation
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 
+from forearm_sim import registry
+from forearm_sim.errors import ParameterError
 from forearm_sim.experiments.muscle import isometric_contraction
+from forearm_sim.io.muscle_file import read_muscle_file
 from forearm_sim.muscle import reconstruction, signals
 from forearm_sim.muscle.musculotendon import Musculotendon
 from forearm_sim.muscle.parameters import fpl
@@ -34,9 +38,25 @@ def base_stimulation():
     return signals.twitch_stimulation(amplitude=reconstruction.APPENDIX_A_TWITCH_AMPLITUDE)
 
 
-def base_muscle() -> Musculotendon:
-    """FPL with the thesis's methods activation constants (45 / 90 ms, 50 ms delay)."""
-    return Musculotendon(fpl(), "methods")
+def base_muscle(*, muscle_file: str | Path | None = None) -> Musculotendon:
+    """FPL with the thesis's methods activation constants (45 / 90 ms, 50 ms delay), or
+    the FPL of a muscle file (:mod:`forearm_sim.io.muscle_file`) in FPL's body (geometry
+    kept, :meth:`forearm_sim.registry.MuscleEntry.musculotendon`).
+
+    Raises:
+        ParameterError: the ``muscle_file``'s muscle is not FPL.
+        InputFileError: ``muscle_file`` cannot be read or is malformed.
+    """
+    if muscle_file is None:
+        return Musculotendon(fpl(), "methods")
+    params = read_muscle_file(muscle_file)
+    if params.name != "fpl":
+        raise ParameterError(
+            f"muscle_file {str(muscle_file)!r} holds {params.name}; the sensitivity "
+            "contraction is FPL's (the thumb at 0.52 rad)",
+            "muscle_file",
+        )
+    return registry.muscle("fpl").musculotendon("methods", params=params)
 
 
 @dataclasses.dataclass(frozen=True)

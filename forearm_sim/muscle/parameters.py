@@ -2,9 +2,9 @@
 
 Every number the muscle model uses lives in a frozen dataclass here (FPL, measured) or is
 computed from them by :mod:`forearm_sim.muscle.scaling` (ECRB and any other muscle). Each field
-has a :class:`Note` giving its unit, provenance (stated / derived / reconstructed) and
-source. Values the thesis lost are computed or chosen in :mod:`forearm_sim.muscle.reconstruction`,
-the single place for reconstructions.
+has a :class:`Note` giving its unit, provenance (stated / derived / reconstructed /
+estimated) and source. Values the thesis lost are computed or chosen in
+:mod:`forearm_sim.muscle.reconstruction`, the single place for reconstructions.
 
 SI units throughout: N, m, s, Pa, rad.
 
@@ -34,6 +34,8 @@ class Provenance(str, enum.Enum):
     STATED = "stated"
     DERIVED = "derived"
     RECONSTRUCTED = "reconstructed"
+    ESTIMATED = "estimated"
+    """Fitted to a subject's own measurements (muscle files: :mod:`forearm_sim.io.muscle_file`)."""
 
 
 class ForceLengthAxis(enum.IntEnum):

@@ -535,3 +535,213 @@ def strength_map(smap, measured: dict, path: Path) -> None:
         )
     fig.suptitle("Wrist strength map: five prime movers at MVC (capstan paths)", fontsize=10)
     _save(fig, path)
+
+
+# --- Estimation (a subject's muscle from the chapter-2 protocols) ---------------------------
+
+
+def estimated_force_length(points, fitted, base, path: Path) -> None:
+    """Fig. 2.1 of a subject: MVC points (force over the estimated Po) against the
+    kinematic muscle length, the thesis's 4th-order polynomial through them, the fitted
+    project curve and the base muscle's.
+
+    Args:
+        points: ``{"x": L/Lo, "f": F/Po}`` of the MVCs.
+        fitted, base: ``(x, FL)`` curves of the estimate and the base muscle.
+    """
+    x, f = np.asarray(points["x"]), np.asarray(points["f"])
+    fig, ax = plt.subplots(figsize=(5.4, 3.8))
+    ax.plot(x, f, "ko", ms=4, label=f"MVC points (n = {x.size})")
+    poly = np.polyfit(x, f, 4)
+    xs = np.linspace(x.min(), x.max(), 200)
+    ax.plot(xs, np.polyval(poly, xs), "C1--", label="4th-order polynomial (thesis's fit)")
+    ax.plot(*fitted, "C0", label="estimate: asymmetric Gaussian (the model's)")
+    ax.plot(*base, "C7:", label="base muscle (thesis FPL)")
+    ax.set(
+        xlabel="Muscle length from joint angle, L/Lo (kinematic axis)",
+        ylabel="Force (F/Po, estimated Po)",
+        title="Fig. 2.1 force-length from MVCs",
+        ylim=(0, 1.1),
+    )
+    ax.legend(fontsize=7, loc="lower center")
+    _save(fig, path)
+
+
+def estimated_force_velocity(points, *, po, a, b, saturation, path: Path) -> None:
+    """Fig. 2.3 of a subject: quick-release points by activation level (force normalised
+    to Lo, as the thesis's, by Hill's scaling: (F + a)(act Po + a) / (act FL Po + a) - a)
+    with the fitted curves at Lo; and every point collapsed
+    onto one Hill curve, (F + a) / (Po_eff + a) = b / (V + b) (concentric) and the
+    eccentric branch, which is what the fit of one a and one b means."""
+    from forearm_sim.muscle import curves
+
+    f, v = np.asarray(points["force"]), np.asarray(points["velocity"])
+    act, fl = np.asarray(points["activation"]), np.asarray(points["fl"])
+    levels = np.unique(np.round(act, 2))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    vmin, vmax = min(v.min(), 0.0) * 1.1, v.max() * 1.15
+    for i, level in enumerate(levels):
+        sel = np.isclose(np.round(act, 2), level)
+        # The force at Lo: at a given velocity Hill's (F + a) scales with (Po_eff + a).
+        at_lo = (f[sel] + a) * (act[sel] * po + a) / (act[sel] * fl[sel] * po + a) - a
+        ax.plot(
+            v[sel],
+            at_lo,
+            "o",
+            color=f"C{i}",
+            ms=4,
+            label=f"activation {level:.2f} (n = {sel.sum()})",
+        )
+        vs = np.linspace(vmin, min(vmax, b * level * po / a), 200)
+        ax.plot(
+            vs,
+            [curves.force_velocity(-x, level * po, a, b, saturation)[0] for x in vs],
+            color=f"C{i}",
+        )
+        po_eff = act[sel] * fl[sel] * po
+        bx.plot(v[sel], (f[sel] + a) / (po_eff + a), "o", color=f"C{i}", ms=4)
+    vs = np.linspace(vmin, vmax, 300)
+    collapsed = [(curves.force_velocity(-x, po, a, b, saturation)[0] + a) / (po + a) for x in vs]
+    bx.plot(vs, collapsed, "k", lw=1, label=f"fit at activation 1: a = {a:.1f} N, b = {b:.3f} m/s")
+    for axis in (ax, bx):
+        axis.axvline(0, color="k", lw=0.5)
+        axis.axhline(0, color="k", lw=0.5)
+        axis.set_xlim(vmin, vmax)
+    ax.set(
+        xlabel="CC shortening velocity V (m/s; lengthening < 0)",
+        ylabel="Force at Lo (N)",
+        title="Fig. 2.3 force-velocity by activation",
+    )
+    bx.set(
+        xlabel="CC shortening velocity V (m/s; lengthening < 0)",
+        ylabel="(F + a) / (act FL Po + a)",
+        title="All activations on one Hill curve",
+    )
+    ax.set_ylim(bottom=0)
+    bx.set_ylim(bottom=0)
+    ax.legend(fontsize=7)
+    bx.legend(fontsize=7)
+    _save(fig, path)
+
+
+def estimated_stiffness_force(points, thesis_lines: dict, secf, path: Path) -> None:
+    """Fig. 2.6 of a subject: each stretch's fibre stiffness (tendon removed) against its
+    initial force, by rotation, with the thesis's lines and each hold's corrected mean."""
+    force, kf, amp = (np.asarray(points[k]) for k in ("force", "kf", "amp"))
+    active = ~np.asarray(points["relaxed"])
+    fig, ax = plt.subplots(figsize=(5.4, 3.8))
+    fs = np.linspace(0.0, max(force.max() * 1.1, 1.0), 50)
+    for i, a in enumerate(sorted(set(amp[active]))):
+        sel = active & (amp == a)
+        ax.plot(
+            force[sel],
+            kf[sel] / 1e3,
+            "o",
+            color=f"C{i}",
+            ms=3,
+            alpha=0.7,
+            label=f"{a:g}°: measured (raw)",
+        )
+        if a in thesis_lines:
+            slope, intercept = thesis_lines[a]
+            ax.plot(
+                fs,
+                slope * fs + intercept,
+                "--",
+                color=f"C{i}",
+                lw=1,
+                label=f"{a:g}°: thesis fig. 2.6 line",
+            )
+    if secf is not None:
+        hold_force = [
+            float(np.mean(force[active][np.isclose(np.asarray(points["hold"])[active], h)]))
+            for h in secf["holds_Nm"]
+        ]
+        ax.plot(
+            hold_force,
+            np.asarray(secf["corrected_N_per_m"]) / 1e3,
+            "k*",
+            ms=9,
+            label="hold mean, corrected by simulation",
+        )
+    ax.set(
+        xlabel="Initial force (N)",
+        ylabel="SECf stiffness (N/mm)",
+        title="Fig. 2.6 fibre stiffness against force",
+        xlim=(0, fs[-1]),
+        ylim=(0, None),
+    )
+    ax.legend(fontsize=6, ncol=2, loc="upper left")
+    _save(fig, path)
+
+
+def estimated_secf(secf, *, law, thesis_law, path: Path) -> None:
+    """Fig. 2.9 of a subject: SECf stiffness against activation: each hold's raw and
+    corrected mean, the fitted law and the thesis's (17.32 + 157.82 act^0.399) Po.
+
+    Args:
+        law, thesis_law: Callables act -> stiffness, N/m.
+    """
+    act = np.asarray(secf["activation"])
+    acts = np.linspace(0.0, 1.0, 101)
+    fig, ax = plt.subplots(figsize=(5.4, 3.8))
+    ax.plot(
+        act,
+        np.asarray(secf["raw_N_per_m"]) / 1e3,
+        "s",
+        mfc="none",
+        color="C3",
+        label="hold means, raw (static window)",
+    )
+    ax.plot(
+        act,
+        np.asarray(secf["corrected_N_per_m"]) / 1e3,
+        "ko",
+        label="hold means, corrected by simulation",
+    )
+    ax.plot(acts, [law(x) / 1e3 for x in acts], "C0", label="estimate: kp + kg act^e")
+    ax.plot(
+        acts,
+        [thesis_law(x) / 1e3 for x in acts],
+        "C7--",
+        label="thesis: (17.32 + 157.82 act^0.399) Po",
+    )
+    ax.set(
+        xlabel="Activation",
+        ylabel="SECf stiffness (N/mm)",
+        title="Fig. 2.9 SECf stiffness against activation",
+        xlim=(0, 1),
+        ylim=(0, None),
+    )
+    ax.legend(fontsize=7, loc="lower right")
+    _save(fig, path)
+
+
+def quick_release_record(trial, point: dict, path: Path) -> None:
+    """Fig. 2.2 of a subject: one quick release's torque, angular velocity and angle, with
+    the time of its F-V point (the force's trough, the CC's peak velocity) marked.
+
+    Args:
+        trial: A :class:`forearm_sim.io.session.Trial`.
+        point: Its F-V point: ``time`` (s), ``force`` (N), ``velocity`` (m/s).
+    """
+    t = (trial.time - trial.release_time) * 1e3
+    omega = trial.velocity if trial.velocity is not None else np.gradient(trial.angle, trial.time)
+    fig, axes = plt.subplots(3, 1, figsize=(5.4, 5.6), sharex=True)
+    series = (
+        (trial.torque, "Torque (N m)"),
+        (np.degrees(omega), "Angular velocity (deg/s)"),
+        (np.degrees(trial.angle), "IP flexion (deg)"),
+    )
+    t_point = (point["time"] - trial.release_time) * 1e3
+    for ax, (y, label) in zip(axes, series):
+        ax.plot(t, y, "k", lw=0.8)
+        ax.axvline(t_point, color="C3", lw=1)
+        ax.set_ylabel(label, fontsize=8)
+    axes[0].set_title(
+        f"Fig. 2.2 quick release {trial.name}\nF-V point (red): {t_point:.1f} ms after the "
+        f"step, {point['force']:.1f} N, CC {point['velocity']:.3f} m/s",
+        fontsize=8,
+    )
+    axes[-1].set(xlabel="Time from the torque step (ms)", xlim=(-20, min(t[-1], 150)))
+    _save(fig, path)

@@ -117,21 +117,27 @@ def _stiffness_section(table: list[dict]) -> list[str]:
     return lines
 
 
-def sensitivity(out: Path, *, stim=None, changes_pct=None, emg_max=None, max_duration=None):
-    """Appendix A into ``out``: sensitivity.csv, summary.json, figures. Returns the rows."""
+def sensitivity(
+    out: Path, *, stim=None, changes_pct=None, emg_max=None, max_duration=None, muscle_file=None
+):
+    """Appendix A into ``out``: sensitivity.csv, summary.json, figures. Returns the rows.
+
+    ``muscle_file``: an FPL muscle file to start from (:func:`sensitivity.base_muscle`).
+    """
     from forearm_sim.experiments import sensitivity as sa
     from forearm_sim.io import tables
 
     changes_pct = sa.CHANGES_PCT if changes_pct is None else changes_pct
     with run_output(out) as d:
+        muscle = sa.base_muscle(muscle_file=muscle_file)
         if stim is not None:  # read inside the scratch: a bad file leaves no results
             if callable(emg_max):
                 emg_max = emg_max()
             kwargs = {} if max_duration is None else {"max_duration": max_duration}
             t, u = tables.read_stimulation(stim, emg_max=emg_max, **kwargs)
-            rows = sa.one_at_a_time(time=t, stimulation=u, changes_pct=changes_pct)
+            rows = sa.one_at_a_time(muscle=muscle, time=t, stimulation=u, changes_pct=changes_pct)
         else:
-            rows = sa.one_at_a_time(changes_pct=changes_pct)
+            rows = sa.one_at_a_time(muscle=muscle, changes_pct=changes_pct)
         write_csv_rows(d / "sensitivity.csv", sa.table(rows))
         figures.sensitivity_force_time(rows, d / "figA_force_time.png")
         figures.sensitivity_peak_change(rows, d / "figA_peak_change.png")
@@ -150,6 +156,8 @@ def sensitivity(out: Path, *, stim=None, changes_pct=None, emg_max=None, max_dur
             path=d / "tornado.png",
         )
         summary["stimulation"] = str(stim) if stim is not None else "reconstructed twitch"
+        if muscle_file is not None:
+            summary["muscle_file"] = str(muscle_file)
         write_json(d / "summary.json", summary)
     return rows
 
