@@ -23,7 +23,7 @@ from forearm_sim.io.muscle_file import read_muscle_file
 from forearm_sim.io.session import read_session
 from forearm_sim.muscle import curves
 from forearm_sim.muscle.variation import with_changes
-from tests.conftest import cli_in_process
+from conftest import cli_in_process
 
 SUBJECTS = {
     "default": {},
