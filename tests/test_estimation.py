@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import cli_in_process
 
 from forearm_sim import registry
 from forearm_sim.errors import InputFileError
@@ -23,7 +24,6 @@ from forearm_sim.io.muscle_file import read_muscle_file
 from forearm_sim.io.session import read_session
 from forearm_sim.muscle import curves
 from forearm_sim.muscle.variation import with_changes
-from conftest import cli_in_process
 
 SUBJECTS = {
     "default": {},
