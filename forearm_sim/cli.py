@@ -447,21 +447,24 @@ def _cmd_estimate(args) -> int:
     from forearm_sim.io.session import read_session
     from forearm_sim.reporting import estimation_report
 
+    muscle = _file_muscle(args, "fpl")
     session = read_session(args.session)
     result = estimation.estimate(
         session,
         moment_arm=args.moment_arm_mm * 1e-3,
-        muscle=args.muscle,
+        muscle=muscle,
         bootstrap=args.bootstrap,
         seed=args.seed,
+        muscle_file=args.muscle_file,
     )
     command = " ".join(["forearm-sim", *args.argv])
-    with _output(args, *session.files) as d:
+    with _output(args, *session.files, args.muscle_file) as d:
         estimation_report.write(d, result, session, command=command)
     for e in result.entries:
-        print(f"  {e.name}: {e.value:.5g} {e.unit} (95 % CI {e.ci_low:.4g}-{e.ci_high:.4g})")
+        ci = "no interval" if e.ci_low is None else f"95 % CI {e.ci_low:.4g}-{e.ci_high:.4g}"
+        print(f"  {e.name}: {e.value:.5g} {e.unit} ({ci})")
     for note in result.notes:
-        print(f"  not identified: {note}")
+        print(f"  note: {note}")
     print(f"wrote {args.out}/muscle.toml, estimate.json, report.md and figures")
     return 0
 
@@ -843,8 +846,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--muscle",
         choices=registry.names(registry.Model.THUMB),
-        default="fpl",
         help="base muscle: what the protocols cannot identify is kept from it (default fpl)",
+    )
+    p.add_argument(
+        "--muscle-file",
+        help="a muscle file of the base muscle to start from instead (default: the "
+        "registered muscle)",
     )
     p.add_argument(
         "--bootstrap",

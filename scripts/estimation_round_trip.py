@@ -28,6 +28,9 @@ SUBJECTS = {
     "b +25 %": {"hill_b": 0.25},
     "SECf x 0.6": {"k_secf": -0.4},
 }
+# Subjects that break an assumption of the estimate (here: the tendon, which the protocols
+# do not identify and the estimate takes from the base muscle): reported, not judged.
+ASSUMPTION_BROKEN = {"tendon modulus -20 %": {"tendon_line_modulus": -0.2}}
 # name prefix -> (tolerance, relative?)
 TOLERANCES = {
     "max_isometric_force": (0.02, True),
@@ -60,7 +63,8 @@ def main(argv=None) -> int:
     failed = 0
     base = registry.muscle("fpl").musculotendon()
     with tempfile.TemporaryDirectory() as tmp:
-        for label, changes in SUBJECTS.items():
+        for label, changes in {**SUBJECTS, **ASSUMPTION_BROKEN}.items():
+            judged = label in SUBJECTS
             folder = Path(tmp) / label.replace(" ", "_")
             folder.mkdir()
             t0 = time.perf_counter()
@@ -73,7 +77,8 @@ def main(argv=None) -> int:
             truth = estimation.true_values(
                 with_changes(base, changes, relative=True) if changes else base, stiffness.TORQUES
             )
-            print(f"\n## {label}: session {t1 - t0:.1f} s, estimate {t2 - t1:.1f} s")
+            judged_text = "" if judged else " (assumption broken: reported, not judged)"
+            print(f"\n## {label}{judged_text}: session {t1 - t0:.1f} s, estimate {t2 - t1:.1f} s")
             print(
                 f"{'quantity':42s} {'true':>10s} {'estimate':>10s} {'95 % CI':>21s} "
                 f"{'error':>9s} {'tol':>6s}"
@@ -85,11 +90,11 @@ def main(argv=None) -> int:
                 tol = tolerance(e.name)
                 rel = tol[1] if tol else True
                 err = (e.value / true - 1.0) if rel else (e.value - true)
-                ok = tol is None or abs(err) <= tol[0]
+                ok = tol is None or abs(err) <= tol[0] or not judged
                 failed += not ok
                 err_text = f"{err * 100:+.2f} %" if rel else f"{err:+.4f}"
                 tol_text = "" if tol is None else (f"{tol[0] * 100:g} %" if rel else f"{tol[0]:g}")
-                ci = f"[{e.ci_low:.4g}, {e.ci_high:.4g}]"
+                ci = "" if e.ci_low is None else f"[{e.ci_low:.4g}, {e.ci_high:.4g}]"
                 print(
                     f"{e.name:42s} {true:10.4g} {e.value:10.4g} {ci:>21s} {err_text:>9s} "
                     f"{tol_text:>6s}{'' if ok else '  FAIL'}"

@@ -19,7 +19,7 @@ from conftest import cli_in_process
 from forearm_sim import registry
 from forearm_sim.errors import InputFileError
 from forearm_sim.experiments import estimation, stiffness, subject
-from forearm_sim.experiments.quick_release import quick_release
+from forearm_sim.experiments.mujoco_runs import quick_release
 from forearm_sim.io.muscle_file import read_muscle_file
 from forearm_sim.io.session import read_session
 from forearm_sim.muscle import curves
@@ -327,3 +327,168 @@ def test_the_docs_commands_run_as_written(tmp_path, monkeypatch, capsys):
         assert rc == 0, (command, err)
     assert (tmp_path / "estimate" / "muscle.toml").is_file()
     assert (tmp_path / "iso" / "summary.json").is_file()
+
+
+def _rewrite(path: Path, fn):
+    """Rewrites a trial CSV's data rows (a list of float lists) through ``fn``."""
+    lines = path.read_text().splitlines()
+    header = lines[0]
+    rows = [[float(c) for c in s.split(",")] for s in lines[1:]]
+    rows = fn(header.split(","), rows)
+    path.write_text("\n".join([header, *(",".join(repr(c) for c in r) for r in rows)]) + "\n")
+
+
+def _set_cell(folder: Path, trial: str, column: str, value: str):
+    def fn(lines):
+        names = lines[1].split(",")
+        out = []
+        for s in lines:
+            cells = s.split(",")
+            if cells[0] == trial:
+                cells[names.index(column)] = value
+            out.append(",".join(cells))
+        return out
+
+    _edit_index(folder, fn)
+
+
+def test_bootstrap_0_writes_an_estimate_without_intervals(sessions, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc, err = cli_in_process(
+        capsys, "estimate", sessions["default"], "--out", out, "--bootstrap", "0"
+    )
+    assert rc == 0, err
+    data = json.loads((out / "estimate.json").read_text())
+    assert all(e["ci_low"] is None and e["ci_high"] is None for e in data["estimates"])
+    assert any("no confidence intervals" in n for n in data["notes"])
+
+
+def test_a_session_recorded_in_radians_is_refused(copy, capsys, tmp_path):
+    for f in copy.glob("mvc_*.csv"):
+        _rewrite(f, lambda h, rows: [[r[0], math.radians(r[1]), *r[2:]] for r in rows])
+    _refused(capsys, tmp_path, copy, "column 'start_angle_deg'", "are the file's angles in radians")
+
+
+def test_a_late_release_time_is_refused(copy, capsys, tmp_path):
+    _set_cell(copy, "qr_0.75Nm_30deg_0.60", "release_s", "0.062")  # the step is at 0.05 s
+    _refused(capsys, tmp_path, copy, "column 'release_s'", "no steady hold", "torque changes by")
+
+
+def test_a_step_the_data_do_not_show_is_refused(copy, capsys, tmp_path):
+    _set_cell(copy, "qr_0.75Nm_30deg_0.90", "step_torque_Nm", "0.05")  # it went to 0.675
+    _refused(capsys, tmp_path, copy, "column 'step_torque_Nm'", "changes by")
+
+
+def test_a_direction_against_the_step_is_refused(copy, capsys, tmp_path):
+    _set_cell(copy, "qr_0.75Nm_30deg_0.60", "direction", "eccentric")
+    _refused(capsys, tmp_path, copy, "column 'step_torque_Nm'", "a eccentric step goes above")
+
+
+def test_a_stretch_that_went_the_other_way_is_refused(copy, capsys, tmp_path):
+    _set_cell(copy, "st_0.75Nm_05deg_stretch_1", "direction", "release")
+    _refused(capsys, tmp_path, copy, "column 'direction'", "a release of FPL flexes", "extended")
+
+
+def test_relaxed_applies_to_stretches_only(copy, capsys, tmp_path):
+    _set_cell(copy, "qr_0.75Nm_30deg_0.60", "relaxed", "yes")
+    _refused(capsys, tmp_path, copy, "column 'relaxed'", "applies to quick-stretch trials")
+
+
+def test_uneven_sampling_is_refused(copy, capsys, tmp_path):
+    f = copy / "qr_0.75Nm_30deg_0.60.csv"
+    _rewrite(f, lambda h, rows: rows[:100] + rows[101:])
+    _refused(capsys, tmp_path, copy, "qr_0.75Nm_30deg_0.60.csv", "column 'time_s'", "not uniform")
+
+
+def test_a_file_too_short_for_its_protocol_is_refused(copy, capsys, tmp_path):
+    f = copy / "qr_0.75Nm_30deg_0.60.csv"
+    _rewrite(f, lambda h, rows: rows[:120])  # ends 10 ms after the step
+    _refused(
+        capsys, tmp_path, copy, "column 'release_s'", "must cover 20 ms of hold", "50 ms after"
+    )
+
+
+def test_a_hold_above_the_mvc_is_refused(copy, capsys, tmp_path):
+    name = "qr_1.25Nm_30deg_0.60"
+    _rewrite(copy / f"{name}.csv", lambda h, rows: [[r[0], r[1], 1.5 * r[2], r[3]] for r in rows])
+    row = next(s for s in (copy / "trials.csv").read_text().splitlines() if s.startswith(name))
+    cells = row.split(",")
+    _set_cell(copy, name, "hold_torque_Nm", repr(1.5 * float(cells[4])))
+    _set_cell(copy, name, "step_torque_Nm", repr(1.5 * float(cells[5])))
+    _refused(capsys, tmp_path, copy, "of the MVC torque there", "cannot exceed the maximal")
+
+
+def test_trial_files_stay_inside_the_session_and_are_used_once(copy, capsys, tmp_path):
+    _set_cell(copy, "mvc_30deg", "file", "../elsewhere.csv")
+    _refused(capsys, tmp_path, copy, "column 'file'", "not inside the session folder")
+    _set_cell(copy, "mvc_30deg", "file", "mvc_36deg.csv")
+    _refused(capsys, tmp_path, copy, "column 'file'", "is also trial 'mvc_30deg'")
+
+
+@pytest.mark.parametrize(
+    "case, expected",
+    [
+        ("nan", ("mvc_30deg.csv", "column 'torque_Nm'", "not a finite number")),
+        ("empty index", ("trials.csv", "is empty")),
+        ("one row", ("mvc_30deg.csv", "needs at least 2 samples")),
+        ("missing column", ("mvc_30deg.csv", "torque_Nm")),
+        ("duplicate name", ("trials.csv", "column 'trial'", "used twice")),
+    ],
+)
+def test_malformed_sessions_name_the_place(copy, capsys, tmp_path, case, expected):
+    f = copy / "mvc_30deg.csv"
+    if case == "nan":
+        text = f.read_text().splitlines()
+        cells = text[50].split(",")
+        cells[2] = "nan"
+        text[50] = ",".join(cells)
+        f.write_text("\n".join(text) + "\n")
+    elif case == "empty index":
+        (copy / "trials.csv").write_text("")
+    elif case == "one row":
+        f.write_text("\n".join(f.read_text().splitlines()[:2]) + "\n")
+    elif case == "missing column":
+        f.write_text(
+            "\n".join(",".join(s.split(",")[:2]) for s in f.read_text().splitlines()) + "\n"
+        )
+    else:
+        _edit_index(copy, lambda ls: [*ls, next(s for s in ls if s.startswith("mvc_30deg,"))])
+    err = _refused(capsys, tmp_path, copy, *expected)
+    assert "line" in err or case in ("empty index", "missing column"), err
+
+
+def test_sto_trial_files_and_no_tachometer_give_the_same_estimate(sessions, tmp_path):
+    """The quick releases as OpenSim .sto files without velocity_deg_s (the velocity from
+    the angle's derivative): Hill's a and b still within 10 %."""
+    from forearm_sim.io.output import write_sto
+    from forearm_sim.io.tables import read_table
+
+    dst = tmp_path / "s"
+    shutil.copytree(sessions["default"], dst)
+    lines = (dst / "trials.csv").read_text().splitlines()
+    out = []
+    for s in lines:
+        if s.startswith("qr_"):
+            name = s.split(",")[1]
+            t = read_table(
+                dst / name,
+                required=("time_s", "angle_deg", "torque_Nm"),
+                optional=("velocity_deg_s",),
+            )
+            cols = {
+                "time": t.columns["time_s"],
+                "angle_deg": t.columns["angle_deg"],
+                "torque_Nm": t.columns["torque_Nm"],
+            }
+            write_sto(
+                dst / name.replace(".csv", ".sto"), {"time_s": cols.pop("time"), **cols}, name=name
+            )
+            (dst / name).unlink()
+            s = s.replace(name, name.replace(".csv", ".sto"))
+        out.append(s)
+    (dst / "trials.csv").write_text("\n".join(out) + "\n")
+    result = estimation.estimate(read_session(dst), bootstrap=0)
+    truth = _truth({})
+    est = {e.name: e.value for e in result.entries}
+    assert est["hill_a"] == pytest.approx(truth["hill_a"], rel=0.10)
+    assert est["hill_b"] == pytest.approx(truth["hill_b"], rel=0.10)

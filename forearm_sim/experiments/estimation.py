@@ -18,7 +18,7 @@ on the thumb IP joint, with the moment arm r (constant, MRI), this estimates:
   activation is its force over Po FL at its angle (the thesis's "0.25 N m = 0.18
   activation"). k_f(act) = kp + kg act^e is fitted to each hold's mean kf.
   *Bias and its correction*: under the stretch the CC yields (the eccentric F-V branch),
-  so kT is below the springs' stiffness; the raw figure is 62-80 % of the law in the
+  so kT is below the springs' stiffness; the raw figure is 61-79 % of the law in the
   round trips (docs/estimation.md). The correction is by simulation: the protocol is
   simulated on the estimated muscle (F-V from the quick releases; muscle alone, the length
   imposed as r times the ideal ramp, read in the same window), the ratio recovered/law of
@@ -60,6 +60,7 @@ from scipy import optimize, signal
 
 from forearm_sim import registry, thesis
 from forearm_sim.errors import ParameterError
+from forearm_sim.experiments.stiffness import recovered_fibre_stiffness
 from forearm_sim.io.session import Protocol, Session, Trial
 from forearm_sim.muscle import curves
 from forearm_sim.muscle.musculotendon import Musculotendon
@@ -72,6 +73,7 @@ class EstimationError(ValueError):
 
 # The thesis's minima (ch.2 §2.2-2.4) and what a fit needs.
 MIN_MVC_ANGLES = 5  # 4 parameters (Po, two widths, peak angle); the thesis used 11
+MIN_MVC_SPAN_DEG = 20.0  # both limbs of F-L need angles well apart; the thesis spanned 60
 MIN_CONCENTRIC_PER_LEVEL = 5  # "at least 5 torque steps ... at each initial level"
 MIN_ECCENTRIC = 3  # "and 3 for eccentric contractions"
 MIN_LEVELS_FOR_HILL = 2  # one activation level cannot separate a from b
@@ -95,6 +97,7 @@ PASSIVE_DETECTION = 0.5e3  # N/m
 # reach their force trough past the 60 deg the thesis's MVCs covered.
 FL_EXTRAPOLATION_DEG = 20.0
 MIN_LOAD_FRACTION = 0.1  # of the hold force: below it the tendon may be slack (see release_points)
+MAX_HOLD_ACTIVATION = 1.05  # a hold above the fitted MVC torque by more is refused
 BOOTSTRAP = 200
 CORRECTION_ITERATIONS = 20  # the round trips converge in 5-7
 CORRECTION_TOLERANCE = 1e-3
@@ -151,9 +154,31 @@ def _fl(x, ws, wl) -> np.ndarray:
     return np.array([curves.force_length(float(v), ws, wl)[0] for v in np.atleast_1d(x)])
 
 
-def _kinematic_x(theta, *, r, lo, theta_ref, fl_ref):
-    """L/Lo on the kinematic axis at IP flexion ``theta`` (flexion shortens FPL)."""
+def kinematic_length(theta, *, r, lo, theta_ref, fl_ref):
+    """L/Lo on the kinematic axis at IP flexion ``theta``, rad (flexion shortens FPL by
+    r per radian: the excursion E = r theta; L/Lo = ``fl_ref`` at ``theta_ref``)."""
     return fl_ref - r * (np.asarray(theta) - theta_ref) / lo
+
+
+def fl_reference_from_peak(peak, *, r, lo, theta_ref):
+    """``fl_reference_length`` whose force-length peak (L = Lo) is at IP angle ``peak``."""
+    return 1.0 + r * (peak - theta_ref) / lo
+
+
+def activation_levels(act, *, tolerance: float = 0.1) -> np.ndarray:
+    """Each point's effort level: activations within ``tolerance`` (relative) of a level's
+    lowest are one level (a subject's effort varies a little between trials and angles).
+    Returns each point's level, the mean activation of its cluster, shape (n,)."""
+    act = np.asarray(act, dtype=float)
+    order = np.argsort(act)
+    labels = np.empty(act.size, dtype=int)
+    level, start = -1, -math.inf
+    for i in order:
+        if act[i] > start * (1.0 + tolerance) + 0.01:
+            level, start = level + 1, act[i]
+        labels[i] = level
+    means = np.array([act[labels == k].mean() for k in range(level + 1)])
+    return means[labels]
 
 
 def _windowed_mean(t, y, start, end):
@@ -161,6 +186,17 @@ def _windowed_mean(t, y, start, end):
     if not sel.any():
         return math.nan
     return float(np.mean(y[sel]))
+
+
+def _check_bounds(fit, names, protocol: str) -> None:
+    """A least-squares fit that ends on a bound has not found the data's value there."""
+    on = np.flatnonzero(fit.active_mask != 0)
+    if on.size:
+        which = ", ".join(f"{names[i]} = {fit.x[i]:.4g}" for i in on)
+        raise EstimationError(
+            f"protocol {protocol}: the fit ends on its bound ({which}): the data do not "
+            "determine it"
+        )
 
 
 # --- MVC: force-length and Po --------------------------------------------------------------
@@ -194,6 +230,12 @@ def fit_force_length(points: dict, base: MuscleParameters, *, r: float, theta_re
             f"protocol mvc: {distinct.size} distinct IP angles; the force-length fit needs at "
             f"least {MIN_MVC_ANGLES} (the thesis used 11, 0-60 deg)"
         )
+    span = math.degrees(float(np.ptp(angle)))
+    if span < MIN_MVC_SPAN_DEG:
+        raise EstimationError(
+            f"protocol mvc: the MVCs span {span:.3g} deg of IP angle; force-length needs at "
+            f"least {MIN_MVC_SPAN_DEG:g} deg (the thesis: 0-60 deg; are the angles in radians?)"
+        )
     k = int(np.argmax(force))
     if angle[k] in (angle.min(), angle.max()):
         raise EstimationError(
@@ -205,8 +247,10 @@ def fit_force_length(points: dict, base: MuscleParameters, *, r: float, theta_re
 
     def model(p, theta):
         po, peak, ws, wl = p
-        fl_ref = 1.0 + r * (peak - theta_ref) / lo
-        return po * _fl(_kinematic_x(theta, r=r, lo=lo, theta_ref=theta_ref, fl_ref=fl_ref), ws, wl)
+        fl_ref = fl_reference_from_peak(peak, r=r, lo=lo, theta_ref=theta_ref)
+        return po * _fl(
+            kinematic_length(theta, r=r, lo=lo, theta_ref=theta_ref, fl_ref=fl_ref), ws, wl
+        )
 
     p0 = (float(force.max()), float(angle[k]), base.fl_width_short, base.fl_width_long)
     fit = optimize.least_squares(
@@ -219,6 +263,7 @@ def fit_force_length(points: dict, base: MuscleParameters, *, r: float, theta_re
         raise EstimationError(
             f"protocol mvc: the force-length fit did not converge ({fit.message})"
         )
+    _check_bounds(fit, ("Po", "peak angle", "fl_width_short", "fl_width_long"), "mvc")
     return tuple(float(v) for v in fit.x)
 
 
@@ -246,7 +291,7 @@ def stretch_points(trials: Sequence[Trial], r: float, tendon: Callable[[float], 
         k_total = abs((tau1 - tau0) / (th1 - th0)) / r**2  # N/m
         force = max(tau0 / r, 0.0)
         kt = tendon(force)
-        kf = kt * k_total / (kt - k_total) if k_total < kt else math.inf
+        kf = recovered_fibre_stiffness(k_total, kt) if k_total < kt else math.inf
         rows["hold"].append(math.nan if tr.relaxed else tr.hold_torque)
         rows["force"].append(force)
         rows["amp"].append(round(math.degrees(tr.amplitude), 6))
@@ -277,6 +322,7 @@ def fit_secf(act, kf, *, kp: float, exponent: float | None = None):
         raise EstimationError(
             f"protocol quick-stretch: the SECf law fit did not converge ({fit.message})"
         )
+    _check_bounds(fit, ("secf_stiffness_gain", "secf_activation_exponent"), "quick-stretch")
     return float(fit.x[0]), float(fit.x[1]) if exponent is None else exponent
 
 
@@ -297,7 +343,7 @@ def simulated_recovery(muscle: Musculotendon, conditions, *, r: float, theta_ref
         sel = (t >= end + STATIC_WINDOW_S[0]) & (t <= end + STATIC_WINDOW_S[1])
         k_total = abs((tr.force[sel].mean() - f0) / (l_mtu[sel].mean() - l_mtu[0]))
         kt = muscle.series_stiffness(f0, act).tendon
-        out.append(kt * k_total / (kt - k_total))
+        out.append(recovered_fibre_stiffness(k_total, kt))
     return np.array(out)
 
 
@@ -316,7 +362,10 @@ def release_points(
 
     The CC is fastest where the force is lowest after a release (highest after an
     eccentric step): there dF/dt = 0, so the SEC's velocity, (1/kt + 1/kf) dF/dt, vanishes
-    and the joint's shortening velocity r omega is the CC's, whatever the SEC's stiffness.
+    and the joint's shortening velocity r omega is the CC's without an SEC stiffness to
+    subtract it with. (The SEC still shapes the trial: a softer one rings slower and
+    further, so fewer troughs fall inside the F-L range; the SECf x 0.6 round trip's a and
+    b are 6-7 % low against 1-2 % for the others.)
     The trough is the vertex of a parabola fitted to the force over
     :data:`VERTEX_HALF_WINDOW_S` either side of the smoothed force's extremum, which
     averages the torque noise instead of picking its extreme.
@@ -419,6 +468,7 @@ def fit_hill(points: dict, po: float, base: MuscleParameters, *, fit_saturation:
         raise EstimationError(
             f"protocol quick-release: the Hill fit did not converge ({fit.message})"
         )
+    _check_bounds(fit, ("hill_a", "hill_b", "eccentric_saturation"), "quick-release")
     a, b = float(fit.x[0]), float(fit.x[1])
     return a, b, float(fit.x[2]) if fit_saturation else base.eccentric_saturation
 
@@ -426,22 +476,28 @@ def fit_hill(points: dict, po: float, base: MuscleParameters, *, fit_saturation:
 # --- The whole estimation ----------------------------------------------------------------
 
 
-def _ci(samples) -> tuple[float, float]:
+MIN_RESAMPLES = 10  # an interval from fewer bootstrap resamples is not given
+
+
+def _ci(samples) -> tuple[float | None, float | None]:
+    """The 95 % percentile interval, or (None, None) from fewer than MIN_RESAMPLES."""
     s = np.asarray([x for x in samples if np.isfinite(x)])
-    if s.size < 10:
-        return math.nan, math.nan
+    if s.size < MIN_RESAMPLES:
+        return None, None
     return float(np.percentile(s, 2.5)), float(np.percentile(s, 97.5))
 
 
 def _ci_col(boot: np.ndarray, i: int) -> tuple[float, float]:
     """The 95 % interval of column ``i`` of bootstrap results (NaN without them)."""
     if boot.ndim < 2 or boot.shape[0] == 0:
-        return math.nan, math.nan
+        return None, None
     return _ci(boot[:, i])
 
 
-def _bootstrap(rng, n_items: int, fn, n=BOOTSTRAP):
-    """fn(indices) -> tuple of values, over resamples of ``n_items`` items."""
+def _bootstrap(rng, n_items: int, fn, n=BOOTSTRAP, *, protocol: str, notes: list[str]):
+    """fn(indices) -> tuple of values, over resamples of ``n_items`` items; a resample
+    whose refit is impossible (a lost level or hold, a fit on a bound) is left out and
+    counted in ``notes``."""
     out = []
     for _ in range(n):
         idx = rng.integers(0, n_items, n_items)
@@ -449,6 +505,16 @@ def _bootstrap(rng, n_items: int, fn, n=BOOTSTRAP):
             out.append(fn(idx))
         except (EstimationError, ValueError, FloatingPointError):
             continue
+    if len(out) < n:
+        notes.append(
+            f"protocol {protocol}: {n - len(out)} of {n} bootstrap resamples could not be "
+            f"refitted; the intervals are from the other {len(out)}"
+            + (
+                f" (none is given from fewer than {MIN_RESAMPLES})"
+                if len(out) < MIN_RESAMPLES
+                else ""
+            )
+        )
     return np.array(out, dtype=float) if out else np.empty((0, 0))
 
 
@@ -459,12 +525,15 @@ def estimate(
     muscle: str = "fpl",
     bootstrap: int = BOOTSTRAP,
     seed: int = 0,
+    muscle_file=None,
 ) -> Result:
     """The subject's muscle from a session (see the module docstring).
 
     Args:
         moment_arm: r, m (constant; the thesis's MRI value 8.6 mm by default).
         muscle: The base muscle (its geometry, Lo, tendon and activation dynamics are kept).
+        muscle_file: A muscle file (:mod:`forearm_sim.io.muscle_file`) of that muscle to
+            start from instead of the registered one (geometry kept).
         bootstrap: Resamples for the confidence intervals (0: none).
         seed: The bootstrap's seed.
 
@@ -473,14 +542,14 @@ def estimate(
             protocol; a fit that did not converge.
     """
     try:
-        return _estimate(session, moment_arm, muscle, bootstrap, seed)
+        return _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file)
     except EstimationError as exc:
         if str(session.index) in str(exc):
             raise
         raise EstimationError(f"{session.index}: {exc}") from None
 
 
-def _estimate(session, moment_arm, muscle, bootstrap, seed) -> Result:
+def _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file) -> Result:
     if not (math.isfinite(moment_arm) and 1e-4 <= moment_arm <= 0.1):
         raise ParameterError(
             f"moment_arm must be in [0.1, 100] mm, got {moment_arm * 1e3!r} mm", "moment_arm"
@@ -496,13 +565,26 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed) -> Result:
         raise ParameterError(
             f"the chapter-2 protocols are the thumb's; got muscle {muscle!r}", "muscle"
         )
-    base_mt = entry.musculotendon()
+    if muscle_file is not None:
+        from forearm_sim.io.muscle_file import read_muscle_file
+
+        own = read_muscle_file(muscle_file)
+        if own.name != entry.name:
+            raise ParameterError(
+                f"muscle_file {str(muscle_file)!r} holds {own.name}, not {entry.name}",
+                "muscle_file",
+            )
+        base_mt = entry.musculotendon(params=own)
+    else:
+        base_mt = entry.musculotendon()
     base = base_mt.params
     r = moment_arm
     theta_ref = entry.reference_angle()
     lo = base.optimal_fiber_length
     rng = np.random.default_rng(seed)
     notes: list[str] = []
+    if bootstrap == 0:
+        notes.append("bootstrap 0: no confidence intervals were computed")
     entries: list[Entry] = []
     where = f"{session.index}"
 
@@ -514,13 +596,13 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed) -> Result:
         )
     mp = mvc_points(mvc, r)
     po, peak, ws, wl = fit_force_length(mp, base, r=r, theta_ref=theta_ref)
-    fl_ref = 1.0 + r * (peak - theta_ref) / lo
+    fl_ref = fl_reference_from_peak(peak, r=r, lo=lo, theta_ref=theta_ref)
 
     def fl_at(theta, po_peak_ws_wl=(po, peak, ws, wl)):
         _, pk, a_, b_ = po_peak_ws_wl
-        ref = 1.0 + r * (pk - theta_ref) / lo
+        ref = fl_reference_from_peak(pk, r=r, lo=lo, theta_ref=theta_ref)
         return float(
-            _fl(_kinematic_x(theta, r=r, lo=lo, theta_ref=theta_ref, fl_ref=ref), a_, b_)[0]
+            _fl(kinematic_length(theta, r=r, lo=lo, theta_ref=theta_ref, fl_ref=ref), a_, b_)[0]
         )
 
     end_angles = (thesis.FL_LONGEST_ANGLE, thesis.FL_SHORTEST_ANGLE)
@@ -535,13 +617,15 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed) -> Result:
             fit_force_length({k: v[idx] for k, v in mp.items()}, base, r=r, theta_ref=theta_ref)
         ),
         bootstrap,
+        protocol="mvc",
+        notes=notes,
     )
     est = mvc_quantities((po, peak, ws, wl))
     names = ("max_isometric_force", "mvc_peak_angle_rad", "fl_width_short", "fl_width_long")
     units = ("N", "rad", "1", "1")
-    thesis_values = (  # the peak angle and the widths: the project's reconstruction
+    thesis_values = (  # the widths are the project's reconstruction
         thesis.FPL_MAX_ISOMETRIC_FORCE,
-        theta_ref + (base.fl_reference_length - 1.0) * lo / r,
+        thesis.FPL_OPTIMAL_ANGLE,  # stated; the kinematic reading's FPL peaks at 0.551 rad
         base.fl_width_short,
         base.fl_width_long,
     )
@@ -550,7 +634,11 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed) -> Result:
         entries.append(
             Entry(name, est[i], unit, *_ci_col(boot, i), method, len(mvc), thesis=thesis_values[i])
         )
-    boot_ref = 1.0 + r * (boot[:, 1] - theta_ref) / lo if boot.shape[0] else np.array([])
+    boot_ref = (
+        fl_reference_from_peak(boot[:, 1], r=r, lo=lo, theta_ref=theta_ref)
+        if boot.shape[0]
+        else np.array([])
+    )
     entries.append(
         Entry(
             "fl_reference_length",
@@ -584,7 +672,16 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed) -> Result:
     mp["moment_arm_m"] = r
 
     def act_for(hold_torque, theta):
-        return min(hold_torque / (r * po * fl_at(theta)), 1.0)
+        """The hold's activation: its force over Po FL at its angle (the thesis's "0.25 N m
+        corresponded to 0.18 activation")."""
+        act = hold_torque / (r * po * fl_at(theta))
+        if act > MAX_HOLD_ACTIVATION:
+            raise EstimationError(
+                f"a hold of {hold_torque:.3g} N m at {math.degrees(theta):.1f} deg is "
+                f"{act:.2f} of the MVC torque there ({r * po * fl_at(theta):.3g} N m): a hold "
+                "cannot exceed the maximal contraction (is the moment arm right?)"
+            )
+        return min(act, 1.0)
 
     # 2-3. Quick releases, then quick stretches ------------------------------------------
     # The F-V points need no SEC stiffness (they are read where the SEC's velocity
@@ -632,10 +729,12 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed) -> Result:
         entries.append(kp_entry)
     if secf is not None:
         notes.extend(secf["notes"])
-        entries.extend(_secf_entries(secf, sp, kp, act_for, rng, bootstrap, theta_ref))
+        entries.extend(
+            _secf_entries(secf, sp, kp, entry.musculotendon(), rng, bootstrap, notes, r=r)
+        )
     if fv is not None:
         notes.extend(fv["notes"])
-        entries.extend(_hill_entries(fv, po, base, rng, bootstrap))
+        entries.extend(_hill_entries(fv, po, base, rng, bootstrap, notes))
     rp = fv["points"] if fv is not None else None
 
     # The subject's muscle ------------------------------------------------------------------
@@ -709,9 +808,16 @@ def _passive(sp, tendon_k, base, rng, bootstrap, notes):
     kt0 = tendon_k(0.0)
 
     def fibre(k):
-        return kt0 * k / (kt0 - k)
+        return recovered_fibre_stiffness(k, kt0)
 
-    boot = _bootstrap(rng, k0.size, lambda idx: (fibre(np.mean(k0[idx])),), bootstrap)
+    boot = _bootstrap(
+        rng,
+        k0.size,
+        lambda idx: (fibre(np.mean(k0[idx])),),
+        bootstrap,
+        protocol="quick-stretch (relaxed)",
+        notes=notes,
+    )
     entry = Entry(
         "secf_stiffness_passive",
         fibre(mean),
@@ -733,14 +839,22 @@ def _secf_law(sp, stretches, kp, base, act_for, muscle_with, hill, *, r, theta_r
         bad = int(np.flatnonzero(active & ~np.isfinite(sp["kf"]))[0])
         raise EstimationError(
             f"protocol quick-stretch: trial {stretches[bad].name!r} measured a total stiffness "
-            "above the tendon's: the fibre's cannot be recovered (kt - kT <= 0)"
+            "above the tendon's: the fibre's cannot be recovered (kt - kT <= 0; kT scales "
+            "with 1 / r^2: is the moment arm right?)"
         )
+    # Grouped by the stated hold; each group's activation from its measured hold torque.
     hold_of = np.round(sp["hold"][active], 6)
     holds = np.unique(hold_of)
     hold_index = np.searchsorted(holds, hold_of)
     angles = sp["angle"][active]
+    measured = sp["force"][active] * r  # N m
     hold_act = np.array(
-        [act_for(h, float(np.mean(angles[hold_index == j]))) for j, h in enumerate(holds)]
+        [
+            act_for(
+                float(np.mean(measured[hold_index == j])), float(np.mean(angles[hold_index == j]))
+            )
+            for j in range(holds.size)
+        ]
     )
     raw = np.array([float(np.mean(sp["kf"][active][hold_index == j])) for j in range(holds.size)])
     n_hold = np.bincount(hold_index, minlength=holds.size)
@@ -776,18 +890,15 @@ def _secf_law(sp, stretches, kp, base, act_for, muscle_with, hill, *, r, theta_r
         )
     # One simulated condition per (hold, rotation, duration, direction).
     conds, cond_of, keys = [], [], {}
-    for i in np.flatnonzero(active):
+    for k, i in enumerate(np.flatnonzero(active)):
         tr = stretches[i]
-        key = (
-            round(tr.hold_torque, 6),
-            round(tr.amplitude, 9),
-            round(tr.duration, 9),
-            tr.direction,
-        )
+        j = int(hold_index[k])
+        key = (j, round(tr.amplitude, 9), round(tr.duration, 9), tr.direction)
         if key not in keys:
             keys[key] = len(conds)
             sign = -1.0 if tr.direction == "stretch" else 1.0  # stretching FPL extends the IP
-            conds.append((key[0], float(sp["angle"][i]), tr.amplitude, tr.duration, sign))
+            theta = float(np.mean(angles[hold_index == j]))
+            conds.append((hold_act[j], theta, tr.amplitude, tr.duration, sign))
         cond_of.append(keys[key])
     cond_of = np.array(cond_of)
     exponent = None if fit_exponent else expo0
@@ -803,9 +914,8 @@ def _secf_law(sp, stretches, kp, base, act_for, muscle_with, hill, *, r, theta_r
             hill_b=b,
             eccentric_saturation=sat,
         )
-        sim = [(act_for(h, th), th, amp, ramp, sign) for h, th, amp, ramp, sign in conds]
-        recovered = simulated_recovery(mt, sim, r=r, theta_ref=theta_ref)
-        law = np.array([curves.secf_stiffness(c[0], kp, kg, expo) for c in sim])
+        recovered = simulated_recovery(mt, conds, r=r, theta_ref=theta_ref)
+        law = np.array([curves.secf_stiffness(c[0], kp, kg, expo) for c in conds])
         cond_ratio = recovered / law
         ratio = np.array([np.mean(cond_ratio[cond_of[hold_index == j]]) for j in range(holds.size)])
         kg_new, expo_new = fit_secf(hold_act, raw / ratio, kp=kp, exponent=exponent)
@@ -825,7 +935,12 @@ def _secf_law(sp, stretches, kp, base, act_for, muscle_with, hill, *, r, theta_r
     return out
 
 
-def _secf_entries(secf, sp, kp, act_for, rng, bootstrap, theta_ref) -> list[Entry]:
+def _secf_entries(secf, sp, kp, thesis_mt, rng, bootstrap, notes, *, r) -> list[Entry]:
+    """The SECf estimates; the thesis column is the thesis's law at the activation each
+    hold has on the thesis's FPL (``thesis_mt``, the registered muscle) at its reference
+    posture."""
+    from forearm_sim.experiments.mujoco_runs import activation_for_torque
+
     if not secf["fitted"]:
         return []
     active = ~sp["relaxed"]
@@ -841,7 +956,7 @@ def _secf_entries(secf, sp, kp, act_for, rng, bootstrap, theta_ref) -> list[Entr
         g, e = fit_secf(secf["activation"], means / ratio, kp=kp, exponent=exponent)
         return (g, e, *(means / ratio))
 
-    boot = _bootstrap(rng, int(active.sum()), one, bootstrap)
+    boot = _bootstrap(rng, int(active.sum()), one, bootstrap, protocol="quick-stretch", notes=notes)
     n = int(active.sum())
     method = (
         "quick stretches: static stiffness 1-3 ms after the ramp, tendon removed, hold means "
@@ -876,7 +991,7 @@ def _secf_entries(secf, sp, kp, act_for, rng, bootstrap, theta_ref) -> list[Entr
     for j, h in enumerate(holds):
         lo_ci, hi_ci = _ci_col(boot, 2 + j)
         stated = curves.secf_stiffness(
-            act_for(h, theta_ref),
+            activation_for_torque(thesis_mt, thesis_mt.reference_mtu_length(), h, r),
             thesis.SECF_PASSIVE_PER_PO * po_thesis,
             thesis.SECF_GAIN_PER_PO * po_thesis,
             thesis.SECF_ACTIVATION_EXPONENT,
@@ -886,8 +1001,8 @@ def _secf_entries(secf, sp, kp, act_for, rng, bootstrap, theta_ref) -> list[Entr
                 f"secf_stiffness_at_hold_N_per_mm[{h:g} Nm]",
                 secf["corrected_N_per_m"][j] / 1e3,
                 "N/mm",
-                lo_ci / 1e3,
-                hi_ci / 1e3,
+                None if lo_ci is None else lo_ci / 1e3,
+                None if hi_ci is None else hi_ci / 1e3,
                 f"hold {h:g} N m (activation {secf['activation'][j]:.3f}): mean of {secf['n'][j]} "
                 f"stretches, raw {secf['raw_N_per_m'][j] / 1e3:.3f} N/mm over the simulated "
                 "recovery "
@@ -908,9 +1023,9 @@ def _force_velocity(releases, mp, base, po, act_for, fl_at, *, where) -> dict:
     angle_range = (float(mp["angle_rad"].min()) - margin, float(mp["angle_rad"].max()) + margin)
     rp = release_points(releases, r=r, angle_range=angle_range, activation=act_for, fl_at=fl_at)
     conc = rp["direction"] == "concentric"
-    level_of = np.round(rp["activation"][conc], 2)
+    level_of = activation_levels(rp["activation"])[conc]
     levels = np.unique(level_of)
-    per_level = {float(lv): int((level_of == lv).sum()) for lv in levels}
+    per_level = {round(float(lv), 3): int((level_of == lv).sum()) for lv in levels}
     good = [lv for lv, n in per_level.items() if n >= MIN_CONCENTRIC_PER_LEVEL]
     if len(good) < MIN_LEVELS_FOR_HILL:
         raise EstimationError(
@@ -946,17 +1061,17 @@ def _force_velocity(releases, mp, base, po, act_for, fl_at, *, where) -> dict:
     }
 
 
-def _hill_entries(fv, po, base, rng, bootstrap) -> list[Entry]:
+def _hill_entries(fv, po, base, rng, bootstrap, notes) -> list[Entry]:
     rp = fv["points"]
 
     def one(idx):
         sub = {k: v[idx] for k, v in rp.items() if k != "skipped"}
         conc = sub["direction"] == "concentric"
-        if np.unique(np.round(sub["activation"][conc], 2)).size < MIN_LEVELS_FOR_HILL:
+        if np.unique(activation_levels(sub["activation"][conc])).size < MIN_LEVELS_FOR_HILL:
             raise EstimationError("a resample has one activation level")
         return fit_hill(sub, po, base, fit_saturation=fv["fit_sat"] and (~conc).sum() >= 2)
 
-    boot = _bootstrap(rng, rp["force"].size, one, bootstrap)
+    boot = _bootstrap(rng, rp["force"].size, one, bootstrap, protocol="quick-release", notes=notes)
     method = (
         "quick releases: force at the CC's peak velocity (the force's trough, where the SEC's "
         "velocity vanishes), one Hill a and b for all activations, least squares on force"
@@ -996,7 +1111,7 @@ def true_values(muscle: Musculotendon, holds_nm, *, r: float = thesis.FPL_IP_MOM
     lo = p.optimal_fiber_length
 
     def fl(theta):
-        x = _kinematic_x(theta, r=r, lo=lo, theta_ref=theta_ref, fl_ref=p.fl_reference_length)
+        x = kinematic_length(theta, r=r, lo=lo, theta_ref=theta_ref, fl_ref=p.fl_reference_length)
         return float(_fl(x, p.fl_width_short, p.fl_width_long)[0])
 
     out = {

@@ -5,7 +5,7 @@ Protocols (ch.2 §2.2-2.4):
 
 * **MVC** at 11 IP angles from 0 to 60 deg: the stimulation rises to 1 over 0.2 s and
   holds for 0.5 s, the joint locked; the transducer reads the lock's torque.
-* **Quick release** (:func:`forearm_sim.experiments.quick_release.quick_release`): three
+* **Quick release** (:func:`forearm_sim.experiments.mujoco_runs.quick_release`): three
   efforts, those that hold 0.25 / 0.75 / 1.25 N m at 0.52 rad (activation 0.18 / 0.54 /
   0.90 for the thesis's FPL), each held at 10, 30 and 40 deg (the thesis's positions;
   1.25 N m itself exceeds the model's MVC torque at 10 deg, so the effort is kept, as the
@@ -18,7 +18,8 @@ Protocols (ch.2 §2.2-2.4):
 
 Measurement (what makes the files a lab's): samples at 2 kHz (the thesis's rate), the
 torque with Gaussian noise (``noise_torque_nm``, default 2 mN m, 0.15 % of the MVC
-torque), the angle quantised to :data:`ANGLE_RESOLUTION_DEG` (a 14-bit encoder). The model
+torque), the angle quantised to :data:`ANGLE_RESOLUTION_DEG` (a 14-bit encoder), the
+angular velocity (a tachometer) with Gaussian noise of :data:`NOISE_VELOCITY_DEG_S`. The model
 is deterministic, so a condition is simulated once and its repeats differ by their noise
 only.
 """
@@ -35,13 +36,14 @@ import numpy as np
 from forearm_sim import registry
 from forearm_sim.coupling.simulation import Rig, run
 from forearm_sim.errors import ParameterError
-from forearm_sim.experiments import mujoco_runs, quick_release, stiffness
-from forearm_sim.io.output import write_json
+from forearm_sim.experiments import mujoco_runs, stiffness
+from forearm_sim.io.output import write_csv, write_json
 from forearm_sim.io.session import COLUMNS, INDEX
 
 SAMPLE_RATE = 2000.0  # Hz, ch.3 §2.5.1
 ANGLE_RESOLUTION_DEG = 360.0 / 2**14
 NOISE_TORQUE_NM = 0.002
+NOISE_VELOCITY_DEG_S = 2.0  # the tachometer's noise, deg/s (0.1 % of 2000 deg/s)
 MVC_ANGLES_DEG = tuple(float(a) for a in np.linspace(0.0, 60.0, 11))
 QR_HOLDS_NM = (0.25, 0.75, 1.25)
 QR_ANGLES_DEG = (10.0, 30.0, 40.0)
@@ -124,7 +126,7 @@ def release_trial(activation, angle_deg, ratio, *, changes=None):
         math.radians(angle_deg) - entry.reference_angle()
     )
     hold = muscle.steady_force(l_mtu, activation) * r_ip  # the capstan's constant moment arm
-    r = quick_release.quick_release(
+    r = mujoco_runs.quick_release(
         activation=activation,
         start_angle_deg=angle_deg,
         step_torque_nm=ratio * hold,
@@ -143,17 +145,9 @@ def _measured(rec: _Recorded, rng, noise_torque_nm) -> dict[str, np.ndarray]:
         "time_s": rec.time,
         "angle_deg": np.round(np.degrees(rec.angle) / q) * q,
         "torque_Nm": rec.torque + rng.normal(0.0, noise_torque_nm, rec.torque.size),
-        "velocity_deg_s": np.degrees(rec.velocity),
+        "velocity_deg_s": np.degrees(rec.velocity)
+        + rng.normal(0.0, NOISE_VELOCITY_DEG_S, rec.velocity.size),
     }
-
-
-def _write_table(path: Path, cols: Mapping[str, np.ndarray], comment: str) -> None:
-    names = list(cols)
-    data = np.column_stack([cols[n] for n in names])
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(f"# {comment}\n")
-        f.write(",".join(names) + "\n")
-        np.savetxt(f, data, delimiter=",", fmt="%.10g")
 
 
 def write_session(
@@ -206,9 +200,7 @@ def write_session(
             angle = item[1]
             rec = mvc_trial(angle, changes=absolute)
             name = f"mvc_{angle:02.0f}deg"
-            _write_table(
-                out / f"{name}.csv", _measured(rec, rng, noise_torque_nm), f"MVC at {angle:g} deg"
-            )
+            write_csv(out / f"{name}.csv", _measured(rec, rng, noise_torque_nm))
             rows.append(
                 {"trial": name, "file": f"{name}.csv", "protocol": "mvc", "start_angle_deg": angle}
             )
@@ -218,11 +210,7 @@ def write_session(
             hold = s["hold_torque_Nm"]
             direction = "concentric" if ratio < 1 else "eccentric"
             name = f"qr_{level:.2f}Nm_{angle:02.0f}deg_{ratio:.2f}"
-            _write_table(
-                out / f"{name}.csv",
-                _measured(rec, rng, noise_torque_nm),
-                f"quick release from {hold:g} N m at {angle:g} deg to {ratio * hold:.4g} N m",
-            )
+            write_csv(out / f"{name}.csv", _measured(rec, rng, noise_torque_nm))
             rows.append(
                 {
                     "trial": name,
@@ -241,11 +229,7 @@ def write_session(
             for repeat in range(1, STRETCH_REPEATS + 1):
                 held = "relaxed" if hold is None else f"{hold:.2f}Nm"
                 name = f"st_{held}_{amp:02.0f}deg_{direction}_{repeat}"
-                _write_table(
-                    out / f"{name}.csv",
-                    _measured(rec, rng, noise_torque_nm),
-                    f"quick {direction} of {amp:g} deg in {ms:g} ms from {held}, repeat {repeat}",
-                )
+                write_csv(out / f"{name}.csv", _measured(rec, rng, noise_torque_nm))
                 rows.append(
                     {
                         "trial": name,
@@ -273,6 +257,7 @@ def write_session(
         "muscle": "fpl",
         "changes_relative": dict(changes or {}),
         "noise_torque_Nm": noise_torque_nm,
+        "noise_velocity_deg_s": NOISE_VELOCITY_DEG_S,
         "angle_resolution_deg": ANGLE_RESOLUTION_DEG,
         "sample_rate_Hz": SAMPLE_RATE,
         "seed": seed,

@@ -197,13 +197,23 @@ def read_session(folder) -> Session:
         raise InputFileError(index, "missing: a session folder needs an index of its trials")
     rows = _read_index(index)
     trials = []
-    names = set()
-    for line, row in rows:
+    names, files = set(), {}
+    for line, row in rows:  # names and files first: a duplicate is the index's error
         if row["trial"] in names:
             raise InputFileError(
                 index, f"trial name {row['trial']!r} is used twice", line=line, column="trial"
             )
+        if row["file"] in files:
+            raise InputFileError(
+                index,
+                f"trial file {row['file']!r} is also trial {files[row['file']]!r}'s: one file "
+                "per trial",
+                line=line,
+                column="file",
+            )
         names.add(row["trial"])
+        files[row["file"]] = row["trial"]
+    for line, row in rows:
         trials.append(_read_trial(folder, index, line, row))
     if not trials:
         raise InputFileError(index, "lists no trials")
@@ -299,6 +309,13 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
             index, f"relaxed must be yes or no, got {row['relaxed']!r}", line=line, column="relaxed"
         )
     relaxed = relaxed_text == "yes"
+    if relaxed and protocol is not Protocol.QUICK_STRETCH:
+        raise InputFileError(
+            index,
+            f"relaxed = yes applies to quick-stretch trials, not to a {protocol.value} trial",
+            line=line,
+            column="relaxed",
+        )
     if protocol is Protocol.QUICK_STRETCH and not relaxed and values["hold_torque_Nm"] is None:
         raise InputFileError(
             index,
@@ -324,9 +341,28 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
             raise InputFileError(
                 index, f"must be > 0, got {values[column]:g}", line=line, column=column
             )
+    if protocol is Protocol.QUICK_RELEASE:
+        hold, step = values["hold_torque_Nm"], values["step_torque_Nm"]
+        if (step < hold) != (direction == "concentric") or step == hold:
+            raise InputFileError(
+                index,
+                f"a {direction} step goes {'below' if direction == 'concentric' else 'above'} "
+                f"its hold, but step_torque_Nm {step:g} N m against hold_torque_Nm {hold:g} N m "
+                "does not",
+                line=line,
+                column="step_torque_Nm",
+            )
     if not row["file"]:
         raise InputFileError(index, "empty file name", line=line, column="file")
     path = folder / row["file"]
+    if Path(row["file"]).is_absolute() or folder.resolve() not in path.resolve().parents:
+        raise InputFileError(
+            index,
+            f"trial file {row['file']!r} is not inside the session folder (give it relative "
+            "to the folder, so the session moves as one)",
+            line=line,
+            column="file",
+        )
     if not path.is_file():
         raise InputFileError(
             index, f"trial file {row['file']!r} does not exist", line=line, column="file"
@@ -340,7 +376,7 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
             {tables.time_column(path), "angle_deg", "torque_Nm", "velocity_deg_s", "emg_raw_V"}
         ),
     )
-    time = tables._check_time(table, tcol, max_duration=tables.MAX_DURATION_S)
+    time = tables.check_time(table, tcol, max_duration=tables.MAX_DURATION_S, uniform=True)
     for column in ("angle_deg", "torque_Nm", "velocity_deg_s"):
         if column in table.columns:
             bad = np.flatnonzero(~np.isfinite(table.columns[column]))
@@ -353,10 +389,7 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
     if out_of_range.size:
         i = int(out_of_range[0])
         raise table.error(
-            f"{angle_deg[i]:g} deg is outside the IP joint's range {lo:g}..{hi:g} deg "
-            "(is the angle in radians?)"
-            if abs(angle_deg).max() < 2 * math.pi
-            else f"{angle_deg[i]:g} deg is outside the IP joint's range {lo:g}..{hi:g} deg",
+            f"{angle_deg[i]:g} deg is outside the IP joint's range {lo:g}..{hi:g} deg",
             row=i,
             column="angle_deg",
         )
@@ -393,6 +426,11 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
 ANGLE_TOLERANCE_DEG = 2.0
 AMPLITUDE_TOLERANCE = 0.3  # relative
 HOLD_TOLERANCE = 0.25  # relative
+HOLD_S = 0.02  # s: the hold read before a step or ramp
+STEADY_TOLERANCE = 0.01  # of the hold torque (release) or the amplitude (stretch)
+STEP_REACHED = 0.5  # a quick release's torque must go at least half-way to its step
+RELEASE_AFTER_S = 0.05  # s a quick release's file must cover after the step
+STRETCH_AFTER_S = 0.003  # s after a stretch's ramp: the static window's end
 
 
 def _check_against_data(trial: Trial, index: Path, table: tables.Table) -> None:
@@ -405,14 +443,28 @@ def _check_against_data(trial: Trial, index: Path, table: tables.Table) -> None:
             index=index,
             column=column,
         )
-    before = t < start if start is not None else np.ones(t.size, dtype=bool)
+    if start is not None:
+        # The hold (20 ms before the step or ramp) and what the estimate reads after it.
+        column = "release_s" if trial.protocol is Protocol.QUICK_RELEASE else "onset_s"
+        need = RELEASE_AFTER_S if trial.protocol is Protocol.QUICK_RELEASE else trial.duration
+        need += 0.0 if trial.protocol is Protocol.QUICK_RELEASE else STRETCH_AFTER_S
+        if t[0] > start - HOLD_S or t[-1] < start + need:
+            raise trial.error(
+                f"the file ({t[0]:g}..{t[-1]:g} s) must cover {HOLD_S * 1e3:g} ms of hold before "
+                f"{column} {start:g} s and {need * 1e3:g} ms after it ({trial.path.name})",
+                index=index,
+                column=column,
+            )
+    before = (t >= start - HOLD_S) & (t < start) if start is not None else np.ones(t.size, bool)
     if before.sum() < 2:
         raise trial.error("the file has fewer than 2 samples before the trial's start", index=index)
     held = float(np.degrees(np.median(trial.angle[before])))
     if abs(held - math.degrees(trial.start_angle)) > ANGLE_TOLERANCE_DEG:
+        radians = abs(held - trial.start_angle) < 0.05 * max(abs(trial.start_angle), 0.1)
         raise trial.error(
             f"start_angle_deg says {math.degrees(trial.start_angle):g} deg, but the file holds "
-            f"{held:.2f} deg ({trial.path.name})",
+            f"{held:.2f} deg ({trial.path.name})"
+            + ("; are the file's angles in radians? angle_deg is in degrees" if radians else ""),
             index=index,
             column="start_angle_deg",
         )
@@ -432,13 +484,57 @@ def _check_against_data(trial: Trial, index: Path, table: tables.Table) -> None:
                 index=index,
                 column="hold_torque_Nm",
             )
+    if start is not None:
+        # A step or ramp must start at its stated time: the hold before it is steady (the
+        # means of its two halves agree within 1 % and their noise).
+        series = trial.torque if trial.protocol is Protocol.QUICK_RELEASE else trial.angle
+        hold = series[before]
+        half = hold.size // 2
+        drift = abs(float(hold[half:].mean() - hold[:half].mean()))
+        noise = float(np.std(np.diff(hold))) / math.sqrt(2.0)  # per sample
+        scale = abs(torque) if trial.protocol is Protocol.QUICK_RELEASE else trial.amplitude
+        if drift > STEADY_TOLERANCE * scale + 6.0 * noise / math.sqrt(max(half, 1)):
+            column = "release_s" if trial.protocol is Protocol.QUICK_RELEASE else "onset_s"
+            what = "torque" if trial.protocol is Protocol.QUICK_RELEASE else "angle"
+            unit = "N m" if trial.protocol is Protocol.QUICK_RELEASE else "rad"
+            raise trial.error(
+                f"the {HOLD_S * 1e3:g} ms before {column} {start:g} s are no steady hold (the "
+                f"{what} changes by {drift:.3g} {unit} between their halves): is {column} the "
+                f"time the trial starts? ({trial.path.name})",
+                index=index,
+                column=column,
+            )
+    if trial.protocol is Protocol.QUICK_RELEASE:
+        after = (t > start) & (t <= start + RELEASE_AFTER_S)
+        change = trial.step_torque - torque
+        reached = (
+            trial.torque[after].min() - torque if change < 0 else trial.torque[after].max() - torque
+        )
+        if not reached / change > STEP_REACHED:
+            raise trial.error(
+                f"step_torque_Nm says the torque goes from {torque:.3g} to "
+                f"{trial.step_torque:g} N m, but within {RELEASE_AFTER_S * 1e3:g} ms of "
+                f"release_s it changes by {reached:+.3g} N m ({trial.path.name})",
+                index=index,
+                column="step_torque_Nm",
+            )
     if trial.protocol is Protocol.QUICK_STRETCH:
         end = t >= trial.onset + trial.duration
-        moved = abs(float(np.median(trial.angle[end]) - np.median(trial.angle[before])))
-        if abs(moved - trial.amplitude) > AMPLITUDE_TOLERANCE * trial.amplitude:
+        moved = float(np.median(trial.angle[end]) - np.median(trial.angle[before]))
+        if abs(abs(moved) - trial.amplitude) > AMPLITUDE_TOLERANCE * trial.amplitude:
             raise trial.error(
                 f"amplitude_deg says {math.degrees(trial.amplitude):g} deg, but the joint moved "
-                f"{math.degrees(moved):.2f} deg ({trial.path.name})",
+                f"{math.degrees(abs(moved)):.2f} deg ({trial.path.name})",
                 index=index,
                 column="amplitude_deg",
+            )
+        # The thumb's flexor (FPL) lengthens as the IP joint extends (its angle falls).
+        if (moved < 0) != (trial.direction == "stretch"):
+            should = "extends" if trial.direction == "stretch" else "flexes"
+            raise trial.error(
+                f"a {trial.direction} of FPL {should} the IP joint, but the joint "
+                f"{'flexed' if moved > 0 else 'extended'} by "
+                f"{math.degrees(abs(moved)):.2f} deg ({trial.path.name})",
+                index=index,
+                column="direction",
             )

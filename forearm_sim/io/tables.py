@@ -427,7 +427,7 @@ def time_problem(
             i = int(off[0])
             return i + 1, (
                 f"sampling is not uniform: interval {steps[i]:g} s vs median {median:g} s "
-                f"(raw EMG is filtered, which needs a uniform rate)"
+                "(filters and derivatives of the samples need a uniform rate)"
             )
     return None
 
@@ -439,7 +439,12 @@ def check_max_duration(value, option="--max-duration") -> float:
     return float(value)
 
 
-def _check_time(table: Table, column: str, **rules) -> np.ndarray:
+def check_time(table: Table, column: str, **rules) -> np.ndarray:
+    """The table's time column, checked by :func:`time_problem`'s ``rules``.
+
+    Raises:
+        InputFileError: naming the file, the line and the column of the first problem.
+    """
     t = table.columns[column]
     problem = time_problem(t, **rules)
     if problem:
@@ -501,7 +506,7 @@ def _envelope(table: Table, signal: _Signal, emg_max, from_zero: bool, max_durat
     time = table.format.time_column
     processed, raw = signal.processed_and_raw(table)
     if processed is not None:
-        t = _check_time(table, time, from_zero=from_zero, max_duration=max_duration)
+        t = check_time(table, time, from_zero=from_zero, max_duration=max_duration)
         if emg_max is not None:
             why = (
                 f"and no {RAW_EMG_COLUMN!r} column"
@@ -516,7 +521,7 @@ def _envelope(table: Table, signal: _Signal, emg_max, from_zero: bool, max_durat
         message = f"{processed} must be within [0, 1], got {{value!r}}"
         _check_range(table, processed, 0.0, 1.0, message)
         return t, table.columns[processed]
-    t = _check_time(table, time, from_zero=from_zero, max_duration=max_duration, uniform=True)
+    t = check_time(table, time, from_zero=from_zero, max_duration=max_duration, uniform=True)
     lim = signals.RAW_EMG_LIMIT_V
     _check_range(
         table,
@@ -577,7 +582,7 @@ def mvc_from_file(path) -> float:
     normalise other EMG."""
     time = time_column(path)
     table = read_table(path, required=(time, RAW_EMG_COLUMN))
-    t = _check_time(table, time, uniform=True, max_duration=math.inf)
+    t = check_time(table, time, uniform=True, max_duration=math.inf)
     try:
         env = signals.linear_envelope(table.columns[RAW_EMG_COLUMN], fs=1.0 / np.median(np.diff(t)))
         return signals.check_envelope_peak(float(env.max()))
@@ -649,7 +654,7 @@ def read_stroke(
         if "indegrees" not in table.meta:  # the endheader line: where it belongs
             raise InputFileError(path, "header lacks inDegrees=yes|no", line=table.header_line - 1)
         scale = 1.0 if table.meta["indegrees"][0] == "yes" else math.degrees(1.0)
-    t = _check_time(table, fmt.time_column, max_duration=max_duration)
+    t = check_time(table, fmt.time_column, max_duration=max_duration)
     out = dict(kin_time=t)
     for name, column, key in zip(("flexion", "deviation"), angles, ANGLE_KEYS):
         deg = table.columns[column] * scale if opensim else table.columns[column]

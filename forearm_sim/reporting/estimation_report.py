@@ -41,7 +41,7 @@ def write(out: Path, result: estimation.Result, session: Session, *, command: st
             "muscle": result.params.name,
             "moment_arm_m": result.points["moment_arm_m"],
             "estimates": [e.to_json() for e in result.entries],
-            "not_identified": list(result.notes),
+            "notes": list(result.notes),
         },
     )
     _figures(out, result)
@@ -54,7 +54,9 @@ def _figures(out: Path, result: estimation.Result) -> None:
     pts = result.points
     mvc = pts["mvc"]
     r, theta_ref, lo = pts["moment_arm_m"], pts["theta_ref_rad"], p.optimal_fiber_length
-    x = p.fl_reference_length - r * (mvc["angle_rad"] - theta_ref) / lo
+    x = estimation.kinematic_length(
+        mvc["angle_rad"], r=r, lo=lo, theta_ref=theta_ref, fl_ref=p.fl_reference_length
+    )
     base = registry.muscle(p.name).parameters()
     xs = np.linspace(min(x.min(), 0.8), max(x.max(), 1.2), 200)
 
@@ -148,19 +150,21 @@ def report(result: estimation.Result, session: Session, *, command: str) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for e in result.entries:
-        ci = f"{_num(e.ci_low)} – {_num(e.ci_high)}"
+        ci = "—" if e.ci_low is None else f"{_num(e.ci_low)} – {_num(e.ci_high)}"
         lines.append(
             f"| `{e.name}` | {_num(e.value)} | {ci} | {_num(e.raw)} | {_num(e.thesis)} | {e.unit} "
             f"| {e.n_trials} | {e.method} |"
         )
-    lines += ["", "## Kept from the base muscle, and why", ""]
+    lines += ["", "## Notes: what was kept from the base muscle, what gave no data point", ""]
     lines += [f"* {n}" for n in result.notes] or ["* nothing"]
     lines += [
         "",
         "The thesis column: FPL of the thesis (Po 161.3 N, a 140 N, b 0.30 m/s, Ps 1.72 Po, "
         "SECf (17.32 + 157.82 act^0.399) Po/m; the SECf stiffness at a hold is the thesis law "
         "at the activation that hold has on the thesis's FPL; the F-L end points 0.64 / 0.65 "
-        "are stated, the peak angle and widths are the project's reconstruction).",
+        "and the peak angle 0.52 rad are stated (the project's kinematic reading of the "
+        "thesis's FPL peaks at 0.551 rad: README, the operating point); the widths are the "
+        "project's reconstruction).",
         "",
         IDENTIFIABILITY,
         "Files: `muscle.toml` (use it with `--muscle-file`), `estimate.json`, "

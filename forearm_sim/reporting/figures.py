@@ -577,11 +577,14 @@ def estimated_force_velocity(points, *, po, a, b, saturation, path: Path) -> Non
 
     f, v = np.asarray(points["force"]), np.asarray(points["velocity"])
     act, fl = np.asarray(points["activation"]), np.asarray(points["fl"])
-    levels = np.unique(np.round(act, 2))
+    from forearm_sim.experiments.estimation import activation_levels
+
+    level_of = activation_levels(act)
+    levels = np.unique(level_of)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.5, 3.8))
     vmin, vmax = min(v.min(), 0.0) * 1.1, v.max() * 1.15
     for i, level in enumerate(levels):
-        sel = np.isclose(np.round(act, 2), level)
+        sel = level_of == level
         # The force at Lo: at a given velocity Hill's (F + a) scales with (Po_eff + a).
         at_lo = (f[sel] + a) * (act[sel] * po + a) / (act[sel] * fl[sel] * po + a) - a
         ax.plot(
