@@ -1042,6 +1042,14 @@ def _force_velocity(releases, mp, base, po, act_for, fl_at, *, where) -> dict:
             "needed): Ps/Po kept from the base muscle"
         )
     a, b, sat = fit_hill(rp, po, base, fit_saturation=fit_sat)
+    lo, hi = float(mp["angle_rad"].min()), float(mp["angle_rad"].max())
+    beyond = int(((rp["angle"] < lo) | (rp["angle"] > hi)).sum())
+    if beyond:
+        notes.append(
+            f"protocol quick-release: {beyond} of {rp['force'].size} F-V points lie beyond the "
+            f"MVCs' angles ({math.degrees(lo):.0f}-{math.degrees(hi):.0f} deg), on the fitted "
+            "force-length curve extrapolated"
+        )
     if rp["skipped"]:
         notes.append(
             f"protocol quick-release: {len(rp['skipped'])} of {len(releases)} trials gave no "
@@ -1069,7 +1077,9 @@ def _hill_entries(fv, po, base, rng, bootstrap, notes) -> list[Entry]:
         conc = sub["direction"] == "concentric"
         if np.unique(activation_levels(sub["activation"][conc])).size < MIN_LEVELS_FOR_HILL:
             raise EstimationError("a resample has one activation level")
-        return fit_hill(sub, po, base, fit_saturation=fv["fit_sat"] and (~conc).sum() >= 2)
+        if fv["fit_sat"] and (~conc).sum() < MIN_ECCENTRIC:
+            raise EstimationError("a resample has too few eccentric steps for Ps/Po")
+        return fit_hill(sub, po, base, fit_saturation=fv["fit_sat"])
 
     boot = _bootstrap(rng, rp["force"].size, one, bootstrap, protocol="quick-release", notes=notes)
     method = (
