@@ -70,3 +70,8 @@ def install() -> None:
     for locator in reversed(LOCATORS):
         if locator not in classes:
             classes.insert(0, locator)
+
+
+# Every module that compiles a kernel imports this module first, so the locators are in
+# place before any kernel is compiled, and importing the package alone costs no numba.
+install()

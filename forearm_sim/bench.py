@@ -366,8 +366,25 @@ def estimation_s() -> dict:
     return {"subject_session_s": t1 - t0, "estimate_session_s": t2 - t1}
 
 
+def cli_startup_s(repeats: int = 7) -> dict:
+    """Wall time of ``forearm-sim --version`` in a new process (the interpreter's start
+    included), median of ``repeats``, s: what every command costs before it does anything."""
+    import subprocess
+    import sys
+
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "forearm_sim.cli", "--version"], check=True, capture_output=True
+        )
+        times.append(time.perf_counter() - t0)
+    return {"cli_startup_s": float(np.median(times))}
+
+
 def run() -> dict:
-    result = muscle_step_us()
+    result = cli_startup_s()
+    result.update(muscle_step_us())
     result.update(mujoco_coupling())
     result.update(wrist_muscles())
     result.update(run_over_bare_loop())

@@ -29,6 +29,7 @@ import dataclasses
 import enum
 import functools
 import math
+import typing
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Literal
@@ -36,9 +37,10 @@ from typing import Literal
 from forearm_sim import thesis
 from forearm_sim.geometry.paths import Capstan
 from forearm_sim.muscle import prime_movers, reconstruction
-from forearm_sim.muscle.musculotendon import Musculotendon, reference_mtu_length
 from forearm_sim.muscle.parameters import ActivationPreset, MuscleParameters, fpl
-from forearm_sim.muscle.scaling import ecrb
+
+if typing.TYPE_CHECKING:
+    from forearm_sim.muscle.musculotendon import Musculotendon
 
 ModelName = Literal["thumb", "wrist"]
 
@@ -155,6 +157,9 @@ class MuscleEntry:
         Raises:
             ValueError: ``params`` are another muscle's (``params.name`` is not :attr:`name`).
         """
+        # Here, not at the top: the registry (and so the CLI's parser) imports no numba.
+        from forearm_sim.muscle.musculotendon import Musculotendon, reference_mtu_length
+
         if params is None:
             params = self.parameters()
         elif params.name != self.name:
@@ -231,6 +236,14 @@ def parameters(name: str) -> MuscleParameters:
 
 # --- The built-in muscles ----------------------------------------------------------------
 
+
+def _ecrb() -> MuscleParameters:
+    """ECRB scaled from FPL (:func:`forearm_sim.muscle.scaling.ecrb`), imported on use."""
+    from forearm_sim.muscle.scaling import ecrb
+
+    return ecrb()
+
+
 register(
     MuscleEntry(
         name="fpl",
@@ -266,7 +279,7 @@ register(
         full_name="extensor carpi radialis brevis",
         model=Model.WRIST,
         joint="flexion",
-        parameters=ecrb,
+        parameters=_ecrb,
         rule="scaled from FPL by PCSA and fibre length (scaling.scale_muscle, ch.3 §2.4)",
         centroids="ecrb_centroids.csv",
         capstans={

@@ -6,6 +6,7 @@ import math
 import re
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import pytest
@@ -428,3 +429,27 @@ def test_every_option_says_its_default_and_numeric_ones_their_range():
                 assert any(m in text for m in marks), f"{flag}: help gives no range"
             checked += 1
     assert checked > 40
+
+
+@pytest.mark.parametrize(
+    "args", [["--version"], ["--help"], ["isometric", "--help"], ["estimate", "--help"]]
+)
+def test_parsing_the_command_line_imports_no_heavy_module(args):
+    """Issue 21: --version, --help and option refusals answer at once; numba, scipy's
+    signal/stats/integrate and MuJoCo are imported only by the code that needs them
+    (``forearm-sim bench`` reports cli_startup_s)."""
+    code = (
+        "import sys\n"
+        "from forearm_sim.cli import main\n"
+        "try:\n"
+        f"    main({args!r})\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = ('numba', 'scipy.signal', 'scipy.stats', 'scipy.integrate', 'mujoco')\n"
+        "print(sorted(m for m in heavy if m in sys.modules))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tempfile.gettempdir()
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout

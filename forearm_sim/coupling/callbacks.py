@@ -82,6 +82,7 @@ from llvmlite import ir
 from numba import carray, cfunc, njit, types
 from numba.core.extending import intrinsic
 
+from forearm_sim import _numba_cache  # noqa: F401  (the cache locators, first)
 from forearm_sim.coupling import native
 from forearm_sim.errors import MuscleStateError
 from forearm_sim.muscle.musculotendon import (

@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 from forearm_sim.errors import InputFileError
-from forearm_sim.muscle import signals
 
 MAX_DURATION_S = 60.0
 MAX_ROWS = 20_000_000
@@ -521,6 +520,8 @@ def _envelope(table: Table, signal: _Signal, emg_max, from_zero: bool, max_durat
         message = f"{processed} must be within [0, 1], got {{value!r}}"
         _check_range(table, processed, 0.0, 1.0, message)
         return t, table.columns[processed]
+    from forearm_sim.muscle import signals  # scipy.signal: only where raw EMG is read
+
     t = check_time(table, time, from_zero=from_zero, max_duration=max_duration, uniform=True)
     lim = signals.RAW_EMG_LIMIT_V
     _check_range(
@@ -580,6 +581,8 @@ def mvc_from_file(path) -> float:
     """Envelope peak (V) of a maximal contraction's raw EMG (CSV: time_s, emg_raw_V; or
     an OpenSim file with time, emg_raw_V), processed by the thesis pipeline; use it to
     normalise other EMG."""
+    from forearm_sim.muscle import signals  # scipy.signal: only where raw EMG is read
+
     time = time_column(path)
     table = read_table(path, required=(time, RAW_EMG_COLUMN))
     t = check_time(table, time, uniform=True, max_duration=math.inf)

@@ -27,6 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
+from forearm_sim import _numba_cache  # noqa: F401  (the cache locators, first)
 from forearm_sim.muscle.parameters import ActivationParameters
 
 STIMULATION_RANGE_MESSAGE = (

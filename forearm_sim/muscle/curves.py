@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from forearm_sim import _numba_cache  # noqa: F401  (the cache locators, first)
+
 # --- CC force-length ----------------------------------------------------------------------
 
 

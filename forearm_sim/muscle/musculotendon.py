@@ -55,6 +55,7 @@ import typing
 import numpy as np
 from numba import njit
 
+from forearm_sim import _numba_cache  # noqa: F401  (the cache locators, first)
 from forearm_sim.errors import MuscleStateError
 from forearm_sim.muscle import curves
 from forearm_sim.muscle.activation import DelayLine, activation_step, check_stimulation

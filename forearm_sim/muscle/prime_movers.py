@@ -36,7 +36,7 @@ from importlib import resources
 
 from forearm_sim import thesis
 from forearm_sim.errors import InputFileError
-from forearm_sim.muscle import reconstruction, scaling
+from forearm_sim.muscle import reconstruction
 from forearm_sim.muscle.parameters import MuscleParameters, Note, Provenance, fpl
 
 if sys.version_info >= (3, 11):
@@ -97,6 +97,8 @@ def prime_mover(name: str, reference: MuscleParameters | None = None) -> MuscleP
         name: ``"ecrl"``, ``"ecu"``, ``"fcr"`` or ``"fcu"``.
         reference: The measured muscle the scaling starts from (default: :func:`fpl`).
     """
+    from forearm_sim.muscle import scaling  # numba (curves): imported where it is used
+
     if name not in NAMES:
         raise ValueError(f"unknown prime mover {name!r}; choose one of {', '.join(NAMES)}")
     reference = reference or fpl()

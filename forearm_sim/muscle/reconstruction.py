@@ -62,7 +62,6 @@ import functools
 import math
 
 import numpy as np
-from scipy import integrate
 
 from forearm_sim import thesis
 
@@ -112,6 +111,8 @@ def thesis_strain(stress):
 
     ε(σ) = ∫_{σ_ref}^{σ} dσ'/E(σ') for σ >= σ_ref; linear toe (E(σ_ref)) below.
     """
+    from scipy import integrate  # here: the package's import stays light (CLI start-up)
+
     stress = np.atleast_1d(np.asarray(stress, dtype=float))
     e_ref = float(tendon_modulus(REFERENCE_STRESS))
     out = np.empty_like(stress)

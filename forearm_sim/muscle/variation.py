@@ -79,9 +79,16 @@ def with_changes(
         A new musculotendon; ``muscle`` is unchanged.
 
     Raises:
+        TypeError: ``muscle`` is not a :class:`Musculotendon` (e.g. bare parameters).
         ValueError: An unknown name, a non-finite value or an impossible result (the
             message names the parameter).
     """
+    if not isinstance(muscle, Musculotendon):
+        raise TypeError(
+            "with_changes takes a Musculotendon (forearm_sim.muscle(name), or "
+            "Musculotendon(params) around MuscleParameters), got "
+            f"{type(muscle).__name__}"
+        )
     muscle_changes, activation_changes = {}, {}
     k_scale = 1.0
     for name, value in changes.items():
