@@ -1,4 +1,4 @@
-"""Measures the coupling's step limits and accuracy that README.md's coupling section quotes.
+"""Measures the coupling's step limits and accuracy that docs/mujoco.md's coupling section quotes.
 
 The thesis's maximal contraction (0 -> 1 in 50 ms, FPL's "methods" activation) on the
 thumb from full extension with each inertial load, and on the free wrist (ECRB and ECRL

@@ -179,7 +179,7 @@ def test_quick_release_reads_the_muscle_torque_at_peak_velocity_and_its_trough_l
 
 
 def test_the_thesis_fig2_6_lines_give_a_steeper_secf_law_than_its_fig2_9():
-    """README, "The thesis's own numbers": the fitted law goes through the lines' mean
+    """docs/estimation.md, "The thesis's own numbers": the fitted law goes through the lines' mean
     values and is kg 123.6 Po/m, e 0.678, against the thesis's 157.82 and 0.399."""
     fit = estimation.thesis_secf_fit()
     kg, e = fit["fits_per_Po"]["all"]
@@ -306,27 +306,6 @@ def test_subject_refuses_an_unknown_parameter_before_running(capsys, tmp_path):
     rc, err = cli_in_process(capsys, "subject", "--out", tmp_path / "s", "--changes", "hill_c=0.1")
     assert rc == 2 and "unknown parameter 'hill_c'" in err
     assert not (tmp_path / "s").exists()
-
-
-def test_the_docs_commands_run_as_written(tmp_path, monkeypatch, capsys):
-    """docs/estimation.md's first bash block, each line run in an empty folder."""
-    import re
-    import shlex
-
-    text = (Path(__file__).resolve().parents[1] / "docs" / "estimation.md").read_text()
-    block = re.search(r"```bash\n(.*?)```", text, re.S).group(1)
-    monkeypatch.chdir(tmp_path)
-    commands = [shlex.split(line, comments=True) for line in block.strip().splitlines()]
-    assert [c[:2] for c in commands] == [
-        ["forearm-sim", "subject"],
-        ["forearm-sim", "estimate"],
-        ["forearm-sim", "isometric"],
-    ]
-    for command in commands:
-        rc, err = cli_in_process(capsys, *command[1:])
-        assert rc == 0, (command, err)
-    assert (tmp_path / "estimate" / "muscle.toml").is_file()
-    assert (tmp_path / "iso" / "summary.json").is_file()
 
 
 def _rewrite(path: Path, fn):

@@ -19,7 +19,7 @@ from forearm_sim.io.muscle_file import read_muscle_file
 from forearm_sim.muscle.activation import DelayLine, Schedule, check_stimulation
 from forearm_sim.muscle.musculotendon import Musculotendon
 
-# The largest MuJoCo step measured to keep the muscles tracking the joints (README's step
+# The largest MuJoCo step measured to keep the muscles tracking the joints (docs/mujoco.md, step
 # limits: 0.18-0.34 rad angle error at 16 ms; at 32 ms runs end far past the range limits
 # without a MuJoCo warning, so a larger step would be a silent wrong answer).
 MAX_TIMESTEP = 0.016
@@ -69,7 +69,7 @@ class Rig:
                 f"timestep must be > 0 and at most {MAX_TIMESTEP:g} s, got {timestep!r}: "
                 "above 16 ms the coupled muscle does not track the joint (at 32 ms the "
                 "thumb passed its 100 deg stop by 36-39 deg without a MuJoCo warning; see "
-                "README's step limits)",
+                "docs/mujoco.md, step limits)",
                 "timestep",
             )
         entry = registry.muscle(muscle)

@@ -163,7 +163,7 @@ def report(result: estimation.Result, session: Session, *, command: str) -> str:
         "SECf (17.32 + 157.82 act^0.399) Po/m; the SECf stiffness at a hold is the thesis law "
         "at the activation that hold has on the thesis's FPL; the F-L end points 0.64 / 0.65 "
         "and the peak angle 0.52 rad are stated (the project's kinematic reading of the "
-        "thesis's FPL peaks at 0.551 rad: README, the operating point); the widths are the "
+        "thesis's FPL peaks at 0.551 rad: docs/model.md, the operating point); the widths are the "
         "project's reconstruction).",
         "",
         IDENTIFIABILITY,

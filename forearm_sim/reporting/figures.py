@@ -10,11 +10,27 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+TITLE_WIDTH = 48  # characters per title line at the figures' sizes and fonts
+
 
 def _save(fig, path: Path) -> None:
+    """Saves a figure, every title wrapped so that none runs off the figure's edge."""
+    import textwrap
+
+    for ax in fig.axes:
+        title = ax.get_title()
+        width = int(TITLE_WIDTH * ax.get_position().width / 0.8)
+        if title and "\n" not in title and len(title) > width:
+            ax.set_title(textwrap.fill(title, max(width, 20)), fontsize=ax.title.get_fontsize())
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _impact(ax, impact) -> None:
+    """The ball's impact as a dotted line named in the legend (nothing without one)."""
+    if impact is not None:
+        ax.axvline(impact, color="k", ls=":", lw=0.8, label="ball impact")
 
 
 def force_length(curves, path: Path) -> None:
@@ -298,13 +314,12 @@ def backhand_length_change(
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for name, r in replays.items():
         ax.plot(r.time, r.length_change_from_rest * 1e3, label=name)
-        if r.impact is not None:
-            ax.axvline(r.impact, color="k", ls=":", lw=0.8, label=None)
+        _impact(ax, r.impact if name == next(iter(replays)) else None)
     ax.axhline(0, color="k", lw=0.5)
     ax.set(
         xlabel="Time (s)",
         ylabel="Length change from rest (mm)",
-        title=f"{title} (impact dotted)",
+        title=title,
     )
     ax.legend(fontsize=7)
     _save(fig, path)
@@ -315,25 +330,27 @@ def backhand_variants(replays: dict, title: str, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for variant, r in replays.items():
         ax.plot(r.time, r.force, label=getattr(variant, "value", variant))
+    _impact(ax, next(iter(replays.values())).impact)
     ax.set(xlabel="Time (s)", ylabel="ECRB force (N)", title=title)
     ax.legend(fontsize=7)
     _save(fig, path)
 
 
 def backhand_elements(r, title: str, path: Path) -> None:
-    """Figs. 4.6/4.7: lengths of musculotendon, tendon, fibre, CC and SECf."""
-    fig, axes = plt.subplots(2, 1, figsize=(5, 5.5), sharex=True)
+    """Figs. 4.6/4.7: lengths of musculotendon, tendon, fibre, CC and SECf, each on an
+    axis of its own range (the tendon's few-mm change is invisible beside the MTU's)."""
+    fig, axes = plt.subplots(3, 1, figsize=(5, 7.0), sharex=True)
     axes[0].plot(r.time, r.mtu_length * 1e3, label="musculotendon")
-    axes[0].plot(r.time, r.tendon_length * 1e3, label="tendon")
-    axes[1].plot(r.time, r.fiber_length * 1e3, label="fibre (CC + SECf)")
-    axes[1].plot(r.time, r.cc_length * 1e3, label="CC")
-    axes[1].plot(r.time, r.secf_stretch * 1e3, label="SECf stretch")
+    axes[1].plot(r.time, r.tendon_length * 1e3, "C1", label="tendon")
+    axes[2].plot(r.time, r.fiber_length * 1e3, "C0", label="fibre (CC + SECf)")
+    axes[2].plot(r.time, r.cc_length * 1e3, "C2", label="CC")
+    axes[2].plot(r.time, r.secf_stretch * 1e3, "C3", label="SECf stretch")
     for ax in axes:
-        ax.legend(fontsize=7)
-        if r.impact is not None:
-            ax.axvline(r.impact, color="k", ls=":", lw=0.8)
-    axes[0].set(ylabel="Length (mm)", title=title)
-    axes[1].set(ylabel="Length (mm)", xlabel="Time (s)")
+        _impact(ax, r.impact)
+        ax.set_ylabel("Length (mm)")
+        ax.legend(fontsize=7, loc="best")
+    axes[0].set_title(title)
+    axes[2].set_xlabel("Time (s)")
     _save(fig, path)
 
 

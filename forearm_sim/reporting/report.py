@@ -342,10 +342,10 @@ def backhand(
             title=f"{fig.format(3)}length change of every wrist muscle\n{what}",
         )
         figures.backhand_variants(
-            replays, f"{label} force by variant ({name})", d / "fig4_4_variants.png"
+            replays, f"{fig.format(4)}{label} force by variant {what}", d / "fig4_4_variants.png"
         )
         figures.backhand_elements(
-            dynamic, f"{label} element lengths ({name})", d / "fig4_6_elements.png"
+            dynamic, f"{fig.format(6)}{label} element lengths {what}", d / "fig4_6_elements.png"
         )
 
     r = write_run(out, run, figures=[draw], record=record, formats=formats)
