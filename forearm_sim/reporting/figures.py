@@ -321,7 +321,10 @@ def backhand_length_change(
         ylabel="Length change from rest (mm)",
         title=title,
     )
-    ax.legend(fontsize=7)
+    if len(replays) > 2:  # many curves: the legend below the axes, never over them
+        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.2))
+    else:
+        ax.legend(fontsize=7)
     _save(fig, path)
 
 
