@@ -190,7 +190,10 @@ def quick_stretch(results, path: Path) -> None:
     for r in results:
         c, s = r.columns, r.summary
         joint = registry.muscle(s["muscle"]).joint
-        label = f"{s['muscle'].upper()} {s['amplitude_deg']:g}° in {s['duration_ms']:g} ms"
+        label = (
+            f"{s['muscle'].upper()} {s['amplitude_deg']:g}° in {s['duration_ms']:g} ms, "
+            f"{s['direction']} from a hold of {s['torque_Nm']:.2g} N m"
+        )
         axes[0].plot(c["time_s"], c[f"{joint}_motor_torque_Nm"], label=label)
         axes[1].plot(c["time_s"], np.degrees(c[f"{joint}_angle_rad"]))
     # Thesis figure 3.16 shows ECRB: its number only on a figure of ECRB stretches.
@@ -409,15 +412,15 @@ def tornado(bars: dict[str, tuple[float, float]], *, xlabel: str, title: str, pa
         bars: Parameter -> (change at the low setting, change at the high setting).
     """
     names = sorted(bars, key=lambda n: max(abs(v) for v in bars[n]))
-    fig, ax = plt.subplots(figsize=(5, 0.45 * len(names) + 1.2))
+    fig, ax = plt.subplots(figsize=(5, 0.45 * len(names) + 1.7))
     y = np.arange(len(names))
-    ax.barh(y, [bars[n][0] for n in names], color="C0", label="decrease")
-    ax.barh(y, [bars[n][1] for n in names], color="C3", label="increase")
+    ax.barh(y, [bars[n][0] for n in names], color="C0", label="parameter at its low setting")
+    ax.barh(y, [bars[n][1] for n in names], color="C3", label="parameter at its high setting")
     ax.set_yticks(y, names, fontsize=7)
     ax.axvline(0, color="k", lw=0.5)
     ax.set(xlabel=xlabel, title=title)
     ax.title.set_fontsize(9)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2)
     _save(fig, path)
 
 
@@ -449,7 +452,7 @@ def sobol_indices(rows: list[dict], outcome: str, path: Path) -> None:
     ax.axvline(0, color="k", lw=0.5)
     ax.set(xlabel="Sobol index (bars: 95 % interval)", title=f"Sobol indices: {outcome}")
     ax.title.set_fontsize(9)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2)
     _save(fig, path)
 
 
