@@ -76,6 +76,18 @@ def _finish(recorder):
         recorder.close()
 
 
+def _motor_run(rig: Rig, muscle: str, activation: float, duration: float, control, rrd):
+    """A torque-motor protocol: ``control(rig, t)`` drives the motor from t = 0 while the
+    muscle's stimulation holds ``activation``; recorded to ``rrd`` if given."""
+    control(rig, 0.0)
+    rec = _recorder(rrd, rig)
+    cols = run(
+        rig, duration, stimulation={muscle: lambda t: activation}, control=control, recorder=rec
+    )
+    _finish(rec)
+    return cols
+
+
 # --- Isometric --------------------------------------------------------------------------
 
 
@@ -451,16 +463,7 @@ def stretch(
             s = min(max((t - SETTLE) / ramp, 0.0), 1.0)
             r.data.ctrl[motor] = theta0 + offset + sign * amp * s
 
-        control(rig, 0.0)
-        rec = _recorder(rrd, rig)
-        cols = run(
-            rig,
-            SETTLE + ramp + AFTER,
-            stimulation={muscle: lambda t: activation},
-            control=control,
-            recorder=rec,
-        )
-        _finish(rec)
+        cols = _motor_run(rig, muscle, activation, SETTLE + ramp + AFTER, control, rrd)
     finally:
         rig.close()
     t = cols["time_s"]
@@ -629,16 +632,9 @@ def quick_release(
             s = min(max((t - RELEASE_HOLD_S) / RELEASE_RAMP_S, 0.0), 1.0)
             r.data.ctrl[i_motor] = -(hold + (step_torque_nm - hold) * s)
 
-        control(rig, 0.0)
-        rec = _recorder(rrd, rig)
-        cols = run(
-            rig,
-            RELEASE_HOLD_S + RELEASE_RAMP_S + after_s,
-            stimulation={muscle: lambda t: activation},
-            control=control,
-            recorder=rec,
+        cols = _motor_run(
+            rig, muscle, activation, RELEASE_HOLD_S + RELEASE_RAMP_S + after_s, control, rrd
         )
-        _finish(rec)
     finally:
         rig.close()
     joint = entry.joint
