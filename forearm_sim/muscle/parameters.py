@@ -266,7 +266,10 @@ class MuscleParameters:
             if name == "force_length_axis":
                 value = ForceLengthAxis(value).name.lower()
             if name == "mtu_reference_length" and value is None:
-                value = "anchored"
+                # Anchored: the length is computed (the note says how); show it.
+                from forearm_sim.muscle.musculotendon import reference_mtu_length
+
+                value = reference_mtu_length(self)
             out[name] = {
                 "value": value if isinstance(value, str) else float(value),
                 "unit": note.unit if note else "",

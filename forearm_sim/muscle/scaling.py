@@ -199,7 +199,11 @@ def ecrb(reference: MuscleParameters | None = None) -> MuscleParameters:
             "from the reconstructed 0.296 m MTU length at neutral (reconstruction 6), "
             "CC at Lo under MVC there",
         ),
-        pennation_angle=Note("rad", Provenance.STATED, "not given; 0"),
+        pennation_angle=Note(
+            "rad",
+            Provenance.RECONSTRUCTED,
+            "not given by the thesis; 0 (morphometry only: the lumped model ignores pennation)",
+        ),
         mtu_reference_length=Note(
             "m", Provenance.DERIVED, "anchored: 0.296 m at the neutral wrist (reconstruction 6)"
         ),
