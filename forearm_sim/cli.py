@@ -166,15 +166,27 @@ def _cmd_reproduce(args) -> int:
             quick=args.quick,
             trials=_counter("stiffness protocol", "trial"),
         )
-    print(f"wrote {args.out}/report.md")
+    _wrote(args.out)
     return 0
 
 
 def _print_summary(summary, out):
     for key, value in summary.items():
+        if isinstance(value, (dict, list)):
+            continue  # nested tables: in summary.json
         text = f"{value:.6g}" if isinstance(value, float) else str(value)
         print(f"  {key}: {text}")
-    print(f"wrote {out}/summary.json, timeseries.csv, run.rrd")
+    _wrote(out)
+
+
+def _wrote(out) -> None:
+    """Prints every file a command wrote into ``out`` (its folder's listing)."""
+    folder = Path(out)
+    names = sorted(
+        str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file() and p.parent == folder
+    )
+    subfolders = sorted(p.name + "/" for p in folder.iterdir() if p.is_dir())
+    print(f"wrote {out}/: {', '.join(names + subfolders)}")
 
 
 def _run(args, run, figures=(), inputs=()):
@@ -291,7 +303,7 @@ def _cmd_strength(args) -> int:
             f"  {group}: {s['peak_torque_Nm']:.2f} N m peak at {s['peak_flexion_deg']:+.0f} deg "
             f"flexion, {s['peak_deviation_deg']:+.0f} deg ulnar ({', '.join(s['members'])})"
         )
-    print(f"wrote {args.out}/strength.csv, summary.json, strength_map.png, moment_arms.png")
+    _wrote(args.out)
     return 0
 
 
@@ -300,7 +312,7 @@ def _cmd_stiffness(args) -> int:
 
     with _output(args) as d:
         report.stiffness_protocol(d, progress=_counter("stiffness protocol", "trial"))
-    print(f"wrote {args.out}/stiffness.csv, summary.json and figures")
+    _wrote(args.out)
     return 0
 
 
@@ -314,7 +326,7 @@ def _cmd_backhand(args) -> int:
     variants = None if args.all_variants or args.variant is None else [args.variant]
     with _output(args, args.input, args.emg, args.mvc_emg) as d:
         _backhand(args, d, variants)
-    print(f"wrote {args.out}/summary.json, timeseries.csv, run.rrd and figures")
+    _print_summary(json.loads((Path(args.out) / "summary.json").read_text()), args.out)
     return 0
 
 
@@ -353,7 +365,7 @@ def _cmd_sensitivity(args) -> int:
             max_duration=args.max_duration,
             muscle_file=args.muscle_file,
         )
-    print(f"wrote {args.out}/sensitivity.csv, summary.json and figures")
+    _wrote(args.out)
     return 0
 
 
@@ -438,7 +450,7 @@ def _cmd_subject(args) -> int:
             seed=args.seed,
             progress=_counter("subject", "condition"),
         )
-    print(f"wrote {args.out}/trials.csv and {s['trials']} trial files (subject.json: the truth)")
+    print(f"wrote {args.out}/: trials.csv, {s['trials']} trial files, subject.json (the truth)")
     return 0
 
 
@@ -465,7 +477,7 @@ def _cmd_estimate(args) -> int:
         print(f"  {e.name}: {e.value:.5g} {e.unit} ({ci})")
     for note in result.notes:
         print(f"  note: {note}")
-    print(f"wrote {args.out}/muscle.toml, estimate.json, report.md and figures")
+    _wrote(args.out)
     return 0
 
 

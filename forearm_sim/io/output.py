@@ -38,17 +38,25 @@ import numpy as np
 
 from forearm_sim.errors import OutputFolderError
 
+# A time (a key ending in _s) is written to 1 ns: no float noise like 1.4499999999998958.
+TIME_DIGITS = 9
 
-def _jsonable(value):
+
+def _is_time(key: str) -> bool:
+    """A key in seconds (``time_to_peak_s``), not a rate (``peak_velocity_rad_s``)."""
+    return key.endswith("_s") and not key.endswith(("rad_s", "m_s", "deg_s", "per_s"))
+
+
+def _jsonable(value, key: str = ""):
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): _jsonable(v, str(k)) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [_jsonable(v, key) for v in value]
     if isinstance(value, (np.floating, float)):
         v = float(value)
         if not math.isfinite(v):
             raise ValueError(f"refusing to write a non-finite value ({v!r}) to a summary")
-        return v
+        return round(v, TIME_DIGITS) if _is_time(key) else v
     if isinstance(value, (np.integer,)):
         return int(value)
     return value
