@@ -818,7 +818,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--n",
         type=int,
-        help="override the spec's N, >= 1 (Sobol: a power of two; default the spec's)",
+        help="override the spec's N, >= 1 (Sobol: a power of two, and the sweep evaluates "
+        "N (2D + 2) samples for D parameters: --n 64 with 8 parameters is 1152; Morris: "
+        "N (D + 1); default the spec's)",
     )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", type=int, help="local worker processes, >= 1 (default 2)")
@@ -877,9 +879,33 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")
     p.add_argument("--json", action="store_true", help="machine-readable output (default a table)")
     p.set_defaults(func=_cmd_bench)
-    for p in sub.choices.values():
+    helps = {a.dest: a.help for a in sub._choices_actions}  # argparse keeps them only here
+    for name, p in sub.choices.items():
         p.set_defaults(flags=_flags(p))
+        p.description = p.description or (helps[name][0].upper() + helps[name][1:] + ".")
+        p.epilog = "example:\n  " + EXAMPLES[name]
+        p.formatter_class = argparse.RawDescriptionHelpFormatter
     return parser
+
+
+# One example per command (``forearm-sim CMD --help`` shows it); each runs as written.
+EXAMPLES = {
+    "info": "forearm-sim info --muscle ecrb",
+    "reproduce": "forearm-sim reproduce --out results",
+    "isometric": "forearm-sim isometric --muscle fpl --preset slow --out iso",
+    "inertia": "forearm-sim inertia --load medium --out imed",
+    "stretch": "forearm-sim stretch --muscle fpl --amplitude-deg 3 --duration-ms 9 "
+    "--torque-Nm 0.75 --out st",
+    "stiffness-protocol": "forearm-sim stiffness-protocol --out stiffness",
+    "stimulate": "forearm-sim stimulate --muscle ecrb --out stim",
+    "strength": "forearm-sim strength --step-deg 10 --out strength",
+    "backhand": "forearm-sim backhand --group novice --out novice",
+    "sensitivity": "forearm-sim sensitivity --changes 10,50 --out sens",
+    "sweep": "forearm-sim sweep isometric-fpl --n 8 --out sweep",
+    "subject": "forearm-sim subject --changes max_isometric_force=0.2 --out session",
+    "estimate": "forearm-sim estimate session --out estimate",
+    "bench": "forearm-sim bench --json",
+}
 
 
 def _flags(parser: argparse.ArgumentParser) -> dict[str, str]:

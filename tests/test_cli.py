@@ -453,3 +453,22 @@ def test_parsing_the_command_line_imports_no_heavy_module(args):
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
+
+
+def test_every_command_has_a_description_and_an_example_that_parses():
+    """Issue 21: ``forearm-sim CMD --help`` says what the command does and shows one
+    command line, which the parser takes as written."""
+    import argparse
+    import shlex
+
+    from forearm_sim.cli import EXAMPLES, build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(EXAMPLES) == set(sub.choices)
+    for name, p in sub.choices.items():
+        assert p.description and p.description.endswith("."), name
+        assert EXAMPLES[name] in p.format_help(), name
+        args = shlex.split(EXAMPLES[name])
+        assert args[:2] == ["forearm-sim", name]
+        parser.parse_args(args[1:])  # exits (and fails the test) on a bad example
