@@ -85,9 +85,19 @@ def fv_ecrb_fpl(curves, path: Path) -> None:
 def tendon_stress_strain(curves, path: Path) -> None:
     """Fig. 2.5: integrated tendon curve and the straight-line fit (thesis strain axis)."""
     fig, ax = plt.subplots(figsize=(5, 3.6))
-    ax.plot(curves.tendon_strain_percent, curves.tendon_stress_mpa, label="integrated Rack & Ross")
+    ax.plot(
+        curves.tendon_strain_percent,
+        curves.tendon_stress_mpa,
+        label="integrated Rack & Ross (linear toe below 2 N)",
+    )
     ax.plot(*curves.tendon_line, "--", label="line fit (model default)")
-    ax.set(xlabel="Strain (%)", ylabel="Stress (N/mm²)", title="Fig. 2.5 FPL tendon")
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set(
+        xlabel="Strain (%) from where the Rack & Ross law is integrated (2 N, the thesis's axis)",
+        ylabel="Stress (N/mm²)",
+        title="Fig. 2.5 FPL tendon stress-strain",
+    )
+    ax.xaxis.label.set_fontsize(8)
     ax.legend(fontsize=7)
     _save(fig, path)
 
@@ -115,7 +125,19 @@ def torque_angle(result, path: Path) -> None:
 
 
 def contraction(columns, muscle: str, title: str, path: Path) -> None:
-    """Figs. 3.6/3.7 from a MuJoCo run: force with stimulation and activation."""
+    """Figs. 3.6/3.7 from a MuJoCo run: force with stimulation and activation.
+
+    Args:
+        title: What was run, e.g. ``isometric_slow`` (an experiment's name: shown as
+            "FPL isometric contraction, slow stimulation") or a title of its own.
+    """
+    if title.startswith("isometric"):
+        what = title.removeprefix("isometric").strip("_")
+        title = f"{muscle.upper()} isometric contraction" + (
+            f", {what.upper()} stimulation (fig. 3.{6 if what == 'slow' else 7})"
+            if what in ("slow", "fast")
+            else ", stimulation from a file"
+        )
     t = columns["time_s"]
     fig, ax = plt.subplots(figsize=(5, 3.6))
     (force,) = ax.plot(t, columns[f"{muscle}_force_N"], label="force")
@@ -126,7 +148,13 @@ def contraction(columns, muscle: str, title: str, path: Path) -> None:
     ax2.set_ylabel("Stimulation, activation (0-1)")
     ax.set(xlabel="Time (s)", ylabel="Force (N)", title=title)
     ax.set_ylim(0, None)
-    ax.legend(handles=[force, stim, act], fontsize=7, loc="upper right")
+    ax.legend(
+        handles=[force, stim, act],
+        fontsize=7,
+        ncol=3,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.18),
+    )
     _save(fig, path)
 
 
