@@ -166,7 +166,7 @@ def inertia_kinematics(results, path: Path) -> None:
     flexion before the first impact (the spikes run off it, as marked), so that the
     contraction itself stays readable.
     """
-    fig, axes = plt.subplots(3, 1, figsize=(5.2, 6.8), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(5.2, 7.4), sharex=True)
     free_acc = []
     first_stop = np.inf
     for i, r in enumerate(results):
@@ -196,6 +196,18 @@ def inertia_kinematics(results, path: Path) -> None:
     axes[0].set(ylabel="IP angle (deg)", title="Figs. 3.12-3.14 maximal flexion, inertial loads")
     axes[0].title.set_fontsize(9)
     axes[1].set(ylabel="Velocity (rad/s)")
+    # The flat negative stretch after the stop: the phalanx rebounds while the CC has
+    # shortened past the slack tendon, so no torque acts and it coasts (checked: tendon
+    # strain < 0, force ~0 there).
+    axes[1].text(
+        0.99,
+        0.72,
+        "after the stop: a rebound\nwith the tendon slack (no\ntorque): the velocity is flat",
+        transform=axes[1].transAxes,
+        ha="right",
+        va="top",
+        fontsize=6.5,
+    )
     axes[2].set(ylabel="Accel. (rad/s²)", xlabel="Time (s)")
     if np.isfinite(first_stop):
         axes[2].annotate(
@@ -206,7 +218,17 @@ def inertia_kinematics(results, path: Path) -> None:
             fontsize=7,
             arrowprops={"arrowstyle": "->", "lw": 0.6},
         )
-    axes[0].legend(fontsize=6.5, loc="center left")
+    handles, labels = axes[0].get_legend_handles_labels()
+    order = [i for i, lab in enumerate(labels) if "impulse" not in lab]
+    order += [i for i, lab in enumerate(labels) if "impulse" in lab]
+    axes[2].legend(  # below the axes: the curves fill the panels
+        [handles[i] for i in order],
+        [labels[i] for i in order],
+        fontsize=6.5,
+        ncol=2,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.3),
+    )
     _save(fig, path)
 
 
