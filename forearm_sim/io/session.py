@@ -263,16 +263,9 @@ def _read_index(index: Path) -> list[tuple[int, dict]]:
 
 
 def _number(index, line, row, column) -> float | None:
+    """A condition's cell: None where empty (it does not apply), else a finite number."""
     text = row[column]
-    if text == "":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputFileError(index, f"not a number: {text!r}", line=line, column=column) from None
-    if not math.isfinite(value):
-        raise InputFileError(index, f"must be finite, got {text!r}", line=line, column=column)
-    return value
+    return None if text == "" else tables.cell_number(index, text, line, column)
 
 
 def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:

@@ -374,11 +374,12 @@ def _parse_rows(path, rows, linenos, idx, wanted, blank, ncells, sep) -> np.ndar
             raise InputFileError(path, f"has {len(cells)} cells, expected {ncells}", line=lineno)
         for j, (i, c, empty_ok) in enumerate(zip(idx, wanted, blank)):
             cell = cells[i].strip()
-            block[r, j] = math.nan if empty_ok and not cell else _number(path, cell, lineno, c)
+            block[r, j] = math.nan if empty_ok and not cell else cell_number(path, cell, lineno, c)
     return block
 
 
-def _number(path, cell: str, line: int, column: str) -> float:
+def cell_number(path, cell: str, line: int, column: str) -> float:
+    """A table cell as a finite float, or an InputFileError naming file, line and column."""
     try:
         value = float(cell)
     except ValueError:
