@@ -83,9 +83,8 @@ STATIC_WINDOW_S = (0.001, 0.003)  # after the ramp's end (experiments.mujoco_run
 BEFORE_S = 0.02  # the hold: the 20 ms before the ramp or the step
 RELEASE_SETTLE_S = 0.005  # the F-V window starts this long after the torque step
 VERTEX_HALF_WINDOW_S = 0.01  # s: the parabola through the force's trough spans 20 ms
-SAVGOL_WINDOW_S = (
-    0.0105  # s: Savitzky-Golay window (21 samples at 2 kHz, cubic) for velocities and dF/dt
-)
+# s: the Savitzky-Golay window (21 samples at 2 kHz, cubic) that smooths force and velocity
+SAVGOL_WINDOW_S = 0.0105
 # A relaxed stretch's stiffness below this is not told from the apparatus: the virtual
 # subject's relaxed muscle carries no force, yet its stretches read about 0.13 N/mm (the
 # servo's and phalanx's transient in the static window). 0.5 N/mm is 18 % of the thesis's
@@ -142,9 +141,6 @@ class Result:
     entries: tuple[Entry, ...]
     points: dict
     notes: tuple[str, ...]
-
-    def entry(self, name: str) -> Entry:
-        return next(e for e in self.entries if e.name == name)
 
 
 # --- The pieces of the model the fits use (one law each, from curves) -------------------
