@@ -115,8 +115,44 @@ def test_reproduce_writes_complete_experiments(tmp_path, capsys):
         "fig3_5_fv_ecrb_vs_fpl",
     ):
         assert_png(out / "element_curves" / f"{fig}.png")
-    assert "MVC torque at 0° / 60°" in (out / "report.md").read_text()
+    assert_report_judges(out / "report.md")
     assert not list(out.glob("*.partial"))
+
+
+def assert_report_judges(path):
+    """Every comparison in report.md has a verdict of one of the four kinds, every thesis
+    value its source, nothing "by construction" disagrees, and no project history."""
+    from forearm_sim.reporting import verdict
+
+    text = path.read_text()
+    assert "MVC torque at 0° / 60°" in text
+    for word in ("session", "this change", "now read", "was chosen in"):
+        assert word not in text.lower(), word
+    tables = {}  # header -> rows of cells
+    header = None
+    for line in text.splitlines():
+        if not line.startswith("|"):
+            header = None
+            continue
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if header is None:
+            header = tuple(cells)
+            tables[header] = []
+        elif not set(line) <= set("|-"):
+            tables[header].append(dict(zip(header, cells)))
+    judged = [t for h, t in tables.items() if "verdict" in h]
+    assert len(judged) == 3  # the main table, fibre stiffness, strength map
+    rows = [r for t in judged for r in t]
+    assert len(rows) >= 30
+    for r in rows:
+        assert r["verdict"].startswith(verdict.KINDS), r
+        if verdict.BY_CONSTRUCTION in r["verdict"]:
+            assert verdict.DISAGREES not in r["verdict"], r
+        if "source" in r:
+            assert r["source"].startswith(("ch. ", "appendix")), r
+    main_table = next(t for h, t in tables.items() if "source" in h)
+    kinds = {k for r in main_table for k in verdict.KINDS if r["verdict"].startswith(k)}
+    assert kinds == set(verdict.KINDS)  # each kind occurs: the table judges, not labels
 
 
 def read_series(path):

@@ -22,15 +22,11 @@ from forearm_sim.muscle.musculotendon import Musculotendon, reference_mtu_length
 from forearm_sim.muscle.parameters import ForceLengthAxis, fpl
 from forearm_sim.muscle.scaling import ecrb
 from forearm_sim.reporting import figures
-
-# How our number relates to the thesis's (the report's "agreement" column).
-BY_CONSTRUCTION = "by construction"  # a stated input, a reconstruction fitted to it, a calibration
-PREDICTION = "prediction"  # follows from the model; nothing was fitted to it
-COMPARISON = "comparison only"  # no like-for-like thesis number (inputs or protocol differ)
+from forearm_sim.reporting import verdict as v
 
 
-def _row(quantity, ours, thesis_value, agreement, note=""):
-    return f"| {quantity} | {ours} | {thesis_value} | {agreement} | {note} |"
+def _row(quantity, ours, thesis_value, source, verdict, note=""):
+    return f"| {quantity} | {ours} | {thesis_value} | {source} | {verdict} | {note} |"
 
 
 def _stiffness_section(table: list[dict]) -> list[str]:
@@ -47,26 +43,29 @@ def _stiffness_section(table: list[dict]) -> list[str]:
         "## Fibre stiffness (fig. 2.6): the model's recovered kf beside the thesis's",
         "",
         "Per condition (stretches), kf = kt·kT/(kt − kT) recovered from the model's static "
-        f"stiffness kT read {window[0]:g}-{window[1]:g} ms after the ramp (the model's motor "
-        f"settles within {settle:.2f} ms of the ramp's end in every trial; this window was "
-        f"chosen in this change, session 1 read {late_ms}), at the ramp's end and "
-        f"{late_ms} after it; beside it the thesis's fig. 2.6 line at the same force and the "
-        "model's SECf law (fig. 2.9) at the hold activation. Agreement: **prediction** "
-        "(nothing fitted to fig. 2.6; the read window is the model's settling, not a fit). "
-        "All trials, releases too, are in `stiffness_protocol/stiffness.csv`.",
+        f"stiffness kT read {window[0]:g}-{window[1]:g} ms after the ramp, once the model's "
+        f"motor has settled (within {settle:.2f} ms of the ramp's end in every trial); "
+        f"beside it kf at the ramp's end and {late_ms} after it, the thesis's fig. 2.6 line "
+        "(ch. 2 §3.5) at the same force and the model's SECf law (fig. 2.9) at the hold "
+        "activation. Nothing is fitted to fig. 2.6. The verdict is on the static kf, with a "
+        f"tolerance of {FIG2_6_TOLERANCE:.0%} beyond the printed digits (our choice: the "
+        "thesis's lines are fits to five repeats whose scatter it does not print). All "
+        "trials, releases too, are in `stiffness_protocol/stiffness.csv`.",
         "",
         f"| hold (N m) | activation | rotation | kf static (N/mm) | kf ramp end | kf {late_ms} "
-        "| thesis fig. 2.6 | model SECf law | CC share of stretch (static) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| thesis fig. 2.6 | model SECf law | CC share of stretch (static) | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in stretches:
+        fig26 = r["thesis_fig2_6_secf_stiffness_N_per_mm"]
+        kf = r["recovered_secf_stiffness_N_per_mm"]
         lines.append(
             f"| {r['torque_Nm']:g} | {r['activation']:.3f} | {r['amplitude_deg']:g}° in "
-            f"{r['duration_ms']:g} ms | {r['recovered_secf_stiffness_N_per_mm']:.1f} | "
+            f"{r['duration_ms']:g} ms | {kf:.1f} | "
             f"{r['recovered_secf_stiffness_ramp_end_N_per_mm']:.1f} | "
-            f"{r['recovered_secf_stiffness_late_N_per_mm']:.1f} | "
-            f"{r['thesis_fig2_6_secf_stiffness_N_per_mm']:.1f} | "
-            f"{r['secf_stiffness_N_per_mm']:.1f} | {r['cc_share_of_stretch_static']:.0%} |"
+            f"{r['recovered_secf_stiffness_late_N_per_mm']:.1f} | {fig26:.1f} | "
+            f"{r['secf_stiffness_N_per_mm']:.1f} | {r['cc_share_of_stretch_static']:.0%} | "
+            f"{v.compare(kf, f'{fig26:.1f}', tolerance=FIG2_6_TOLERANCE)} |"
         )
     late = [r["cc_share_of_stretch_late"] for r in stretches]
     ratio = [
@@ -89,23 +88,22 @@ def _stiffness_section(table: list[dict]) -> list[str]:
     )
     lines += [
         "",
-        "Where the gap comes from. (1) *The CC yields*: under the stretch the CC force rises "
-        "above its isometric value and the eccentric F-V branch lets the CC lengthen, so "
-        "part of the imposed length change is not in the springs and the recovered kf is "
-        "below the SECf law — more the later it is read and the larger the rotation (the "
-        f"CC's share of the stretch is {min(late):.0%}-{max(late):.0%} {late_ms} after the "
-        "ramp, where session 1 read it, which put kf "
-        f"{min(ratio):.1f}-{max(ratio):.1f}x below the law). That part was the model's to "
-        "close: the static stiffness is now read after the model's own transient. (2) *The "
-        f"hold activation* is now {holds} (stated 0.18 / 0.54 / 0.90), so the SECf law is "
-        "evaluated where the thesis was; on the kinematic axis F-L also answers the stretch "
-        f"at once, by at most {fl_slope:.2f} N/mm (its slope near 1.01 Lo), which the "
-        "recovered kf includes. (3) *What remains* is the thesis's own: its fig. "
-        "2.6 lines rise above its fig. 2.9 SECf law at small rotations and high forces "
+        "Why they differ. (1) *The CC yields*: under the stretch the CC force rises above "
+        "its isometric value and the eccentric F-V branch lets the CC lengthen, so part of "
+        "the imposed length change is not in the springs and the recovered kf is below the "
+        "SECf law, the more so the later it is read and the larger the rotation: "
+        f"{late_ms} after the ramp the CC takes {min(late):.0%}-{max(late):.0%} of the "
+        f"stretch and kf is {min(ratio):.1f}-{max(ratio):.1f}x below the law. Reading the "
+        "static stiffness as soon as the motor has settled keeps this part small. (2) *The "
+        f"hold activations* are {holds} (stated 0.18 / 0.54 / 0.90), so the SECf law is "
+        "evaluated where the thesis's was; on the kinematic axis F-L also answers the "
+        f"stretch at once, by at most {fl_slope:.2f} N/mm (its slope near 1.01 Lo), which "
+        "the recovered kf includes. (3) *The thesis's own lines*: its fig. 2.6 lines rise "
+        "above its fig. 2.9 SECf law at small rotations and high forces "
         f"(e.g. {above['thesis_fig2_6_secf_stiffness_N_per_mm']:.1f} against "
         f"{above['secf_stiffness_N_per_mm']:.1f} N/mm at {above['initial_force_N']:.0f} N, "
         f"{above['amplitude_deg']:g}°); the model uses the fig. 2.9 law as stated, and a "
-        "recovered kf cannot exceed the law it is built on."
+        "kf recovered from it cannot exceed it."
         + (
             f" For the largest rotation ({largest:g}°) the ramp-end value is within "
             f"{ramp_end_gap:.0%} of the fig. 2.6 line at every force."
@@ -179,11 +177,16 @@ def _sensitivity_section(rows) -> list[str]:
         "## Sensitivity (appendix A): one parameter at a time",
         "",
         f"FPL isometric at 0.52 rad, the reconstructed twitch-like contraction: base peak "
-        f"{base.peak_force_rel:.4f} Po (thesis 0.557 Po, **by construction**: the "
-        "contraction's amplitude is calibrated to it, reconstruction 11). Each parameter "
-        f"changed by ±5, 10, 25, 50 % with all else fixed; the changes of the peak are "
-        "**predictions** (the thesis's results are withheld from the excerpt). Figures in "
-        "`sensitivity/`.",
+        f"{base.peak_force_rel:.4f} Po against the thesis's 0.557 Po (appendix A's "
+        "base value): "
+        + v.compare(base.peak_force_rel, "0.557", construction=True)
+        + " (the contraction's amplitude is calibrated to it, reconstruction 11). Each "
+        "parameter is changed by ±5, 10, 25, 50 % with all else fixed. The changes of the "
+        "peak: "
+        + v.no_number(
+            "the thesis's (appendix A, tables A1-A3, figs. A1-A8) are withheld from the excerpt"
+        )
+        + ". Figures in `sensitivity/`.",
         "",
         "| parameter | "
         + " | ".join(f"{c:+g} %" for c in sorted({r.change_pct for r in rows[1:]}))
@@ -353,11 +356,12 @@ def backhand(
 
 
 ISOMETRIC_SHAPES = ("slow", "fast")
+FIG2_6_TOLERANCE = 0.10  # relative; the report's stiffness section says why
+MVC_ANGLE_SPACING = np.radians(6.0)  # rad: the 11 MVC angles over 0-60 deg, ch. 2 §2.2
 STRETCH_AMPLITUDES_DEG = (3.0, 10.0)
 BACKHAND_GROUPS = ("novice", "advanced")
 
 
-# reproduce's steps in the order it runs them, so a progress display knows the total.
 def strength(out: Path, *, step_deg: float = 5.0, **folder):
     """The wrist strength map into ``out``: strength.csv (one row per posture),
     summary.json, the map's figure and the prime movers' moment arms beside the source's.
@@ -392,6 +396,16 @@ def strength(out: Path, *, step_deg: float = 5.0, **folder):
     return smap
 
 
+# What the measured moments of each group include that the five-muscle map lacks (the
+# muscles crossing the wrist beyond the prime movers, by their main actions).
+MISSING = {
+    "flexors": "the measurement includes FDS, FDP, FPL and PL, which the map lacks",
+    "extensors": "the measurement includes EDC, EDM, EIP and EPL, which the map lacks",
+    "radial_deviators": "the measurement includes APL, EPB and EPL, which the map lacks",
+    "ulnar_deviators": "the measurement includes EDM's and EDC's share, which the map lacks",
+}
+
+
 def _strength_section(smap) -> list[str]:
     from forearm_sim.experiments import strength as st
 
@@ -410,7 +424,7 @@ def _strength_section(smap) -> list[str]:
         "199.4 N at 51.4 N/cm^2), theirs are ten men measured in vivo.",
         "",
         "| group (members) | ours: peak (posture) | ours: neutral | Delp et al. 1996: "
-        "mean ± SD | agreement |",
+        "mean ± SD | verdict |",
         "|---|---|---|---|---|",
     ]
     summary = smap.to_json()["groups"]
@@ -420,12 +434,14 @@ def _strength_section(smap) -> list[str]:
             f"| {g.replace('_', ' ')} ({', '.join(x.upper() for x in s['members'])}) | "
             f"{s['peak_torque_Nm']:.2f} N m ({s['peak_flexion_deg']:+.0f}° flexion, "
             f"{s['peak_deviation_deg']:+.0f}° ulnar) | {s['neutral_torque_Nm']:.2f} N m | "
-            f"{m.mean} ± {m.sd} N m ({m.where}) | {COMPARISON} |"
+            f"{m.mean} ± {m.sd} N m ({m.where}) | "
+            f"{v.within_sd(s['peak_torque_Nm'], m.mean, m.sd, reason=MISSING[g])} |"
         )
     lines.append("")
     return lines
 
 
+# reproduce's steps in the order it runs them, so a progress display knows the total.
 REPRODUCE_STEPS = (
     "element curves (figs. 2.1, 2.3, 2.5, 2.9, 3.5)",
     "MVC torque-angle (thumb)",
@@ -506,69 +522,96 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
 
     cc_ref = Musculotendon(fpl(force_length_axis=ForceLengthAxis.CC))
     fl_rest = ref.force_length_factor(relaxed, l_ref)
+    pcsa_ratio = p_ecrb.max_isometric_force / p_fpl.max_isometric_force
+    pcsa_rounding = abs(thesis.ECRB_PCSA_RATIO / pcsa_ratio - 1)
     rows += [
         _row(
             "F-L axis in force",
             p_fpl.force_length_axis.name.lower(),
-            "F-L measured on the joint-angle muscle length (ch.2 §2.2, §3.2)",
-            BY_CONSTRUCTION,
-            "the reading chosen because it satisfies the next two rows",
+            "F-L measured on the joint-angle muscle length",
+            "ch. 2 §2.2, §3.2",
+            f"{v.BY_CONSTRUCTION}: the one reading that satisfies the next two rows",
         ),
         _row(
             "FPL rest length on the F-L axis at 0.52 rad (L/Lo)",
             f"{rest:.3f}",
             "1.01",
-            BY_CONSTRUCTION,
-            "stated, an input of the kinematic axis (relaxed muscle at the reference posture)",
+            "ch. 2 §3.2",
+            v.compare(rest, "1.01", construction=True),
+            "an input of the kinematic axis (relaxed muscle at the reference posture)",
         ),
         _row(
             "activation holding 0.25 / 0.75 / 1.25 N m at 0.52 rad",
             " / ".join(f"{a:.3f}" for a in holds(ref)),
             "0.18 / 0.54 / 0.90",
-            BY_CONSTRUCTION,
-            f"follows from the kinematic reading (FL at rest = {fl_rest:.4f}); cc axis: "
-            + " / ".join(f"{a:.3f}" for a in holds(cc_ref)),
+            "ch. 2 §2.3",
+            v.compare(holds(ref), ["0.18", "0.54", "0.90"], construction=True),
+            f"follows from the kinematic reading (FL at rest = {fl_rest:.4f}); on the CC "
+            "axis it would be " + " / ".join(f"{a:.3f}" for a in holds(cc_ref)),
         ),
         _row(
             "FPL Vmax = b·Po/a (m/s)",
             f"{p_fpl.max_shortening_velocity:.3f}",
-            "0.346 (derived)",
-            BY_CONSTRUCTION,
+            "0.346 (from the stated a, b, Po)",
+            "ch. 2 §3.1, §3.3",
+            v.compare(p_fpl.max_shortening_velocity, "0.346", construction=True),
         ),
         _row(
             "ECRB Vmax (m/s)",
             f"{p_ecrb.max_shortening_velocity:.3f}",
-            "1.003 (derived)",
-            BY_CONSTRUCTION,
-            "scaling rule",
+            "1.003 (2.91 × FPL's)",
+            "ch. 3 §3.2",
+            v.compare(
+                p_ecrb.max_shortening_velocity,
+                "1.003",
+                construction=True,
+                tolerance=pcsa_rounding,
+                reason=f"tolerance {pcsa_rounding:.2%} beyond the printed digits, the "
+                "thesis's rounding of the PCSA ratio (1.24 for 199.4 / 161.3)",
+            ),
+            "the scaling rule",
         ),
         _row(
-            "SECf stiffness, act 0 / 1 (N/mm)",
-            f"{p_fpl.secf_stiffness_passive / 1e3:.2f} / {p_fpl.secf_stiffness_max / 1e3:.1f}",
-            "2.79 / 28.2",
-            BY_CONSTRUCTION,
-            "stated law (fig. 2.9)",
+            "SECf stiffness at activation 0 (N/mm)",
+            f"{p_fpl.secf_stiffness_passive / 1e3:.2f}",
+            "2.79",
+            "ch. 2 §3.5",
+            v.compare(p_fpl.secf_stiffness_passive / 1e3, "2.79", construction=True),
+            f"the fig. 2.9 law as stated; at activation 1 it gives "
+            f"{p_fpl.secf_stiffness_max / 1e3:.2f} N/mm",
         ),
         _row(
             "tendon line fit σ = m·ε + c (MPa, %)",
             f"m = {fit.slope_mpa_per_percent:.2f}, c = {fit.intercept_mpa:.2f}",
-            "lost (digest: ≈12.1, −6.7)",
-            BY_CONSTRUCTION,
-            "reconstruction 1-3",
+            "lost; the reconstruction's ≈12.1, −6.7",
+            "ch. 2 §3.4, fig. 2.5 (equation lost)",
+            v.compare(
+                [fit.slope_mpa_per_percent, fit.intercept_mpa], ["12.1", "-6.7"], construction=True
+            ),
+            "reconstructions 1-3 (`forearm_sim/muscle/reconstruction.py`)",
         ),
         _row(
             "tendon strain at Po (%)",
             f"{curve_summary['tendon_strain_at_po_percent']:.2f}",
-            "≈2.1 (digest)",
-            BY_CONSTRUCTION,
+            "≈2.1, the reconstruction's target",
+            "ch. 2 §3.4 (exponent p lost)",
+            v.compare(curve_summary["tendon_strain_at_po_percent"], "2.1", construction=True),
             "the Rack & Ross exponent p = 0.30 was chosen for it",
         ),
         _row(
             "ECRB Po, a, b",
             f"{p_ecrb.max_isometric_force:.1f} N, {p_ecrb.hill_a:.1f} N, {p_ecrb.hill_b:.3f} m/s",
             "199.4 N, 173.6 N, 0.873 m/s",
-            BY_CONSTRUCTION,
-            "scaling rule; a from PCSA ratio 1.236 (thesis rounds to 1.24)",
+            "ch. 3 §3.2",
+            v.compare(
+                [p_ecrb.max_isometric_force, p_ecrb.hill_a, p_ecrb.hill_b],
+                ["199.4", "173.6", "0.873"],
+                construction=True,
+                tolerance=pcsa_rounding,
+                reason=f"tolerance {pcsa_rounding:.2%} beyond the printed digits, the "
+                "thesis's rounding of the PCSA ratio, by which a is scaled",
+            ),
+            "the scaling rule; a from the PCSA ratio 199.4 / 161.3 = 1.236",
         ),
     ]
 
@@ -602,22 +645,36 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
             "MVC torque at 0° / 60° (of peak)",
             f"{ta_summary['torque_rel_at_0deg']:.3f} / {ta_summary['torque_rel_at_60deg']:.3f}",
             "0.64 / 0.65",
-            BY_CONSTRUCTION,
+            "ch. 2 §3.2, fig. 2.1",
+            v.compare(
+                [ta_summary["torque_rel_at_0deg"], ta_summary["torque_rel_at_60deg"]],
+                ["0.64", "0.65"],
+                construction=True,
+            ),
             "F-L widths fitted to them (reconstruction 4)",
         ),
         _row(
             "MVC peak torque (N m)",
             f"{ta.torque.max():.3f}",
             "1.39",
-            BY_CONSTRUCTION,
+            "ch. 2 §3.1",
+            v.compare(float(ta.torque.max()), "1.39", construction=True),
             "Po = 1.39 N m / 8.6 mm",
         ),
         _row(
             "MVC torque peak angle (rad)",
             f"{peak_angle:.3f}",
-            "not printed; rest (and 'optimal') angle 0.52",
-            PREDICTION,
-            f"where L_k = Lo: 0.52 rad + (1.01 - 1) Lo / r = {lk_peak:.4f} rad (0.1° grid)",
+            "0.52, the angle of maximal isometric torque",
+            "ch. 2 §3.2; ch. 3 §2.5.1",
+            v.within(
+                np.degrees(peak_angle),
+                np.degrees(thesis.FPL_OPTIMAL_ANGLE),
+                np.degrees(MVC_ANGLE_SPACING) / 2,
+                unit="°",
+                reason="half the spacing of the thesis's 11 MVC angles",
+            ),
+            f"the peak is where the kinematic length is Lo: 0.52 rad + (1.01 - 1) Lo / r = "
+            f"{lk_peak:.4f} rad (0.1° grid)",
         ),
     ]
 
@@ -638,17 +695,25 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         alone = muscle_experiments.preset_isometric(shape).summary()
         s = res.summary
         peak_u = float(np.max(u))
-        thesis_slope = {"slow": 0.917, "fast": 0.684}[shape]
+        thesis_slope = {"slow": "0.917", "fast": "0.684"}[shape]
         rows.append(
             _row(
                 f"isometric {shape.upper()}: peak force / Po per peak stimulation",
                 f"{s['peak_force_rel'] / peak_u:.3f} (peak {s['peak_force_N']:.1f} N at u "
                 f"{peak_u:.2f}; 10-90 % rise {s['rise_time_10_90_s']:.3f} s, 99 % of peak "
                 f"at {s['time_to_99pct_peak_s']:.3f} s)",
-                f"model slope {thesis_slope} (figs. 3.8 / 3.10, the thesis's EMG)",
-                COMPARISON,
-                "synthetic raised-cosine stimulation held at its peak (EMG not published); "
-                f"muscle alone (no MuJoCo): {alone['peak_force_N']:.1f} N",
+                f"the thesis's model: slope {thesis_slope}",
+                {"slow": "ch. 3 §3.3.1, fig. 3.8", "fast": "ch. 3 §3.3.1, fig. 3.10"}[shape],
+                v.compare(
+                    s["peak_force_rel"] / peak_u,
+                    thesis_slope,
+                    reason="our stimulation is held at its peak until the force plateaus; "
+                    "the thesis drove its model with each contraction's EMG, whose peak is "
+                    "brief (the more so for FAST), so its force stays below the peak "
+                    "stimulation. The EMG is not published",
+                ),
+                "synthetic raised-cosine stimulation; muscle alone (no MuJoCo): "
+                f"{alone['peak_force_N']:.1f} N",
             )
         )
 
@@ -663,6 +728,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
             )
         )
     figures.inertia_kinematics(inertia_results, out / "fig3_12_14_inertia.png")
+    integration_gap = max(r.summary["impulse_momentum_max_angle_diff_rad"] for r in inertia_results)
     rows += [
         _row(
             "inertia small / medium / large: peak velocity (rad/s) at time (s)",
@@ -672,25 +738,29 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
                 )
                 for r in inertia_results
             ),
-            "figs. 3.12-3.14; velocity axes tick to 20 rad/s (OCR); as inertia grew the "
-            "model ran ahead of the data",
-            COMPARISON,
+            "curves only; the model ran ahead of the data as inertia grew",
+            "ch. 3 §3.3.2, figs. 3.12-3.14; §4.2.2",
+            v.no_number(
+                "the figures' values are lost in the OCR (the velocity axes tick to 20 rad/s)"
+            ),
             "built-in maximal stimulation (0→1 in 50 ms), not the thesis's averaged EMG; "
             "start at full extension, relaxed",
         ),
         _row(
             "inertia small / medium / large: largest angle (deg), stop at 100°",
             " / ".join(f"{np.degrees(r.summary['max_angle_rad']):.2f}" for r in inertia_results),
-            "—",
-            PREDICTION,
-            "hard joint stop; MuJoCo vs the thesis's impulse-momentum integration: "
-            + ", ".join(
-                f"{r.summary['impulse_momentum_max_angle_diff_rad']:.1e}" for r in inertia_results
-            )
-            + " rad apart up to 90°",
+            "the thesis's impulse-momentum integration of the same torques",
+            "ch. 3 §2.5.2",
+            v.within(
+                np.degrees(integration_gap),
+                0.0,
+                0.1,
+                unit="°",
+                reason="our choice; the largest gap up to 90° over the three loads",
+            ),
+            "MuJoCo's joint with a hard stop at 100°, where the thesis's integration has none",
         ),
     ]
-
     progress(next(steps))  # sensitivity
     sensitivity_lines = _sensitivity_section(sensitivity(out / "sensitivity"))
 
@@ -710,12 +780,20 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
             "ECRB extension / radial-deviation torque ratio",
             f"{stim.summary['torque_ratio']:.3f} (peak), "
             f"{stim.summary['torque_ratio_end_of_train']:.3f} (end)",
-            "measured 1.6 (peak), 1.46 (end); the thesis's model: moment-arm ratio 1.28",
-            PREDICTION,
-            "equals the reconstructed moment-arm ratio 15.0 / 11.7 mm, as in the thesis",
+            "measured 1.6 (peak), 1.46 (end); the thesis's model 1.28",
+            "ch. 3 §3.3.3, fig. 3.15",
+            v.compare(stim.summary["torque_ratio"], "1.28")
+            + " of the thesis's model; against the measurement "
+            + v.compare(
+                [stim.summary["torque_ratio"], stim.summary["torque_ratio_end_of_train"]],
+                ["1.6", "1.46"],
+                reason="the model's ratio is its moment-arm ratio; the thesis (§4.2.3) puts "
+                "the measured excess down to stimulation overflowing to the finger extensors, "
+                "and accommodation during the train",
+            ),
+            "the reconstructed moment arms 15.0 / 11.7 mm",
         )
     )
-
     stretches = []
     for amp in STRETCH_AMPLITUDES_DEG:
         progress(next(steps))  # ECRB quick stretch
@@ -733,35 +811,41 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         _row(
             "ECRB quick stretch 3° / 10° from 0.3 N m: static stiffness (N m/rad)",
             " / ".join(f"{r.summary['static_stiffness_Nm_per_rad']:.3f}" for r in stretches),
-            "time courses only (inertia, passive stiffness not printed)",
-            COMPARISON,
+            "time courses only",
+            "ch. 3 §3.3.3, fig. 3.16",
+            v.no_number("the hand's inertia and passive stiffness were measured, not printed"),
             "total torque incl. hand inertia 3.0e-3 kg m² and passive 0.5 N m/rad (reconstructed)",
         )
     )
-
     strokes = {}
     for group in BACKHAND_GROUPS:
         progress(next(steps))  # backhand replay
         _, replays = backhand(out / f"backhand_{group}", group=group, record=not quick)
         strokes[group] = replays
-        s = {v.value: r.summary() for v, r in replays.items()}
+        s = {variant.value: r.summary() for variant, r in replays.items()}
         dyn = s["dynamic"]
         rows += [
             _row(
                 f"backhand {group}: peak ECRB force, dynamic (N)",
                 f"{dyn['peak_force_N']:.2f}",
-                f"{ {'novice': 65.33, 'advanced': 89.9}[group] }",
-                BY_CONSTRUCTION,
+                {"novice": "65.33", "advanced": "89.9"}[group],
+                "ch. 4 §3.2, fig. 4.2",
+                v.compare(
+                    dyn["peak_force_N"],
+                    {"novice": "65.33", "advanced": "89.9"}[group],
+                    construction=True,
+                ),
                 "the calibration target of the reconstructed EMG amplitude",
             ),
             _row(
                 f"backhand {group}: peak force isometric / FE only / RUD only (N)",
                 " / ".join(
-                    f"{s[v]['peak_force_N']:.1f}"
-                    for v in ("isometric", "flexion-extension", "deviation")
+                    f"{s[x]['peak_force_N']:.1f}"
+                    for x in ("isometric", "flexion-extension", "deviation")
                 ),
-                "not in the excerpt",
-                PREDICTION,
+                "curves",
+                {"novice": "ch. 4 fig. 4.5", "advanced": "ch. 4 fig. 4.4"}[group],
+                v.no_number("the figure's values are left out of the excerpt"),
                 "reconstructed strokes",
             ),
             _row(
@@ -769,8 +853,9 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
                 "F-L position at impact (L/Lo)",
                 f"{dyn['peak_force_time_rel_impact_s'] * 1e3:.0f}; "
                 f"{dyn['mtu_length_change_at_impact_mm']:.1f}; {dyn['fl_position_at_impact']:.3f}",
-                "not in the excerpt",
-                PREDICTION,
+                "curves",
+                "ch. 4 figs. 4.2, 4.3, 4.6, 4.7",
+                v.no_number("the figures' values are left out of the excerpt"),
                 "reconstructed strokes; F-L position on the kinematic axis",
             ),
         ]
@@ -781,9 +866,13 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         _row(
             "ECRB tendon / fibre length at the neutral wrist, u = 0.05 (m)",
             f"{rest_elements.tendon_length[-1]:.4f} / {rest_elements.fiber_length[-1]:.4f}",
-            "fig. 4.7 axes: tendon 0.196-0.206, fibre ≈0.09-0.10",
-            PREDICTION,
-            "the absolute-length anchoring (CC at Lo carrying Po at 0.296 m)",
+            "the axes of the tendon and fibre panels: 0.196-0.206 / ≈0.09-0.10",
+            "ch. 4 fig. 4.7 (b, c)",
+            v.within_range(rest_elements.tendon_length[-1], 0.196, 0.206, what="the tendon axis")
+            + "; "
+            + v.within_range(rest_elements.fiber_length[-1], 0.09, 0.10, what="the fibre axis"),
+            "nothing fitted to it: the absolute-length anchoring (CC at Lo carrying Po at "
+            "0.296 m) sets both",
         )
     )
     figures.backhand_force(
@@ -802,13 +891,18 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         "Our results beside the figures the thesis states (Riek 1996). Each experiment's "
         "directory holds `summary.json`, its data and figures.",
         "",
-        "The *agreement* column says what a match means: **by construction** (a stated "
-        "input, a reconstruction fitted to that number, or a calibration: agreement is "
-        "expected), **prediction** (nothing was fitted to it) or **comparison only** (no "
-        "like-for-like thesis number: the inputs or the protocol differ).",
+        "The *verdict* column begins with one of four words. **by construction**: the "
+        "thesis's number is an input of ours, a reconstruction fitted to it or a "
+        "calibration target, so agreement is expected and the verdict says how close. "
+        "**agrees within** / **disagrees by**: nothing was fitted to it; the tolerance is "
+        "the thesis's printed precision (half a unit in its last digit) plus any the "
+        "verdict states, and a disagreement comes with its known reason. **no thesis "
+        "number**: the thesis shows it as a curve only, or its values are left out of the "
+        "thesis excerpt this project works from. *Source* is where the thesis states the "
+        "number (chapter, section, figure).",
         "",
-        "| quantity | ours | thesis | agreement | note |",
-        "|---|---|---|---|---|",
+        "| quantity | ours | thesis | source | verdict | note |",
+        "|---|---|---|---|---|---|",
         *rows,
         "",
         *stiffness_lines,
