@@ -819,8 +819,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--n",
         type=int,
         help="override the spec's N, >= 1 (Sobol: a power of two, and the sweep evaluates "
-        "N (2D + 2) samples for D parameters: --n 64 with 8 parameters is 1152; Morris: "
-        "N (D + 1); default the spec's)",
+        "N (D + 2) samples for D parameters: --n 64 with isometric-fpl's 16 is 1152; "
+        "Morris: N (D + 1); default the spec's)",
     )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", type=int, help="local worker processes, >= 1 (default 2)")

@@ -309,3 +309,25 @@ def test_the_coupling_imports_off_the_main_thread():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           cwd=tempfile.gettempdir())  # fmt: skip
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
+
+
+def test_the_report_names_ranges_and_warns_when_intervals_are_too_wide(tmp_path):
+    """N = 16 cannot rank the Ishigami indices (intervals > ±0.1): the report says so and
+    which N would; N = 4096 can, and no warning is given. The figure's title says N."""
+    for n, wide in ((16, True), (4096, False)):
+        out = tmp_path / str(n)
+        result = sweeps.run(ishigami_spec(n=n, batch=4096), out, workers=1)
+        sweeps.write(result, out)
+        text = (out / "report.md").read_text()
+        widest = max(max(r["S1_conf"], r["ST_conf"]) for r in result.indices)
+        assert (widest > sweeps.WIDE_INTERVAL) is wide, widest
+        assert ("**Wide intervals.**" in text) is wide
+        if wide:
+            assert f"With N = {n} the widest 95 % interval is ±{widest:.3g}" in text
+        assert "| x1 | -3.142 | 3.142 | 1 |" in text
+        assert "**y**: Ishigami function (1)" in text
+        assert (out / "sobol_y.png").stat().st_size > 10_000
+
+
+def test_every_outcome_has_a_label():
+    assert {o for outs in sweeps.OUTCOMES.values() for o in outs} <= set(sweeps.OUTCOME_LABELS)

@@ -68,6 +68,18 @@ OUTCOMES = {
     ),
     "ishigami": ("y",),
 }
+# Outcome -> (what it is, its unit), for figures and reports.
+OUTCOME_LABELS = {
+    "peak_force_N": ("peak force", "N"),
+    "peak_force_rel": ("peak force over Po", "1"),
+    "time_to_peak_s": ("time to peak force", "s"),
+    "time_to_99pct_peak_s": ("time to 99 % of peak force", "s"),
+    "rise_time_10_90_s": ("10-90 % rise time", "s"),
+    "peak_force_time_rel_impact_s": ("time of peak force after impact", "s"),
+    "max_tendon_stress_MPa": ("peak tendon stress", "MPa"),
+    "y": ("Ishigami function", "1"),
+}
+WIDE_INTERVAL = 0.1  # a Sobol 95 % half-width above this cannot rank indices (report warns)
 ISHIGAMI_PARAMETERS = ("x1", "x2", "x3")
 SOBOL_COLUMNS = ("outcome", "parameter", "S1", "S1_conf", "ST", "ST_conf")
 MORRIS_COLUMNS = ("outcome", "parameter", "mu_star", "mu_star_conf", "sigma")
@@ -631,16 +643,56 @@ def write(result: SweepResult, out: Path) -> None:
         out / "samples.csv",
         ",".join(header) + "\n" + "\n".join(",".join(f"{v:.10g}" for v in row) for row in data),
     )
-    for outcome in result.spec.outcomes:
-        path = out / f"{result.spec.method}_{outcome}.png"
-        if result.spec.method == "sobol":
-            figures.sobol_indices(result.indices, outcome, path)
+    spec = result.spec
+    ranges = {
+        p: f"{p} [{lo:.3g}, {hi:.3g}] {parameter_unit(p)}".removesuffix(" 1")
+        for p, (lo, hi) in zip(spec.parameters, spec.bounds)
+    }
+    for outcome in spec.outcomes:
+        path = out / f"{spec.method}_{outcome}.png"
+        what, unit = OUTCOME_LABELS[outcome]
+        title = f"{spec.method.capitalize()} indices of the {what} ({outcome})\n{_design(result)}"
+        if spec.method == "sobol":
+            figures.sobol_indices(result.indices, outcome, path, title=title, labels=ranges)
         else:
-            figures.morris_screening(result.indices, outcome, path)
+            figures.morris_screening(result.indices, outcome, path, title=title, unit=unit)
     _atomic_text(out / "report.md", "\n".join(report_lines(result)) + "\n")
     tmp = out / "summary.json.tmp"
     write_json(tmp, result.summary())
     os.replace(tmp, out / "summary.json")
+
+
+def parameter_unit(name: str) -> str:
+    """A sweep parameter's SI unit (``"1"`` for a dimensionless one)."""
+    from forearm_sim.io.muscle_file import units
+
+    if name in variation.ACTIVATION_FIELDS:
+        return "s"
+    return units().get(name) or "1"
+
+
+def _design(result: SweepResult) -> str:
+    spec = result.spec
+    what = spec.experiment + "".join(f", {k} {v}" for k, v in spec.options.items())
+    return f"{spec.name}: {what}; N = {spec.n}, {len(result.x)} samples"
+
+
+def _interval_warning(result: SweepResult) -> list[str]:
+    """A warning when the Sobol intervals are too wide to rank the indices, with the N
+    that would narrow them (they shrink as 1/sqrt(N))."""
+    if result.spec.method != "sobol":
+        return []
+    widest = max(max(r["S1_conf"], r["ST_conf"]) for r in result.indices)
+    if not widest > WIDE_INTERVAL:  # NaN warns too
+        return []
+    target = WIDE_INTERVAL / 2
+    n = 2 ** math.ceil(math.log2(result.spec.n * (widest / target) ** 2)) if widest < 1e6 else None
+    return [
+        f"**Wide intervals.** With N = {result.spec.n} the widest 95 % interval is "
+        f"±{widest:.3g}: indices closer than that cannot be told apart. The intervals "
+        "shrink as 1/√N" + (f"; N = {n} would bring them to about ±{target:g}." if n else "."),
+        "",
+    ]
 
 
 def report_lines(result: SweepResult) -> list[str]:
@@ -649,16 +701,27 @@ def report_lines(result: SweepResult) -> list[str]:
     lines = [
         f"## Sweep `{spec.name}` ({spec.method}, N = {spec.n}, {len(result.x)} samples)",
         "",
-        f"Experiment {spec.experiment} {dict(spec.options) or ''}; parameters varied "
+        f"Experiment {spec.experiment}"
+        + "".join(f", {k} {v}" for k, v in spec.options.items())
+        + "; parameters varied "
         f"uniformly over their ranges; SALib estimators, seed {spec.seed}; "
         f"{result.wall_time_s:.1f} s wall time for {result.evaluated} new samples.",
+        "",
+        *_interval_warning(result),
+        "| parameter | low | high | unit |",
+        "|---|---|---|---|",
+        *(
+            f"| {p} | {lo:.4g} | {hi:.4g} | {parameter_unit(p)} |"
+            for p, (lo, hi) in zip(spec.parameters, spec.bounds)
+        ),
         "",
     ]
     key = "ST" if spec.method == "sobol" else "mu_star"
     cols = SOBOL_COLUMNS if spec.method == "sobol" else MORRIS_COLUMNS
     for outcome in spec.outcomes:
         rows = sorted((r for r in result.indices if r["outcome"] == outcome), key=lambda r: -r[key])
-        lines += [f"**{outcome}**", "", "| " + " | ".join(cols[1:]) + " |",
+        what, unit = OUTCOME_LABELS[outcome]
+        lines += [f"**{outcome}**: {what} ({unit})", "", "| " + " | ".join(cols[1:]) + " |",
                   "|" + "---|" * (len(cols) - 1)]  # fmt: skip
         for r in rows:
             lines.append(

@@ -474,12 +474,14 @@ def tornado(bars: dict[str, tuple[float, float]], *, xlabel: str, title: str, pa
     _save(fig, path)
 
 
-def sobol_indices(rows: list[dict], outcome: str, path: Path) -> None:
-    """First-order and total Sobol indices of one outcome, with their 95 % intervals."""
+def sobol_indices(rows: list[dict], outcome: str, path: Path, *, title: str, labels: dict) -> None:
+    """First-order and total Sobol indices of one outcome, with their 95 % intervals.
+
+    ``labels``: parameter -> its tick label (name and range)."""
     sel = [r for r in rows if r["outcome"] == outcome]
     sel.sort(key=lambda r: r["ST"])
     y = np.arange(len(sel))
-    fig, ax = plt.subplots(figsize=(5.2, 0.35 * len(sel) + 1.4))
+    fig, ax = plt.subplots(figsize=(7.5, 0.3 * len(sel) + 1.8))
     ax.barh(
         y - 0.18,
         [r["S1"] for r in sel],
@@ -498,16 +500,17 @@ def sobol_indices(rows: list[dict], outcome: str, path: Path) -> None:
         label="total ST",
         error_kw={"lw": 0.8},
     )
-    ax.set_yticks(y, [r["parameter"] for r in sel], fontsize=7)
+    ax.set_yticks(y, [labels[r["parameter"]] for r in sel], fontsize=7)
     ax.axvline(0, color="k", lw=0.5)
-    ax.set(xlabel="Sobol index (bars: 95 % interval)", title=f"Sobol indices: {outcome}")
-    ax.title.set_fontsize(9)
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2)
+    ax.set(xlabel="Sobol index (bars: 95 % interval)")
+    fig.suptitle(title, fontsize=9)
+    # The least influential parameters are at the bottom, near zero: the lower right is free.
+    ax.legend(fontsize=7, loc="lower right")
     _save(fig, path)
 
 
-def morris_screening(rows: list[dict], outcome: str, path: Path) -> None:
-    """Morris mu* (with its 95 % interval) against sigma for one outcome."""
+def morris_screening(rows: list[dict], outcome: str, path: Path, *, title: str, unit: str) -> None:
+    """Morris mu* (with its 95 % interval) against sigma for one outcome, in its ``unit``."""
     sel = [r for r in rows if r["outcome"] == outcome]
     fig, ax = plt.subplots(figsize=(5, 3.8))
     ax.errorbar(
@@ -526,7 +529,7 @@ def morris_screening(rows: list[dict], outcome: str, path: Path) -> None:
             xytext=(3, 3),
             textcoords="offset points",
         )
-    ax.set(xlabel="μ* (mean |elementary effect|)", ylabel="σ", title=f"Morris: {outcome}")
+    ax.set(xlabel=f"μ*, mean |elementary effect| ({unit})", ylabel=f"σ ({unit})", title=title)
     ax.title.set_fontsize(9)
     _save(fig, path)
 
@@ -561,17 +564,25 @@ def wrist_moment_arms(ours: dict, source: dict, path: Path) -> None:
 def strength_map(smap, measured: dict, path: Path) -> None:
     """Group MVC torques over flexion (deviation 0) and deviation (flexion 0) beside the
     published peaks, and the flexor/extensor group torque over the posture grid."""
-    fig, axes = plt.subplots(2, 2, figsize=(9, 7))
+    fig, axes = plt.subplots(2, 2, figsize=(9, 9.5), height_ratios=(1, 1))
     i_dev = int(np.argmin(np.abs(smap.deviation)))  # deviation 0
     j_fe = int(np.argmin(np.abs(smap.flexion)))  # flexion 0
-    for ax, groups, xs, sl, xlabel in (
-        (axes[0, 0], ("flexors", "extensors"), smap.flexion, np.s_[:, i_dev], "flexion"),
+    for ax, groups, xs, sl, xlabel, title in (
+        (
+            axes[0, 0],
+            ("flexors", "extensors"),
+            smap.flexion,
+            np.s_[:, i_dev],
+            "flexion",
+            f"Over flexion, at {np.degrees(smap.deviation[i_dev]):.0f}° ulnar deviation",
+        ),
         (
             axes[0, 1],
             ("radial_deviators", "ulnar_deviators"),
             smap.deviation,
             np.s_[j_fe, :],
             "ulnar deviation",
+            f"Over deviation, at {np.degrees(smap.flexion[j_fe]):.0f}° flexion",
         ),
     ):
         for g in groups:
@@ -587,12 +598,16 @@ def strength_map(smap, measured: dict, path: Path) -> None:
                 color=line.get_color(),
                 ls="--",
                 lw=1,
-                label=f"{g.replace('_', ' ')}: Delp et al. 1996 peak, mean ± SD",
+                label=f"{g.replace('_', ' ')}: Delp et al. 1996,\npeak mean (band ± SD)",
             )
         ax.set(
-            xlabel=f"Wrist {xlabel}, deg", ylabel="Maximal isometric torque, N m", ylim=(0, None)
+            xlabel=f"Wrist {xlabel}, deg",
+            ylabel="Maximal isometric torque, N m",
+            ylim=(0, None),
+            title=title,
         )
-        ax.legend(fontsize=6.5, loc="upper left")
+        ax.title.set_fontsize(9)
+        ax.legend(fontsize=8, ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.17))
     for ax, g in ((axes[1, 0], "flexors"), (axes[1, 1], "extensors")):
         im = ax.pcolormesh(
             np.degrees(smap.flexion),
