@@ -237,18 +237,21 @@ def quick_stretch(results, path: Path) -> None:
     from forearm_sim import registry
 
     fig, axes = plt.subplots(2, 1, figsize=(5, 5), sharex=True)
+    holds = sorted({r.summary["torque_Nm"] for r in results})
     for r in results:
         c, s = r.columns, r.summary
         joint = registry.muscle(s["muscle"]).joint
-        label = (
-            f"{s['muscle'].upper()} {s['amplitude_deg']:g}° in {s['duration_ms']:g} ms, "
-            f"{s['direction']} from a hold of {s['torque_Nm']:.2g} N m"
-        )
+        label = f"{s['muscle'].upper()} {s['amplitude_deg']:g}° in {s['duration_ms']:g} ms"
+        label += f", {s['direction']}" if s["direction"] != "stretch" else ""
+        if len(holds) > 1:
+            label += f", from {s['torque_Nm']:.2g} N m"
         axes[0].plot(c["time_s"], c[f"{joint}_motor_torque_Nm"], label=label)
         axes[1].plot(c["time_s"], np.degrees(c[f"{joint}_angle_rad"]))
     # Thesis figure 3.16 shows ECRB: its number only on a figure of ECRB stretches.
     ecrb_only = all(r.summary["muscle"] == "ecrb" for r in results)
     title = "Fig. 3.16 ECRB quick stretches" if ecrb_only else "Torque-motor stretches"
+    if len(holds) == 1:
+        title += f" from a {holds[0]:.2g} N m hold"
     axes[0].set(ylabel="Motor torque (N m)", title=title)
     axes[1].set(ylabel="Angle (deg)", xlabel="Time (s)")
     axes[0].legend(fontsize=7)
