@@ -81,7 +81,9 @@ def test_stretch_titles_name_thesis_figures_only_for_ecrb(captured, tmp_path):
     assert "Fig." not in captured[-1].axes[0].get_title()
     ecrb_run = X.stretch(muscle="ecrb", amplitude_deg=3, duration_ms=100, torque_nm=0.3)
     figures.quick_stretch([ecrb_run], tmp_path / "b.png")
-    assert captured[-1].axes[0].get_title() == "Fig. 3.16 ECRB quick stretches"
+    # One hold: the title says it (the legend then names each stretch only).
+    assert captured[-1].axes[0].get_title() == "Fig. 3.16 ECRB quick stretches from a 0.3 N m hold"
+    assert legend_texts(captured[-1].axes[0]) == ["ECRB 3° in 100 ms"]
 
 
 def test_torque_angle_uses_one_angle_unit(captured, tmp_path):
