@@ -509,6 +509,13 @@ def _positive(text: str) -> float:
     return value
 
 
+def _folder_name(text: str) -> str:
+    """An output folder's name: not empty (``Path("")`` would be the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"must name a folder, got {text!r}")
+    return text
+
+
 def _refuse_emg_options(args, source: str) -> None:
     for option, value in (("--emg-max", args.emg_max), ("--mvc-emg", args.mvc_emg)):
         if value is not None:
@@ -547,7 +554,10 @@ def _format_option(parser) -> None:
 
 def _out_options(parser) -> None:
     parser.add_argument(
-        "--out", required=True, help="output folder (new, empty, or from an earlier run)"
+        "--out",
+        required=True,
+        type=_folder_name,
+        help="output folder (new, empty, or from an earlier run)",
     )
     parser.add_argument(
         "--force",
@@ -813,7 +823,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_sensitivity)
     p = sub.add_parser("sweep", help="Sobol or Morris sensitivity over a parameter sweep, on Dask")
     p.add_argument("spec", help="spec file (.toml/.json) or built-in: isometric-fpl, backhand-ecrb")
-    p.add_argument("--out", required=True, help="sweep directory (resumable: keeps store/)")
+    p.add_argument(
+        "--out", required=True, type=_folder_name, help="sweep directory (resumable: keeps store/)"
+    )
     p.add_argument("--force", action="store_true", help="write into a folder holding other files")
     p.add_argument(
         "--n",

@@ -192,16 +192,71 @@ def test_sigterm_leaves_no_scratch_and_sigkill_leftovers_are_cleaned(tmp_path, c
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
 
 
+def killed_run_journal(out, *entries):
+    """The lock file a run killed mid-way leaves beside ``out``: its journal."""
+    lock = out.parent / f".{out.name}.lock"
+    lock.write_text("".join(json.dumps({k: n}) + "\n" for k, n in entries))
+
+
 def test_an_interrupted_swap_is_put_back(tmp_path):
     out = tmp_path / "o"
     with output.run_output(out) as d:
         (d / "a.txt").write_text("complete")
     before = snapshot(out)
-    os.rename(out, tmp_path / ".o.old-20260101T000000-deadbeef")  # killed between renames
+    old = ".o.old-20260101T000000-deadbeef"
+    os.rename(out, tmp_path / old)  # killed between the two renames of the swap
+    killed_run_journal(out, ("scratch", ".o.tmp-20260101T000000-deadbeef"), ("old", old))
     with pytest.raises(RuntimeError):
         with output.run_output(out):
             raise RuntimeError("fails")
     assert snapshot(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]
+
+
+def test_the_tidy_up_never_touches_a_folder_it_did_not_make(tmp_path):
+    """Folders named like a scratch or an old result, but not in a killed run's journal,
+    are the user's: kept, whether OUT exists or not, and whatever the run does."""
+    out = tmp_path / "out"
+    mine = {".out.tmp-mybackup": "important", ".out.old-mine": "mine too"}
+    for name, text in mine.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "important.txt").write_text(text)
+    killed_run_journal(out, ("scratch", "../elsewhere"), ("old", ".other.old-x"))  # not ours
+    with output.run_output(out) as d:
+        (d / "a.txt").write_text("new")
+    with output.run_output(out) as d:
+        (d / "a.txt").write_text("newer")
+    assert (out / "a.txt").read_text() == "newer"
+    for name, text in mine.items():
+        assert (tmp_path / name / "important.txt").read_text() == text
+
+
+def test_an_edited_result_is_refused_naming_the_file_and_kept(tmp_path, capsys):
+    out = tmp_path / "results"
+    assert cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", out)[0] == 0
+    (out / "summary.json").write_text('{"my": "notes"}')
+    before = snapshot(out)
+    rc, err = cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", out)
+    assert rc == 2 and "summary.json was changed since forearm-sim wrote it" in err
+    assert snapshot(out) == before
+    # With --force the results go in, the edited file replaced by the run's own.
+    assert cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", out, "--force")[0] == 0
+    assert json.loads((out / "summary.json").read_text())["experiment"] == "isometric"
+    (out / "timeseries.csv").unlink()
+    rc, err = cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", out)
+    assert rc == 2 and "timeseries.csv, listed in its manifest.json, is missing" in err
+
+
+def test_force_over_a_folder_named_like_an_output_moves_nothing(tmp_path, capsys):
+    out = tmp_path / "results"
+    (out / "summary.json").mkdir(parents=True)
+    (out / "summary.json" / "mine.txt").write_text("mine")
+    before = snapshot(out)
+    rc, err = cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", out, "--force")
+    assert rc == 2
+    assert f"{out / 'summary.json'} would have to be replaced by an entry of another kind" in err
+    assert snapshot(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results", "stim.csv"]
 
 
 def test_reproduce_over_an_older_one_replaces_it_whole_or_not_at_all(tmp_path, capsys, monkeypatch):
@@ -227,6 +282,18 @@ def test_out_cannot_be_a_file_or_the_root(tmp_path, capsys):
     f.write_text("x")
     rc, err = cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", f)
     assert rc == 2 and f"{f}: exists and is not a folder" in err
+    rc, err = cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", f / "sub" / "out")
+    assert rc == 2 and f"cannot be made, {f} is a file, not a folder" in err
+    rc, err = cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", "")
+    assert rc == 2 and "argument --out: must name a folder, got ''" in err
+    with pytest.raises(OutputFolderError, match="empty text"):
+        with output.run_output(""):
+            raise AssertionError("the run must not start")
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)
+    rc, err = cli(capsys, "isometric", "--stim", stim(tmp_path), "--out", loop)
+    assert rc == 2 and f"{loop}: is a loop of symbolic links" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "loop", "stim.csv"]
     with pytest.raises(OutputFolderError, match="filesystem root"):
         with output.run_output("/"):
             pass
@@ -241,3 +308,11 @@ def test_a_symlinked_out_is_written_through_and_kept(tmp_path):
             (d / "a.txt").write_text(text)
     assert link.is_symlink() and (target / "a.txt").read_text() == "second"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "target"]
+
+
+def test_a_mount_point_is_refused_before_any_work():
+    mount = next((m for m in ("/proc", "/sys", "/dev") if os.path.ismount(m)), None)
+    assert mount is not None, "no mount point to try on this machine"
+    with pytest.raises(OutputFolderError, match="is a mount point"):
+        with output.run_output(mount):
+            raise AssertionError("the run must not start")

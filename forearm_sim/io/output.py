@@ -12,11 +12,14 @@ An output folder OUT is whole or untouched (:func:`run_output`):
 * a second run on the same OUT while one runs is refused: a lock file ``.OUT.lock``
   beside OUT, held with ``flock`` (the kernel releases it if the process dies);
 * a failed or interrupted run leaves OUT as it was; what a killed run left (its scratch,
-  a half-swapped old folder) is removed or put back by the next run on OUT;
+  a half-swapped old folder) is removed or put back by the next run on OUT, which finds
+  them in the killed run's journal (the lock file), never by their names alone;
 * only folders the tool wrote are replaced: OUT must be absent, empty, or hold a
-  complete manifest listing every file in it; a folder with other files is refused
-  unless ``force``, and then the results are added to it, replacing only files of the
-  same names and never removing the others.
+  complete manifest listing every file in it with its SHA-256 unchanged; a folder with
+  other files, or with a file changed since, is refused naming the file unless
+  ``force``, and then the results are added to it, replacing only files of the same
+  names and never removing the others; a same-named entry of another kind (a folder
+  where the results have a file) refuses the run before any file is moved.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime
+import errno
 import fcntl
 import hashlib
 import importlib.metadata
@@ -107,23 +111,33 @@ def read_manifest(out: Path) -> dict | None:
     return data
 
 
-def _ours(out: Path) -> bool:
-    """True if ``out`` holds nothing but what its complete manifest lists."""
+def _foreign(out: Path) -> str | None:
+    """Why ``out`` is not wholly the tool's (None if it is): a file its complete manifest
+    does not list, or a listed file whose size or SHA-256 is no longer the manifest's."""
     manifest = read_manifest(out)
     if manifest is None:
-        return False
+        return f"no complete {MANIFEST} lists its files"
     files = set(manifest["files"]) | {MANIFEST}
     dirs = {str(p) for f in files for p in Path(f).parents if str(p) != "."}
-    for p in out.rglob("*"):
+    for p in sorted(out.rglob("*")):
         rel = str(p.relative_to(out))
         if not (rel in dirs if p.is_dir() and not p.is_symlink() else rel in files):
-            return False
-    return True
+            return f"{rel} is not in its {MANIFEST}"
+    for rel, entry in sorted(manifest["files"].items()):
+        path = out / rel
+        if not isinstance(entry, dict) or "sha256" not in entry:
+            continue  # a manifest without hashes (hand-written): names only
+        if not path.is_file() or path.is_symlink():
+            return f"{rel}, listed in its {MANIFEST}, is missing"
+        if path.stat().st_size != entry.get("bytes") or _sha256(path) != entry["sha256"]:
+            return f"{rel} was changed since forearm-sim wrote it (its SHA-256 is not {MANIFEST}'s)"
+    return None
 
 
 @contextlib.contextmanager
 def _lock(path: Path, out: Path):
-    """Exclusive lock on ``path`` or an OutputFolderError naming ``out``."""
+    """Exclusive lock on ``path`` or an OutputFolderError naming ``out``; yields the open
+    lock file's descriptor (the run's journal, :func:`_journal`)."""
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -140,27 +154,69 @@ def _lock(path: Path, out: Path):
             pass
         os.close(fd)  # its holder removed the file on finishing: lock the new one
     try:
-        yield
+        yield fd
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(path)  # while held, so no one locks the removed file
         os.close(fd)
 
 
-def _tidy(parent: Path, name: str, out: Path) -> None:
-    """Removes what killed runs on ``out`` left: scratch folders, and an old folder
-    whose swap was cut short (put back if the new one never arrived)."""
-    for old in sorted(parent.glob(f".{name}.old-*")):
-        if not out.exists():
-            os.rename(old, out)
+# The lock file is the run's journal: before it makes a folder beside OUT (its scratch,
+# or the old OUT it swaps out) a run writes the folder's name there. A run that finishes,
+# fails or is interrupted removes the lock file; one that is killed leaves it, and the next
+# run on OUT tidies exactly the folders listed, never a folder it did not write that
+# merely looks like one.
+def _journal(fd: int, kind: str, name: str) -> None:
+    os.write(fd, (json.dumps({kind: name}) + "\n").encode())
+    os.fsync(fd)
+
+
+def _tidy(fd: int, parent: Path, out: Path) -> None:
+    """Removes what a killed run on ``out`` left (its journal, the lock file ``fd``): its
+    scratch folder, and an old folder whose swap was cut short (put back if the new one
+    never arrived). Then empties the journal."""
+    text = b""
+    while chunk := os.read(fd, 1 << 16):
+        text += chunk
+    entries = []
+    for line in text.decode(errors="replace").splitlines():
+        with contextlib.suppress(ValueError, AttributeError):
+            ((kind, name),) = json.loads(line).items()
+            ours = name == Path(name).name and name.startswith(f".{out.name}.")
+            if kind in ("scratch", "old") and ours:
+                entries.append((kind, parent / name))
+    for kind, folder in sorted(entries, key=lambda e: e[0] != "old"):
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        if kind == "old" and not out.exists():
+            os.rename(folder, out)
         else:
-            shutil.rmtree(old, ignore_errors=True)
-    for tmp in parent.glob(f".{name}.tmp-*"):
-        shutil.rmtree(tmp, ignore_errors=True)
+            shutil.rmtree(folder, ignore_errors=True)
+    os.ftruncate(fd, 0)
+    os.lseek(fd, 0, os.SEEK_SET)
+
+
+def _clashes(src: Path, dst: Path) -> list[Path]:
+    """Paths in ``dst`` that ``src``'s same-named entries cannot replace: a file where
+    the results have a folder, or a folder (or a link) where they have a file."""
+    out = []
+    for f in src.iterdir():
+        target = dst / f.name
+        if not os.path.lexists(target):
+            continue
+        if f.is_dir():
+            if target.is_symlink() or not target.is_dir():
+                out.append(target)
+            else:
+                out += _clashes(f, target)
+        elif target.is_dir() or target.is_symlink():
+            out.append(target)
+    return out
 
 
 def _merge(src: Path, dst: Path) -> None:
-    """Moves ``src``'s files into ``dst``, replacing same-named files only."""
+    """Moves ``src``'s files into ``dst``, replacing same-named files only (the caller
+    checked :func:`_clashes` first)."""
     dst.mkdir(exist_ok=True)
     for f in sorted(src.iterdir(), key=lambda f: f.name == MANIFEST):
         if f.is_dir() and (dst / f.name).is_dir():
@@ -216,6 +272,13 @@ def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
     Raises:
         OutputFolderError: ``out`` is in use, not a folder, or foreign (without force).
     """
+    if not str(out):
+        raise OutputFolderError("the output folder is empty text ('')")
+    try:
+        os.stat(out)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OutputFolderError(f"{out}: is a loop of symbolic links") from None
     out = Path(os.path.realpath(out))  # a symlinked --out: swap its target, keep the link
     if any(s == out or s in out.parents for s in _active):
         out.mkdir(parents=True, exist_ok=True)
@@ -223,39 +286,59 @@ def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
         return
     if out.parent == out:
         raise OutputFolderError(f"{out}: refusing to write results into a filesystem root")
+    if os.path.ismount(out):
+        raise OutputFolderError(
+            f"{out}: is a mount point, which cannot be swapped for the results; write into "
+            "a folder inside it"
+        )
     parent, name = out.parent, out.name
+    blocked = next((p for p in (parent, *parent.parents) if p.exists() and not p.is_dir()), None)
+    if blocked is not None:
+        raise OutputFolderError(f"{out}: cannot be made, {blocked} is a file, not a folder")
     made = [p for p in (parent, *parent.parents) if not p.exists()]
     parent.mkdir(parents=True, exist_ok=True)
     try:
-        with _lock(parent / f".{name}.lock", out):
-            _tidy(parent, name, out)
+        with _lock(parent / f".{name}.lock", out) as journal:
+            _tidy(journal, parent, out)
             if out.exists() and not out.is_dir():
                 raise OutputFolderError(f"{out}: exists and is not a folder")
-            merge = out.exists() and any(out.iterdir()) and not _ours(out)
-            if merge and not force:
+            why = _foreign(out) if out.exists() and any(out.iterdir()) else None
+            if why is not None and not force:
                 raise OutputFolderError(
-                    f"{out}: folder holds files forearm-sim did not write (no complete "
-                    f"{MANIFEST} lists them); choose a new or empty folder, or add --force "
-                    "to write into it (files of other names are kept)"
+                    f"{out}: folder holds files forearm-sim did not write ({why}); they are "
+                    "kept: choose a new or empty folder, or add --force to write into it "
+                    "(files of other names are kept)"
                 )
             run_id = f"{datetime.datetime.now():%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
             started = _now()
             scratch = parent / f".{name}.tmp-{run_id}"
+            _journal(journal, "scratch", scratch.name)
             scratch.mkdir()
             _active.append(scratch)
             try:
                 yield scratch
                 _write_manifest(scratch, run_id, command, inputs, started)
+                clashes = _clashes(scratch, out) if why is not None else []
+                if clashes:
+                    raise OutputFolderError(
+                        f"{out}: cannot write the results, "
+                        + ", ".join(str(c) for c in clashes)
+                        + " would have to be replaced by an entry of another kind (a file by "
+                        "a folder or a folder by a file); nothing was written: move "
+                        + ("them" if len(clashes) > 1 else "it")
+                        + " away or choose another folder"
+                    )
             except BaseException:
                 shutil.rmtree(scratch, ignore_errors=True)
                 raise
             finally:
                 _active.remove(scratch)
-            if merge:
+            if why is not None:
                 (out / MANIFEST).unlink(missing_ok=True)  # ours, if any: now out of date
                 _merge(scratch, out)
             elif out.exists():
                 old = parent / f".{name}.old-{run_id}"
+                _journal(journal, "old", old.name)
                 os.rename(out, old)
                 os.rename(scratch, out)
                 shutil.rmtree(old)
