@@ -653,6 +653,10 @@ def write(result: SweepResult, out: Path) -> None:
         what, unit = OUTCOME_LABELS[outcome]
         title = f"{spec.method.capitalize()} indices of the {what} ({outcome})\n{_design(result)}"
         if spec.method == "sobol":
+            rows = [r for r in result.indices if r["outcome"] == outcome]
+            widest = max(max(r["S1_conf"], r["ST_conf"]) for r in rows)
+            if not widest <= WIDE_INTERVAL:
+                title += f"\nN too small: intervals up to ±{widest:.2g}, indices not ranked"
             figures.sobol_indices(result.indices, outcome, path, title=title, labels=ranges)
         else:
             figures.morris_screening(result.indices, outcome, path, title=title, unit=unit)

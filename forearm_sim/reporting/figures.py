@@ -396,20 +396,26 @@ def backhand_variants(replays: dict, title: str, path: Path) -> None:
 
 
 def backhand_elements(r, title: str, path: Path) -> None:
-    """Figs. 4.6/4.7: lengths of musculotendon, tendon, fibre, CC and SECf, each on an
-    axis of its own range (the tendon's few-mm change is invisible beside the MTU's)."""
-    fig, axes = plt.subplots(3, 1, figsize=(5, 7.0), sharex=True)
-    axes[0].plot(r.time, r.mtu_length * 1e3, label="musculotendon")
-    axes[1].plot(r.time, r.tendon_length * 1e3, "C1", label="tendon")
-    axes[2].plot(r.time, r.fiber_length * 1e3, "C0", label="fibre (CC + SECf)")
-    axes[2].plot(r.time, r.cc_length * 1e3, "C2", label="CC")
-    axes[2].plot(r.time, r.secf_stretch * 1e3, "C3", label="SECf stretch")
-    for ax in axes:
+    """Figs. 4.6/4.7: lengths of musculotendon (a), tendon (b), fibre (c), CC (d) and SECf
+    (e), each on an axis of its own range, as in the thesis (a few-mm change is
+    invisible on the musculotendon's scale)."""
+    panels = (
+        ("(a) musculotendon", r.mtu_length),
+        ("(b) tendon", r.tendon_length),
+        ("(c) fibre = CC + SECf", r.fiber_length),
+        ("(d) CC", r.cc_length),
+        ("(e) SECf stretch", r.secf_stretch),
+    )
+    fig, axes = plt.subplots(len(panels), 1, figsize=(5, 9.0), sharex=True)
+    for i, (ax, (name, length)) in enumerate(zip(axes, panels)):
+        ax.plot(r.time, length * 1e3, f"C{i}")
         _impact(ax, r.impact)
-        ax.set_ylabel("Length (mm)")
-        ax.legend(fontsize=7, loc="best")
-    axes[0].set_title(title)
-    axes[2].set_xlabel("Time (s)")
+        ax.set_ylabel("mm")
+        ax.set_title(name, fontsize=8, loc="left")
+    if r.impact is not None:
+        axes[0].legend(fontsize=7, loc="upper right")
+    fig.suptitle(title, fontsize=10)
+    axes[-1].set_xlabel("Time (s)")
     _save(fig, path)
 
 
@@ -564,6 +570,9 @@ def wrist_moment_arms(ours: dict, source: dict, path: Path) -> None:
     _save(fig, path)
 
 
+SIGNS = {"flexion": "extension", "ulnar deviation": "radial deviation"}
+
+
 def strength_map(smap, measured: dict, path: Path) -> None:
     """Group MVC torques over flexion (deviation 0) and deviation (flexion 0) beside the
     published peaks, and the flexor/extensor group torque over the posture grid."""
@@ -604,7 +613,7 @@ def strength_map(smap, measured: dict, path: Path) -> None:
                 label=f"{g.replace('_', ' ')}: Delp et al. 1996,\npeak mean (band ± SD)",
             )
         ax.set(
-            xlabel=f"Wrist {xlabel}, deg",
+            xlabel=f"Wrist {xlabel}, deg ({SIGNS[xlabel]} < 0)",
             ylabel="Maximal isometric torque, N m",
             ylim=(0, None),
             title=title,
@@ -620,8 +629,8 @@ def strength_map(smap, measured: dict, path: Path) -> None:
         )
         fig.colorbar(im, ax=ax, label=f"{g} torque, N m")
         ax.set(
-            xlabel="Wrist flexion, deg",
-            ylabel="Ulnar deviation, deg",
+            xlabel="Wrist flexion, deg (extension < 0)",
+            ylabel="Ulnar deviation, deg (radial < 0)",
             title=f"{g.capitalize()}: " + ", ".join(m.upper() for m in smap.members[g]),
         )
     fig.suptitle("Wrist strength map: five prime movers at MVC (capstan paths)", fontsize=10)

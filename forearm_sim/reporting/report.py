@@ -177,8 +177,9 @@ def _sensitivity_section(rows) -> list[str]:
         "## Sensitivity (appendix A): one parameter at a time",
         "",
         f"FPL isometric at 0.52 rad, the reconstructed twitch-like contraction: base peak "
-        f"{base.peak_force_rel:.4f} Po against the thesis's 0.557 Po (appendix A's "
-        "base value): "
+        f"{base.peak_force_rel:.4f} Po against 0.557 Po, appendix A's base value as "
+        "given to this project with the appendix's protocol (the excerpt itself withholds "
+        "the appendix's results): "
         + v.compare(base.peak_force_rel, "0.557", construction=True)
         + " (the contraction's amplitude is calibrated to it, reconstruction 11). Each "
         "parameter is changed by ±5, 10, 25, 50 % with all else fixed. The changes of the "
@@ -345,10 +346,14 @@ def backhand(
             title=f"{fig.format(3)}length change of every wrist muscle\n{what}",
         )
         figures.backhand_variants(
-            replays, f"{fig.format(4)}{label} force by variant {what}", d / "fig4_4_variants.png"
+            replays,
+            f"{fig.format(VARIANTS_FIGURE.get(group, 4))}{label} force by variant {what}",
+            d / "fig4_4_variants.png",
         )
         figures.backhand_elements(
-            dynamic, f"{fig.format(6)}{label} element lengths {what}", d / "fig4_6_elements.png"
+            dynamic,
+            f"{fig.format(ELEMENTS_FIGURE.get(group, 6))}{label} element lengths {what}",
+            d / "fig4_6_elements.png",
         )
 
     r = write_run(out, run, figures=[draw], record=record, formats=formats)
@@ -356,10 +361,14 @@ def backhand(
 
 
 ISOMETRIC_SHAPES = ("slow", "fast")
+OCR_VELOCITY_TICK = 20.0  # rad/s: the largest tick on figs. 3.12-3.14's velocity axes (OCR)
 FIG2_6_TOLERANCE = 0.10  # relative; the report's stiffness section says why
 MVC_ANGLE_SPACING = np.radians(6.0)  # rad: the 11 MVC angles over 0-60 deg, ch. 2 §2.2
 STRETCH_AMPLITUDES_DEG = (3.0, 10.0)
 BACKHAND_GROUPS = ("novice", "advanced")
+# The thesis's figure of each group (the files keep one name for both groups).
+VARIANTS_FIGURE = {"advanced": 4, "novice": 5}
+ELEMENTS_FIGURE = {"novice": 6, "advanced": 7}
 
 
 def strength(out: Path, *, step_deg: float = 5.0, **folder):
@@ -399,10 +408,10 @@ def strength(out: Path, *, step_deg: float = 5.0, **folder):
 # What the measured moments of each group include that the five-muscle map lacks (the
 # muscles crossing the wrist beyond the prime movers, by their main actions).
 MISSING = {
-    "flexors": "the measurement includes FDS, FDP, FPL and PL, which the map lacks",
-    "extensors": "the measurement includes EDC, EDM, EIP and EPL, which the map lacks",
-    "radial_deviators": "the measurement includes APL, EPB and EPL, which the map lacks",
-    "ulnar_deviators": "the measurement includes EDM's and EDC's share, which the map lacks",
+    "flexors": "FDS, FDP, FPL and PL",
+    "extensors": "EDC, EDM, EIP and EPL",
+    "radial_deviators": "APL, EPB and EPL",
+    "ulnar_deviators": "EDM's and EDC's share",
 }
 
 
@@ -435,7 +444,14 @@ def _strength_section(smap) -> list[str]:
             f"{s['peak_torque_Nm']:.2f} N m ({s['peak_flexion_deg']:+.0f}° flexion, "
             f"{s['peak_deviation_deg']:+.0f}° ulnar) | {s['neutral_torque_Nm']:.2f} N m | "
             f"{m.mean} ± {m.sd} N m ({m.where}) | "
-            f"{v.within_sd(s['peak_torque_Nm'], m.mean, m.sd, reason=MISSING[g])} |"
+            + v.within_sd(
+                s["peak_torque_Nm"],
+                m.mean,
+                m.sd,
+                reason=f"the measurement also includes {MISSING[g]}, which the map lacks, "
+                "so ours should be lower and an agreement is partly by chance",
+            )
+            + " |"
         )
     lines.append("")
     return lines
@@ -526,11 +542,14 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
     pcsa_rounding = abs(thesis.ECRB_PCSA_RATIO / pcsa_ratio - 1)
     rows += [
         _row(
-            "F-L axis in force",
-            p_fpl.force_length_axis.name.lower(),
-            "F-L measured on the joint-angle muscle length",
+            "the length force-length is read at",
+            "the joint-angle (kinematic) muscle length"
+            if p_fpl.force_length_axis == ForceLengthAxis.KINEMATIC
+            else "the CC length",
+            "F-L measured against the muscle length from the joint angle",
             "ch. 2 §2.2, §3.2",
-            f"{v.BY_CONSTRUCTION}: the one reading that satisfies the next two rows",
+            f"{v.BY_CONSTRUCTION}: the one reading that satisfies the next two rows "
+            "(`docs/model.md`)",
         ),
         _row(
             "FPL rest length on the F-L axis at 0.52 rad (L/Lo)",
@@ -559,7 +578,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         _row(
             "ECRB Vmax (m/s)",
             f"{p_ecrb.max_shortening_velocity:.3f}",
-            "1.003 (2.91 × FPL's)",
+            "1.003 (b·Po/a of the stated ECRB values)",
             "ch. 3 §3.2",
             v.compare(
                 p_ecrb.max_shortening_velocity,
@@ -583,12 +602,11 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         _row(
             "tendon line fit σ = m·ε + c (MPa, %)",
             f"m = {fit.slope_mpa_per_percent:.2f}, c = {fit.intercept_mpa:.2f}",
-            "lost; the reconstruction's ≈12.1, −6.7",
-            "ch. 2 §3.4, fig. 2.5 (equation lost)",
-            v.compare(
-                [fit.slope_mpa_per_percent, fit.intercept_mpa], ["12.1", "-6.7"], construction=True
-            ),
-            "reconstructions 1-3 (`forearm_sim/muscle/reconstruction.py`)",
+            "lost",
+            "ch. 2 §3.4, fig. 2.5",
+            v.no_number("the equation is lost in the OCR"),
+            "reconstructions 1-3 (`forearm_sim/muscle/reconstruction.py`) aim at ≈12.1, "
+            "−6.7: " + v.compare([fit.slope_mpa_per_percent, fit.intercept_mpa], ["12.1", "-6.7"]),
         ),
         _row(
             "tendon strain at Po (%)",
@@ -657,14 +675,14 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
             "MVC peak torque (N m)",
             f"{ta.torque.max():.3f}",
             "1.39",
-            "ch. 2 §3.1",
+            "ch. 2 §2.1",
             v.compare(float(ta.torque.max()), "1.39", construction=True),
             "Po = 1.39 N m / 8.6 mm",
         ),
         _row(
             "MVC torque peak angle (rad)",
             f"{peak_angle:.3f}",
-            "0.52, the angle of maximal isometric torque",
+            "0.52, the rest angle, which ch. 3 calls the optimal joint angle",
             "ch. 2 §3.2; ch. 3 §2.5.1",
             v.within(
                 np.degrees(peak_angle),
@@ -707,10 +725,10 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
                 v.compare(
                     s["peak_force_rel"] / peak_u,
                     thesis_slope,
-                    reason="our stimulation is held at its peak until the force plateaus; "
-                    "the thesis drove its model with each contraction's EMG, whose peak is "
-                    "brief (the more so for FAST), so its force stays below the peak "
-                    "stimulation. The EMG is not published",
+                    reason="likely because our stimulation is held at its peak until the "
+                    "force plateaus, while the thesis drove its model with each contraction's "
+                    "EMG, whose peak is brief (the more so for FAST), so its force stays below "
+                    "the peak stimulation; the EMG is not published to check",
                 ),
                 "synthetic raised-cosine stimulation; muscle alone (no MuJoCo): "
                 f"{alone['peak_force_N']:.1f} N",
@@ -729,6 +747,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         )
     figures.inertia_kinematics(inertia_results, out / "fig3_12_14_inertia.png")
     integration_gap = max(r.summary["impulse_momentum_max_angle_diff_rad"] for r in inertia_results)
+    faster = [r.summary["peak_velocity_rad_s"] / OCR_VELOCITY_TICK - 1 for r in inertia_results]
     rows += [
         _row(
             "inertia small / medium / large: peak velocity (rad/s) at time (s)",
@@ -741,7 +760,10 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
             "curves only; the model ran ahead of the data as inertia grew",
             "ch. 3 §3.3.2, figs. 3.12-3.14; §4.2.2",
             v.no_number(
-                "the figures' values are lost in the OCR (the velocity axes tick to 20 rad/s)"
+                "the curves are lost in the OCR, which keeps the velocity axes' ticks up to "
+                f"{OCR_VELOCITY_TICK:g} rad/s; if the thesis's peaks lie below that, ours "
+                f"are {min(faster):.0%}-{max(faster):.0%} faster, driven by the built-in "
+                "maximal stimulation rather than its averaged EMG"
             ),
             "built-in maximal stimulation (0→1 in 50 ms), not the thesis's averaged EMG; "
             "start at full extension, relaxed",
@@ -749,16 +771,20 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
         _row(
             "inertia small / medium / large: largest angle (deg), stop at 100°",
             " / ".join(f"{np.degrees(r.summary['max_angle_rad']):.2f}" for r in inertia_results),
-            "the thesis's impulse-momentum integration of the same torques",
-            "ch. 3 §2.5.2",
-            v.within(
-                np.degrees(integration_gap),
-                0.0,
-                0.1,
-                unit="°",
-                reason="our choice; the largest gap up to 90° over the three loads",
+            "—",
+            "ch. 3 §2.5.2 (the method)",
+            v.no_number(
+                "a check of the method instead: MuJoCo's joint against the thesis's "
+                "impulse-momentum integration of the same torques, "
+                + v.within(
+                    np.degrees(integration_gap),
+                    0.0,
+                    0.1,
+                    unit="°",
+                    reason="our choice; the largest gap up to 90° over the three loads",
+                )
             ),
-            "MuJoCo's joint with a hard stop at 100°, where the thesis's integration has none",
+            "MuJoCo's joint has a hard stop at 100°, the thesis's integration none",
         ),
     ]
     progress(next(steps))  # sensitivity
@@ -845,7 +871,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
                 ),
                 "curves",
                 {"novice": "ch. 4 fig. 4.5", "advanced": "ch. 4 fig. 4.4"}[group],
-                v.no_number("the figure's values are left out of the excerpt"),
+                v.no_number("the excerpt does not give the figure's values"),
                 "reconstructed strokes",
             ),
             _row(
@@ -855,7 +881,7 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
                 f"{dyn['mtu_length_change_at_impact_mm']:.1f}; {dyn['fl_position_at_impact']:.3f}",
                 "curves",
                 "ch. 4 figs. 4.2, 4.3, 4.6, 4.7",
-                v.no_number("the figures' values are left out of the excerpt"),
+                v.no_number("the excerpt does not give the figures' values"),
                 "reconstructed strokes; F-L position on the kinematic axis",
             ),
         ]
@@ -871,8 +897,9 @@ def reproduce(out: Path, *, progress=lambda name: None, quick: bool = False, tri
             v.within_range(rest_elements.tendon_length[-1], 0.196, 0.206, what="the tendon axis")
             + "; "
             + v.within_range(rest_elements.fiber_length[-1], 0.09, 0.10, what="the fibre axis"),
-            "nothing fitted to it: the absolute-length anchoring (CC at Lo carrying Po at "
-            "0.296 m) sets both",
+            "their sum, 0.296 m, is reconstructed from the same axes (reconstruction 6); "
+            "the split between tendon and fibre is not fitted: the anchoring (CC at Lo "
+            "carrying Po) sets it",
         )
     )
     figures.backhand_force(
