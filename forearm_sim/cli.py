@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import signal
 import sys
 import threading
@@ -398,15 +399,26 @@ def _cmd_sweep(args) -> int:
                 f"{out}: folder holds files that are not a sweep's (no store/spec.json); "
                 "choose a new or empty folder, or add --force"
             )
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").unlink(missing_ok=True)  # a rerun's summary is written last
-    result = sweeps.run(
-        spec,
-        out,
-        workers=args.workers or 2,
-        scheduler=args.scheduler,
-        progress=_counter("sweep", "sample"),
-    )
+    made = [p for p in (out, *out.parents) if not p.exists()]
+    made_store = not (out / "store").exists()
+    try:
+        result = sweeps.run(
+            spec,
+            out,
+            workers=2 if args.workers is None else args.workers,
+            scheduler=args.scheduler,
+            progress=_counter("sweep", "sample"),
+        )
+    except BaseException:
+        if not any((out / "store").glob("b*.parquet")):  # a refused run leaves nothing
+            if made:
+                shutil.rmtree(made[-1], ignore_errors=True)
+            elif made_store:
+                shutil.rmtree(out / "store", ignore_errors=True)
+        raise
+    # The old summary goes only now, once every sample is in: a run refused or stopped
+    # before keeps the old, complete result; from here the summary is written last.
+    (out / "summary.json").unlink(missing_ok=True)
     sweeps.write(result, out)
     print(
         f"wrote {out}/indices.csv, summary.json, samples.csv, report.md and figures "
@@ -506,6 +518,17 @@ def _positive(text: str) -> float:
         value = math.nan
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _whole_positive(text: str) -> int:
+    """An option value that must be a whole number >= 1 (argparse names the option)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}")
     return value
 
 
@@ -835,7 +858,9 @@ def build_parser() -> argparse.ArgumentParser:
         "Morris: N (D + 1); default the spec's)",
     )
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, help="local worker processes, >= 1 (default 2)")
+    g.add_argument(
+        "--workers", type=_whole_positive, help="local worker processes, >= 1 (default 2)"
+    )
     g.add_argument("--scheduler", help="address of a running Dask scheduler, tcp://HOST:PORT")
     p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser(

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli_in_process, run_cli
 
 from forearm_sim.cli import main
 from forearm_sim.experiments import sweeps
@@ -331,3 +331,130 @@ def test_the_report_names_ranges_and_warns_when_intervals_are_too_wide(tmp_path)
 
 def test_every_outcome_has_a_label():
     assert {o for outs in sweeps.OUTCOMES.values() for o in outs} <= set(sweeps.OUTCOME_LABELS)
+
+
+# --- Hostile inputs (issue 22): refused naming the file or option, nothing of the user's lost
+
+
+def ishigami_file(tmp_path, n=16, bounds=(-np.pi, np.pi), names=("x1", "x2", "x3")):
+    path = tmp_path / "ish.json"
+    path.write_text(json.dumps({
+        "name": "ish", "experiment": "ishigami", "method": "sobol", "n": n, "seed": 7,
+        "batch": 1000, "outcomes": ["y"],
+        "parameters": {x: {"bounds": list(bounds)} for x in names},
+    }))  # fmt: skip
+    return path
+
+
+def snapshot(folder):
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != ".lock"}  # fmt: skip
+
+
+@pytest.fixture
+def finished(tmp_path, capsys):
+    """A finished Ishigami sweep's folder and spec."""
+    spec, out = ishigami_file(tmp_path), tmp_path / "out"
+    assert cli_in_process(capsys, "sweep", spec, "--out", out, "--workers", "1")[0] == 0
+    assert (out / "summary.json").exists()
+    return spec, out
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--n", "32"], "holds results of a different sweep spec (fields that differ: n)"),
+        (["--scheduler", "tcp://127.0.0.1"], "give the scheduler's address as tcp://HOST:PORT"),
+        (["--scheduler", "tcp://127.0.0.1:x"], "--scheduler tcp://127.0.0.1:x"),
+        (["--workers", "0"], "argument --workers: must be a whole number >= 1, got '0'"),
+    ],
+)
+def test_a_refused_rerun_keeps_the_finished_result(finished, capsys, extra, message):
+    spec, out = finished
+    before = snapshot(out)
+    rc, err = cli_in_process(capsys, "sweep", spec, "--out", out, *extra)
+    assert rc == 2 and message in err
+    assert snapshot(out) == before
+
+
+def _serve(handler):
+    """A TCP server on localhost that runs ``handler(conn)`` for each connection."""
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+
+    def loop():
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            threading.Thread(target=handler, args=(conn,), daemon=True).start()
+
+    threading.Thread(target=loop, daemon=True).start()
+    return server, f"tcp://127.0.0.1:{server.getsockname()[1]}"
+
+
+@pytest.mark.parametrize(
+    ("handler", "message"),
+    [
+        (lambda c: time.sleep(30), "no Dask scheduler answered within 0.5 s"),  # silent
+        (lambda c: (c.recv(1024), c.sendall(b"HTTP/1.0 200 OK\r\n\r\n")), "answered within"),
+        (lambda c: c.sendall(b"SSH-2.0-OpenSSH_9.6\r\n"), "does not speak Dask's protocol"),
+        (lambda c: c.close(), "closed the connection; not a Dask scheduler"),
+    ],
+)
+def test_a_peer_that_is_no_dask_scheduler_is_refused_quickly(
+    tmp_path, capsys, monkeypatch, handler, message
+):
+    monkeypatch.setattr(sweeps, "SCHEDULER_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(sweeps.check_scheduler, "__defaults__", (0.5,))
+    server, address = _serve(handler)
+    try:
+        t0 = time.monotonic()
+        spec = ishigami_file(tmp_path)
+        rc, err = cli_in_process(
+            capsys, "sweep", spec, "--out", tmp_path / "o", "--scheduler", address
+        )
+        assert time.monotonic() - t0 < 5
+    finally:
+        server.close()
+    assert rc == 2 and f"--scheduler {address}" in err and message in err
+    assert not (tmp_path / "o").exists()  # a refused sweep leaves no folder
+
+
+def test_a_damaged_store_is_refused_naming_its_file(finished, capsys):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    spec, out = finished
+    (batch,) = (out / "store").glob("b*.parquet")
+    good = pq.read_table(batch)
+    damaged = {
+        "columns ['index', 'z'], expected ['index', 'y']": good.rename_columns(["index", "z"]),
+        "rows are not samples 0..79": good.slice(0, 40),
+        "holds outcomes that are not finite numbers": pa.table(
+            {"index": good.column("index"), "y": np.full(good.num_rows, np.nan)}
+        ),
+    }
+    for message, table in damaged.items():
+        pq.write_table(table, batch)
+        rc, err = cli_in_process(capsys, "sweep", spec, "--out", out)
+        assert rc == 2 and f"{batch}: {message}" in err, err
+        assert (out / "summary.json").exists()
+    (out / "store" / "spec.json").write_text("{not json")
+    rc, err = cli_in_process(capsys, "sweep", spec, "--out", out)
+    assert rc == 2 and f"{out / 'store' / 'spec.json'}: unreadable" in err
+
+
+def test_one_parameter_is_refused_and_a_failing_sample_is_named(tmp_path, capsys):
+    rc, err = cli_in_process(
+        capsys, "sweep", ishigami_file(tmp_path, names=("x1",)), "--out", tmp_path / "o"
+    )
+    assert rc == 2 and "'parameters': a sensitivity analysis needs at least 2 parameters" in err
+    huge = ishigami_file(tmp_path, bounds=(-1e300, 1e300))
+    rc, err = cli_in_process(capsys, "sweep", huge, "--out", tmp_path / "o", "--workers", "1")
+    assert rc == 2 and "sweep ish: sample " in err and "are not finite: narrow the" in err
+    assert not (tmp_path / "o").exists()

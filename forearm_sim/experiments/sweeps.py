@@ -282,6 +282,12 @@ def parse_spec(text: str, *, source: str, fmt: str = "toml") -> Spec:
                     raise err(field, f"range end {end!r} is impossible: {exc}") from None
         names.append(name)
         bounds.append((float(lo), float(hi)))
+    if len(names) < 2:
+        raise err(
+            "parameters",
+            f"a sensitivity analysis needs at least 2 parameters (SALib's estimators rank "
+            f"one against the others), got {len(names)}",
+        )
     return Spec(
         name=str(raw.get("name", Path(source).stem)),
         experiment=experiment,
@@ -374,6 +380,23 @@ def ishigami(x: np.ndarray, a: float = 7.0, b: float = 0.1) -> np.ndarray:
     return np.sin(x[:, 0]) + a * np.sin(x[:, 1]) ** 2 + b * x[:, 2] ** 4 * np.sin(x[:, 0])
 
 
+def _sample_text(spec: Spec, row) -> str:
+    return ", ".join(f"{p} = {v:.6g}" for p, v in zip(spec.parameters, row))
+
+
+def _check_finite(spec: Spec, start: int, x: np.ndarray, y: np.ndarray, *, where: str) -> None:
+    """A ValueError naming the first sample whose outcomes are not finite numbers."""
+    bad = np.flatnonzero(~np.all(np.isfinite(y), axis=1))
+    if bad.size:
+        i = int(bad[0])
+        values = ", ".join(f"{o} = {v!r}" for o, v in zip(spec.outcomes, y[i]))
+        raise ValueError(
+            f"{where}: sample {start + i} ({_sample_text(spec, x[i])}) gave {values}; "
+            f"{bad.size} of samples {start}..{start + len(y) - 1} are not finite: narrow the "
+            "parameter ranges"
+        )
+
+
 def evaluate_batch(spec_json: str, start: int, x: np.ndarray) -> tuple[int, np.ndarray]:
     """Evaluates samples ``start .. start + len(x)``; returns (start, Y of shape (m, k)).
 
@@ -387,8 +410,14 @@ def evaluate_batch(spec_json: str, start: int, x: np.ndarray) -> tuple[int, np.n
     run = _outcomes_isometric if spec.experiment == "isometric" else _outcomes_backhand
     y = np.empty((len(x), len(spec.outcomes)))
     for i, row in enumerate(np.asarray(x)):
-        muscle = variation.with_changes(base, dict(zip(spec.parameters, map(float, row))))
-        out = run(spec, muscle)
+        try:
+            muscle = variation.with_changes(base, dict(zip(spec.parameters, map(float, row))))
+            out = run(spec, muscle)
+        except (ValueError, ArithmeticError) as exc:  # e.g. no equilibrium at a range's end
+            raise ValueError(
+                f"sample {start + i} ({_sample_text(spec, row)}) failed: {exc}; narrow the "
+                "parameter ranges"
+            ) from None
         y[i] = [out[o] for o in spec.outcomes]
     return start, y
 
@@ -419,7 +448,16 @@ class Store:
             ) from None
         marker = self.dir / "spec.json"
         if marker.exists():
-            old = json.loads(marker.read_text())
+            try:
+                old = json.loads(marker.read_text())
+                if not isinstance(old, dict):
+                    raise ValueError("not a JSON object")
+            except (ValueError, OSError) as exc:
+                self._lock.close()
+                raise SpecError(
+                    f"{marker}: unreadable ({exc}); it names the spec of the results in "
+                    f"{self.dir}: remove the folder (or choose another --out) to start again"
+                ) from None
             if old.get("fingerprint") != spec.fingerprint():
                 differ = sorted(
                     k
@@ -444,11 +482,29 @@ class Store:
         import pyarrow.parquet as pq
 
         out = {}
+        columns = ["index", *self.spec.outcomes]
         for f in sorted(self.dir.glob("b*.parquet")):
-            table = pq.read_table(f)
+
+            def bad(what, f=f):
+                return SpecError(
+                    f"{f}: {what}; the store holds only files the sweep wrote: remove this "
+                    "one to compute its samples again"
+                )
+
+            try:
+                start, stop = (int(t) for t in f.stem[1:].split("-"))
+                table = pq.read_table(f)
+            except Exception as exc:  # a name or a file not the sweep's (pyarrow's errors)
+                raise bad(f"not a batch of this sweep ({exc})") from None
+            if table.column_names != columns:
+                raise bad(f"columns {table.column_names}, expected {columns}")
             index = table.column("index").to_numpy()
+            if not np.array_equal(index, np.arange(start, stop)):
+                raise bad(f"rows are not samples {start}..{stop - 1}")
             y = np.column_stack([table.column(o).to_numpy() for o in self.spec.outcomes])
-            out[int(index[0])] = y
+            if not np.all(np.isfinite(y)):
+                raise bad("holds outcomes that are not finite numbers")
+            out[start] = y
         return out
 
     def write(self, start: int, y: np.ndarray) -> None:
@@ -533,6 +589,57 @@ def analyse(spec: Spec, x: np.ndarray, y: np.ndarray) -> list[dict]:
     return rows
 
 
+SCHEDULER_TIMEOUT_S = 10.0  # a Dask scheduler greets a new connection at once
+
+
+def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
+    """A ValueError unless a Dask scheduler answers at ``address`` (``tcp://HOST:PORT``).
+
+    Dask's client waits on a peer that accepts but never answers, and reads an HTTP
+    server's reply as a frame length (EiB allocations); a scheduler, though, sends its
+    handshake as soon as a connection opens: eight bytes of message length, eight of the
+    frame count, the frames' lengths, then the frames. This reads that much within
+    ``timeout`` and checks that the numbers are sane.
+    """
+    import socket
+    import struct
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:  # a port that is no number
+        raise ValueError(f"--scheduler {address}: {exc}") from None
+    if parts.scheme != "tcp" or not host or port is None or parts.path not in ("", "/"):
+        raise ValueError(f"--scheduler {address}: give the scheduler's address as tcp://HOST:PORT")
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            head = b""
+            while len(head) < 16:
+                chunk = sock.recv(16 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except TimeoutError:
+        raise ValueError(
+            f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s (the port "
+            "accepts connections but sends nothing; a scheduler greets at once)"
+        ) from None
+    except OSError as exc:
+        raise ValueError(f"--scheduler {address}: cannot connect: {exc.strerror or exc}") from None
+    if len(head) < 16:
+        raise ValueError(
+            f"--scheduler {address}: the peer closed the connection; not a Dask scheduler"
+        )
+    length, frames = struct.unpack("<QQ", head)
+    if not (0 < frames <= 64 and 8 * (frames + 1) <= length <= 1 << 20):
+        raise ValueError(
+            f"--scheduler {address}: the peer does not speak Dask's protocol (it sent "
+            f"{head[:16]!r})"
+        )
+
+
 def run(
     spec: Spec,
     out: Path,
@@ -554,10 +661,20 @@ def run(
     start_time = time.perf_counter()
     if scheduler is None and not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
+    if scheduler is not None:
+        check_scheduler(scheduler)  # before the store is made
     x = samples(spec)
     store = Store(out, spec)
     try:
         return _run(spec, store, x, workers, scheduler, progress, start_time)
+    except BaseException:
+        # Closing the cluster after a stop (SIGTERM, Ctrl-C, a refused batch) can make
+        # distributed log its closed comms as CommClosedError tracebacks; the stop's own
+        # message is the one to read.
+        import logging
+
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        raise
     finally:
         store.close()
 
@@ -602,8 +719,7 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
             ]
             for future in as_completed(futures):
                 s, y = future.result()
-                if not np.all(np.isfinite(y)):
-                    raise RuntimeError(f"sweep {spec.name}: samples {s}.. gave non-finite outcomes")
+                _check_finite(spec, s, x[s : s + len(y)], y, where=f"sweep {spec.name}")
                 store.write(s, y)
                 done[s] = y
                 evaluated += len(y)
