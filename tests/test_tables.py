@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from forearm_sim.experiments import backhand as bh
 from forearm_sim.io import output, tables
 
 T = np.arange(0.0, 0.2, 1e-3)
+NOVICE = Path(__file__).parents[1] / "forearm_sim" / "data" / "backhand_novice.csv"
 EMG = 0.3 + 0.2 * np.sin(2 * np.pi * 5 * T)
 
 
@@ -221,3 +223,70 @@ def test_we_read_the_emg_opensim_writes(tmp_path):
     t, emg = tables.read_emg(path, column="ECRB")
     assert_allclose(t, T, rtol=1e-12, atol=1e-15)
     assert_allclose(emg, EMG, rtol=1e-12)
+
+
+# --- Hostile inputs (issue 22) -----------------------------------------------------------
+
+
+def test_a_long_line_is_refused_before_it_is_read_whole(tmp_path):
+    """A line past MAX_LINE_CHARS is refused naming its line; reading a 10 MB line costs
+    at most a chunk of memory (it used to pad every line to the longest: 11 GiB)."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "long.csv"
+    path.write_text("time_s,stimulation\n0,0\n" + ",".join(["0.5"] * 2_000_000) + "\n")
+    with pytest.raises(InputFileError, match=r"long.csv, line 3: line longer than 65536"):
+        tables.read_stimulation(path)
+    code = (
+        "import resource, sys\n"
+        "from forearm_sim.io import tables\n"
+        "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "try:\n    tables.read_stimulation(sys.argv[1])\nexcept Exception as e:\n    print(e)\n"
+        "print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) // 1024)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True)
+    message, grew_mb = out.stdout.strip().splitlines()
+    assert "line longer than" in message
+    assert int(grew_mb) < 50, grew_mb  # MB of peak RSS above the imports
+
+
+def test_an_endless_line_is_refused():
+    with pytest.raises(InputFileError, match=r"/dev/zero, line 1: line longer than"):
+        tables.read_stimulation("/dev/zero")
+
+
+def test_ordinary_comments_may_repeat_but_a_key_the_reader_uses_may_not(tmp_path):
+    rows = "time_s,stimulation\n0,0\n0.1,0.5\n0.2,0\n"
+    ok = tmp_path / "ok.csv"
+    ok.write_text("# subject: A\n# subject: B\n# see: http://a\n# see: http://b\n" + rows)
+    t, u = tables.read_stimulation(ok)
+    assert u.max() == pytest.approx(0.5)
+    stroke = tmp_path / "s.csv"
+    text = NOVICE.read_text()
+    stroke.write_text("# impact_s: 1.0\n# impact_s: 1.2\n" + text)
+    with pytest.raises(InputFileError, match=r"'impact_s' given twice \('1.0' on line 1\)"):
+        bh.load_stroke(stroke)
+
+
+def test_an_emg_column_of_no_wrist_muscle_is_refused(tmp_path):
+    text = NOVICE.read_text().splitlines()
+    header_at = next(i for i, s in enumerate(text) if not s.startswith("#"))
+    for bogus in ("emg_bogus", "emg_fpl"):
+        lines = list(text)
+        lines[header_at] += f",{bogus}"
+        lines[header_at + 1 :] = [s + ",0.1" if s and not s.startswith("#") else s
+                                  for s in lines[header_at + 1 :]]  # fmt: skip
+        path = tmp_path / f"{bogus}.csv"
+        path.write_text("\n".join(lines) + "\n")
+        with pytest.raises(InputFileError, match=rf"column '{bogus}': EMG column of no wrist"):
+            bh.load_stroke(path)
+
+
+@pytest.mark.parametrize(("key", "value", "actual"), [("nRows", 199, 200), ("nColumns", 4, 3)])
+def test_a_storage_header_that_miscounts_is_refused(tmp_path, key, value, actual):
+    path = tmp_path / "e.sto"
+    text = sto_text(["time", "ecrb", "fcr"], np.column_stack([T, EMG, EMG]))
+    path.write_text(text.replace(f"{key}={actual}", f"{key}={value}"))
+    with pytest.raises(InputFileError, match=rf"header says {key}={value}, the file has {actual}"):
+        tables.read_table(path)

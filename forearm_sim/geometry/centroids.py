@@ -157,6 +157,7 @@ def read_centroids(path) -> CentroidSet:
         blank=CENTROID_COLUMNS,
         required_meta=REQUIRED_HEADER,
         repeatable=("note",),
+        meta_keys=("pitch_mm", "joint_origin_mm"),
     )
     header = {k: v for k, (v, _) in table.meta.items()}
     pitch_mm = _header_float(table, "pitch_mm", DEFAULT_PITCH_MM)

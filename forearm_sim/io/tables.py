@@ -12,8 +12,11 @@ Limits, stated so a run's work and memory are bounded before anything is allocat
 * a time column spans at most ``max_duration`` s (default :data:`MAX_DURATION_S`,
   ``--max-duration`` on the command line): a 3000 s "isometric contraction" is almost
   always a file in milliseconds;
-* a file has at most :data:`MAX_ROWS` data rows; the reader streams the file in chunks,
-  so its memory is about twice the parsed columns (8 bytes per value), not the text.
+* a file has at most :data:`MAX_ROWS` data rows; the reader streams the file in chunks
+  (at most ``_CHUNK_ROWS`` lines and about ``_CHUNK_CHARS`` characters), so its memory is
+  about twice the parsed columns (8 bytes per value), not the text;
+* a line has at most :data:`MAX_LINE_CHARS` characters, refused as soon as the reader
+  gets past them (an endless line is never read whole).
 """
 
 from __future__ import annotations
@@ -44,7 +47,9 @@ UNIFORM_SAMPLING_TOLERANCE = 0.01
 # fraction of the motion is refused (the replay would be mostly start-up transient).
 MIN_EMG_COVERAGE = 0.9
 
+MAX_LINE_CHARS = 1 << 16  # a row of a few hundred numbers, with room to spare
 _CHUNK_ROWS = 1 << 16
+_CHUNK_CHARS = 1 << 24  # 16 M characters (about 64 MB as Python text at worst)
 
 
 class TableFormat(enum.Enum):
@@ -83,6 +88,7 @@ class Table:
         meta: Key (lower case) -> (value, line): ``# key: value`` comments, and an OpenSim
             header's ``key=value`` lines.
         header_line: Line of the column names.
+        names: Every column name of the header, in file order.
     """
 
     path: Path
@@ -90,6 +96,7 @@ class Table:
     columns: dict[str, np.ndarray]
     meta: dict[str, tuple[str, int]]
     header_line: int
+    names: tuple[str, ...]
     _segments: tuple[tuple[int, int], ...]  # (first row, its line) of each run of rows
 
     def line(self, row: int) -> int:
@@ -122,6 +129,7 @@ def read_table(
     blank: tuple[str, ...] = (),
     required_meta: tuple[str, ...] = (),
     repeatable: tuple[str, ...] = (),
+    meta_keys: tuple[str, ...] = (),
     max_rows: int = MAX_ROWS,
 ) -> Table:
     """Reads a numeric table: a CSV, or an OpenSim ``.mot``/``.sto`` (by the suffix).
@@ -142,8 +150,13 @@ def read_table(
         blank: Columns whose empty cells are missing values (NaN), not errors.
         required_meta: Metadata keys the header (before the column names) must give.
         repeatable: Metadata keys that may be given more than once (free text, joined by
-            newlines); any other key given twice with different values is refused.
+            newlines).
+        meta_keys: Other metadata keys the caller reads. These and ``required_meta``,
+            given twice with different values, are refused; any other ``# key: value``
+            line is an ordinary comment (``# see: http://...`` twice is fine).
         max_rows: Refuse files with more data rows.
+
+    A line longer than :data:`MAX_LINE_CHARS` is refused before it is read whole.
 
     Raises:
         InputFileError: naming file, line and column of the first problem.
@@ -152,12 +165,12 @@ def read_table(
     with _open_text(path) as f:
         try:
             return _read_table(
-                f,
+                _bounded_lines(f, path),
                 path,
                 TableFormat.of(path),
                 _Columns(required, optional, exclusive, one_of, allowed, frozenset(blank)),
                 required_meta,
-                repeatable,
+                (repeatable, frozenset((*required_meta, *meta_keys))),
                 max_rows,
             )
         except UnicodeDecodeError:
@@ -223,17 +236,49 @@ class _Columns:
         return [c for c in dict.fromkeys(wanted) if c in names]
 
 
+def _bounded_lines(f, path):
+    """``f``'s lines, each refused once it runs past :data:`MAX_LINE_CHARS` (so an endless
+    line, e.g. ``/dev/zero``, is never read whole)."""
+    for lineno in itertools.count(1):
+        line = f.readline(MAX_LINE_CHARS + 1)
+        if not line:
+            return
+        if len(line) > MAX_LINE_CHARS and not line.endswith(("\n", "\r")):
+            raise InputFileError(
+                path, f"line longer than {MAX_LINE_CHARS} characters (the limit)", line=lineno
+            )
+        yield line
+
+
+def _chunks(lines):
+    """Lists of at most ``_CHUNK_ROWS`` lines and about ``_CHUNK_CHARS`` characters."""
+    while True:
+        chunk, size = [], 0
+        for line in lines:
+            chunk.append(line)
+            size += len(line)
+            if len(chunk) >= _CHUNK_ROWS or size >= _CHUNK_CHARS:
+                break
+        if not chunk:
+            return
+        yield chunk
+
+
 class _Meta(dict):
-    """Metadata key (lower case) -> (value, line), refusing conflicting repeats."""
+    """Metadata key (lower case) -> (value, line), refusing conflicting repeats of the
+    keys a reader uses (the rest are comments, the first kept)."""
 
-    def __init__(self, path, repeatable):
+    def __init__(self, path, keys):
         super().__init__()
-        self.path, self.repeatable = path, repeatable
+        self.path = path
+        self.repeatable, self.checked = keys
 
-    def add(self, key: str, value: str, line: int) -> None:
+    def add(self, key: str, value: str, line: int, *, comment: bool = False) -> None:
         key, value = key.strip().lower(), value.strip()
         if key in self and key in self.repeatable:
             self[key] = (f"{self[key][0]}\n{value}", self[key][1])
+        elif key in self and comment and key not in self.checked:
+            pass  # an ordinary comment that happens to contain a colon
         elif key in self and self[key][0] != value:
             first, at = self[key]
             raise InputFileError(
@@ -245,7 +290,7 @@ class _Meta(dict):
     def comment(self, s: str, line: int) -> None:
         """A ``#`` line: ``# key: value`` is metadata, anything else a comment."""
         if ":" in s:
-            self.add(*s[1:].split(":", 1), line)
+            self.add(*s[1:].split(":", 1), line, comment=True)
 
 
 def _csv_header(f, path, meta):
@@ -283,8 +328,8 @@ def _opensim_header(f, path, meta):
     return [c.strip() for c in raw.strip().split(sep)], lineno + 1, sep
 
 
-def _read_table(f, path, fmt, request, required_meta, repeatable, max_rows) -> Table:
-    meta = _Meta(path, repeatable)
+def _read_table(f, path, fmt, request, required_meta, meta_keys, max_rows) -> Table:
+    meta = _Meta(path, meta_keys)
     header = _opensim_header if fmt is TableFormat.OPENSIM else _csv_header
     names, header_line, sep = header(f, path, meta)
     for key in required_meta:  # the header block describes the file: check it first
@@ -300,7 +345,7 @@ def _read_table(f, path, fmt, request, required_meta, repeatable, max_rows) -> T
 
     blocks, segments, nrows = [], [], 0
     last_line, lineno = None, header_line
-    while batch := list(itertools.islice(f, _CHUNK_ROWS)):
+    for batch in _chunks(f):
         first, lineno = lineno + 1, lineno + len(batch)
         block = None if any(blank) else _plain_block(batch, idx, ncells, sep)
         if block is not None:  # every line a plain row: one run of lines first..lineno
@@ -334,7 +379,21 @@ def _read_table(f, path, fmt, request, required_meta, repeatable, max_rows) -> T
     data = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
     blocks.clear()  # free the chunks before the columns are copied out
     columns = {c: np.ascontiguousarray(data[:, j]) for j, c in enumerate(wanted)}
-    return Table(path, fmt, columns, dict(meta), header_line, tuple(segments))
+    table = Table(path, fmt, columns, dict(meta), header_line, tuple(names), tuple(segments))
+    _check_opensim_counts(table, nrows)
+    return table
+
+
+def _check_opensim_counts(table: Table, nrows: int) -> None:
+    """An OpenSim header's ``nRows``/``nColumns``, if given, must be the file's."""
+    for key, actual in (("nrows", nrows), ("ncolumns", len(table.names))):
+        if key in table.meta:
+            text, line = table.meta[key]
+            if text != str(actual):
+                name = {"nrows": "nRows", "ncolumns": "nColumns"}[key]
+                raise InputFileError(
+                    table.path, f"header says {name}={text}, the file has {actual}", line=line
+                )
 
 
 def _plain_block(lines, idx, ncells, sep) -> np.ndarray | None:
@@ -350,7 +409,8 @@ def _plain_block(lines, idx, ncells, sep) -> np.ndarray | None:
     else:
         if text.count(sep) != (ncells - 1) * len(lines):
             return None
-        if not np.all(np.char.count(np.asarray(lines), sep) == ncells - 1):
+        # Line by line: an array of the lines would pad each to the longest.
+        if any(s.count(sep) != ncells - 1 for s in lines):
             return None
     try:
         block = np.loadtxt(lines, delimiter=sep, usecols=idx, ndmin=2, dtype=float)
@@ -652,7 +712,20 @@ def read_stroke(
         required=(fmt.time_column, *angles, *inside.get("required", ())),
         optional=("impact", *inside.get("optional", ()), *per_muscle),
         exclusive=inside.get("exclusive", ()),
+        meta_keys=("impact_s", "indegrees"),
     )
+    if emg is None and not opensim:  # an EMG column of no muscle would be ignored
+        known = {*per_muscle, *inside.get("required", ()), *inside.get("optional", ())}
+        stray = [n for n in table.names if n.startswith("emg") and n not in known]
+        if stray:
+            raise InputFileError(
+                path,
+                "EMG column of no wrist muscle; per-muscle columns are "
+                + ", ".join(f"emg_{m}" for m in muscles)
+                + " (or one unnamed emg / emg_raw_V)",
+                line=table.header_line,
+                column=stray[0],
+            )
     scale = 1.0
     if opensim:
         if "indegrees" not in table.meta:  # the endheader line: where it belongs
