@@ -146,7 +146,13 @@ class MuscleTask(base.Task):
         return line
 
     def before_step(self, action, physics):
-        action = check_stimulation(np.asarray(action, dtype=float), name="action")
+        action = np.asarray(action, dtype=float)
+        if action.shape != (len(self.muscles),):  # zip() would drop or keep stimulations
+            raise ValueError(
+                f"action: expected shape ({len(self.muscles)},), one stimulation per muscle "
+                f"({', '.join(self.muscles)}), got shape {action.shape}"
+            )
+        action = check_stimulation(action, name="action")
         for name, u in zip(self.muscles, action):
             physics.set_stimulation(name, DelayLine.push(self._line(physics, name), u))
 

@@ -1,6 +1,7 @@
 """Suite-wide checks over every registered dm-control task."""
 
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -24,7 +25,7 @@ def test_task_specs_values_determinism_and_reset(name):
     for key, value in ts.observation.items():
         assert value.shape == obs_spec[key].shape and np.all(np.isfinite(value)), key
     rng = np.random.default_rng(0)
-    actions = rng.uniform(0, 1, size=(40, 1))
+    actions = rng.uniform(0, 1, size=(40, n))
     trace = []
     for a in actions:
         ts = env.step(a)
@@ -63,6 +64,17 @@ def test_actions_are_stimulations_never_forces():
     env.reset()
     with pytest.raises(ValueError, match=r"action must be finite and within \[0, 1\]"):
         env.step(np.array([2.0]))
+
+
+@pytest.mark.parametrize("action", [[0.9, 0.9], [0.1] * 7, 0.5, [[0.1] * 5]])
+def test_an_action_of_the_wrong_shape_is_refused_naming_the_shape(action):
+    """Five wrist muscles take five stimulations: a short action would leave three muscles
+    at their old stimulation, a long one be cut (zip)."""
+    env = tasks.load("wrist_posture")
+    env.reset()
+    shape = re.escape(str(np.shape(action)))
+    with pytest.raises(ValueError, match=rf"action: expected shape \(5,\).*got shape {shape}"):
+        env.step(action)
 
 
 def test_unknown_task():
@@ -140,7 +152,7 @@ def test_a_task_renders_where_the_machine_has_egl_or_osmesa():
 def test_a_checkpoint_restores_the_stimulation_in_flight(name):
     env = tasks.load(name, task_kwargs={"random": 3})
     env.reset()
-    actions = np.random.default_rng(1).uniform(0, 1, size=(30, 1))
+    actions = np.random.default_rng(1).uniform(0, 1, size=(30, len(env.task.muscles)))
     for a in actions[:6]:  # 30 ms of stimulation in flight (the delay is 50 ms)
         env.step(a)
     state, time = env.physics.get_state(), env.physics.data.time
