@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import shutil
 import signal
 import sys
@@ -353,7 +354,7 @@ def _backhand(args, out, variants):
 def _cmd_sensitivity(args) -> int:
     from forearm_sim.reporting import report
 
-    changes = _float_list(args.changes, "--changes")
+    changes = args.changes
     if args.stim is None:
         _refuse_emg_options(args, "the built-in contraction")
     _file_muscle(args)  # --muscle, if given, must be the file's
@@ -368,16 +369,6 @@ def _cmd_sensitivity(args) -> int:
         )
     _wrote(args.out)
     return 0
-
-
-def _float_list(text: str, option: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ValueError(f"{option} must be comma-separated numbers, got {text!r}") from None
-    if not values:
-        raise ValueError(f"{option} must list at least one number")
-    return values
 
 
 def _cmd_sweep(args) -> int:
@@ -519,6 +510,22 @@ def _positive(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return value
+
+
+def _percentages(text: str) -> tuple[float, ...]:
+    """Comma-separated changes in %, each a finite number in (0, 100)."""
+    values = []
+    for item in text.split(","):
+        try:
+            value = float(item)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and 0 < value < 100):
+            raise argparse.ArgumentTypeError(
+                f"each change must be a number of % in (0, 100), got {item.strip()!r}"
+            )
+        values.append(value)
+    return tuple(values)
 
 
 def _whole_positive(text: str) -> int:
@@ -837,7 +844,8 @@ def build_parser() -> argparse.ArgumentParser:
     _mvc_options(p)
     p.add_argument(
         "--changes",
-        default="5,10,25,50",
+        type=_percentages,
+        default=(5.0, 10.0, 25.0, 50.0),
         help="changes in %% of each parameter's value, each applied up and down "
         "(default 5,10,25,50; each in (0, 100))",
     )
@@ -974,6 +982,12 @@ def main(argv=None) -> int:
     except ParameterError as exc:
         print(f"forearm-sim: error: {exc.renamed(args.flags)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader of our output left (`forearm-sim info | head -1`): what it took is
+        # all it wanted. Exit as a program killed by SIGPIPE, without a message, and keep
+        # Python from reporting the pipe again when it flushes stdout at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except (ValueError, OSError) as exc:
         print(f"forearm-sim: error: {exc}", file=sys.stderr)
         return 2

@@ -4,6 +4,7 @@ import io
 import json
 import math
 import re
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -508,3 +509,40 @@ def test_every_command_has_a_description_and_an_example_that_parses():
         args = shlex.split(EXAMPLES[name])
         assert args[:2] == ["forearm-sim", name]
         parser.parse_args(args[1:])  # exits (and fails the test) on a bad example
+
+
+# --- Hostile inputs (issue 22) ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("bad", ["0", "100", "-5", "inf", "nan", "5,x"])
+def test_sensitivity_changes_are_refused_naming_the_option(tmp_path, bad):
+    proc = run_cli("sensitivity", "--changes", bad, "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2
+    assert "argument --changes: each change must be a number of % in (0, 100)" in proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_impossible_change_names_its_parameter_and_a_zero_stimulation_is_refused(
+    tmp_path, capsys
+):
+    from conftest import cli_in_process
+
+    rc, err = cli_in_process(capsys, "sensitivity", "--changes", "99.9999", "--out", tmp_path / "o")
+    assert rc == 2 and "changed by -99.9999 %: muscle step failed" in err
+    assert "np.float64" not in err
+    zeros = tmp_path / "zeros.csv"
+    zeros.write_text("time_s,stimulation\n0,0\n0.1,0\n0.2,0\n")
+    rc, err = cli_in_process(capsys, "sensitivity", "--stim", zeros, "--out", tmp_path / "o")
+    assert rc == 2 and "the base contraction produces no force" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_closed_pipe_ends_quietly_as_sigpipe():
+    proc = subprocess.run(
+        ["/bin/bash", "-c", f"set -o pipefail; {shlex.quote(sys.executable)} -m "
+         "forearm_sim.cli info | head -1; echo \"rc ${PIPESTATUS[0]}\""],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.stdout.splitlines()[0].startswith("FPL")
+    assert proc.stdout.splitlines()[-1] == "rc 141"
+    assert proc.stderr == ""

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from forearm_sim import registry
-from forearm_sim.errors import ParameterError
+from forearm_sim.errors import MuscleStateError, ParameterError
 from forearm_sim.experiments.muscle import isometric_contraction
 from forearm_sim.io.muscle_file import read_muscle_file
 from forearm_sim.muscle import reconstruction, signals
@@ -123,11 +123,19 @@ def one_at_a_time(
         )
 
     results = [run(muscle, BASE, 0.0)]
+    base_peak = results[0][2]
+    if not base_peak > 0:
+        raise ValueError(
+            "the base contraction produces no force (its stimulation is zero everywhere?): "
+            "the changes of its peak, in %, are undefined"
+        )
     for name in parameters:
         for pct in [-c for c in reversed(changes)] + changes:
-            changed = with_changes(muscle, {name: pct / 100.0}, relative=True)
-            results.append(run(changed, name, pct))
-    base_peak = results[0][2]
+            try:
+                changed = with_changes(muscle, {name: pct / 100.0}, relative=True)
+                results.append(run(changed, name, pct))
+            except (ValueError, MuscleStateError) as exc:
+                raise ValueError(f"{name} changed by {pct:+g} %: {exc}") from None
     return [
         Row(
             parameter=p,

@@ -597,8 +597,9 @@ class Trajectory:
 def _state_error(status, *, where, a, l_cc, u, l_mtu, dt):
     text = _STATUS_TEXT.get(int(status), f"status {status}")
     return MuscleStateError(
-        f"muscle step failed ({text}) at {where}: activation={a!r}, cc_length={l_cc!r} m, "
-        f"stimulation={u!r}, mtu_length={l_mtu!r} m, dt={dt!r} s"
+        f"muscle step failed ({text}) at {where}: activation={float(a)!r}, "
+        f"cc_length={float(l_cc)!r} m, stimulation={float(u)!r}, mtu_length={float(l_mtu)!r} m, "
+        f"dt={float(dt)!r} s"
     )
 
 
@@ -837,7 +838,7 @@ class Musculotendon:
             i = done
             raise _state_error(
                 out[i, OUT_STATUS],
-                where=f"t={time[i]!r} s (sample {i})",
+                where=f"t={float(time[i])!r} s (sample {i})",
                 a=out[i - 1, OUT_ACT],
                 l_cc=out[i - 1, OUT_LCC],
                 u=u_del[i],
