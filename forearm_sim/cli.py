@@ -512,6 +512,19 @@ def _positive(text: str) -> float:
     return value
 
 
+def _emg_volts(text: str) -> float:
+    """An EMG envelope in volts: > 0 and within an amplifier's output range."""
+    from forearm_sim.muscle.signals import RAW_EMG_LIMIT_V  # raw EMG is processed next anyway
+
+    value = _positive(text)
+    if value > RAW_EMG_LIMIT_V:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {RAW_EMG_LIMIT_V:g} V (an amplifier's output range; is it in mV "
+            f"or µV?), got {text!r}"
+        )
+    return value
+
+
 def _percentages(text: str) -> tuple[float, ...]:
     """Comma-separated changes in %, each a finite number in (0, 100)."""
     values = []
@@ -600,9 +613,9 @@ def _mvc_options(parser) -> None:
     g = parser.add_mutually_exclusive_group()
     g.add_argument(
         "--emg-max",
-        type=_positive,
-        help="EMG envelope of a maximal contraction, V, > 0 "
-        "(normalises emg_raw_V; default: the trace's own peak)",
+        type=_emg_volts,
+        help="EMG envelope of a maximal contraction, V, in (0, 10] (an amplifier's range; "
+        "normalises emg_raw_V; default: the trace's own peak)",
     )
     g.add_argument(
         "--mvc-emg",
@@ -722,7 +735,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--amplitude-deg",
         type=float,
         required=True,
-        help="rotation of the joint, deg, in ({:g}, {:g}]".format(*options.AMPLITUDE_RANGE_DEG),
+        help="rotation of the joint, deg, in [{:g}, {:g}]".format(*options.AMPLITUDE_RANGE_DEG),
     )
     p.add_argument(
         "--duration-ms",

@@ -398,7 +398,7 @@ def stretch(
     inertia, as in the thesis's measured total torque.
 
     Args:
-        amplitude_deg: Rotation, deg, in (0, 30].
+        amplitude_deg: Rotation, deg, in [0.001, 30] (:data:`AMPLITUDE_RANGE_DEG`).
         duration_ms: Ramp duration, ms, in (0, 1000].
         torque_nm: Hold torque, N m (or give ``activation``).
         activation: Hold activation in (0, 1] (or give ``torque_nm``).
@@ -415,9 +415,9 @@ def stretch(
             f"direction must be stretch or release, got {direction!r}", "direction"
         ) from None
     lo, hi = AMPLITUDE_RANGE_DEG
-    if not (lo < amplitude_deg <= hi and math.isfinite(amplitude_deg)):
+    if not (lo <= amplitude_deg <= hi and math.isfinite(amplitude_deg)):
         raise ParameterError(
-            f"amplitude_deg must be in ({lo:g}, {hi:g}], got {amplitude_deg!r}", "amplitude_deg"
+            f"amplitude_deg must be in [{lo:g}, {hi:g}], got {amplitude_deg!r}", "amplitude_deg"
         )
     lo, hi = DURATION_RANGE_MS
     if not (lo < duration_ms <= hi and math.isfinite(duration_ms)):

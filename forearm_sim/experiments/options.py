@@ -12,8 +12,10 @@ InertialLoad = Literal["small", "medium", "large"]
 LOAD_NAMES: tuple[InertialLoad, ...] = typing.get_args(InertialLoad)
 
 
-AMPLITUDE_RANGE_DEG = (0.0, 30.0)
-"""Stretch rotation, deg: open below, closed above."""
+AMPLITUDE_RANGE_DEG = (1e-3, 30.0)
+"""Stretch rotation, deg, closed at both ends. Below 0.001° the torque change nears
+round-off: the FPL's static stiffness at 0.75 N m is the same to 1e-5 from 0.001° to
+1e-6°, off by 3e-4 at 1e-8° and meaningless at 1e-300°."""
 DURATION_RANGE_MS = (0.0, 1000.0)
 """Stretch ramp duration, ms: open below, closed above."""
 
