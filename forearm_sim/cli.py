@@ -325,6 +325,17 @@ def _cmd_backhand(args) -> int:
         for option, value in (("--emg", args.emg), ("--emg-column", args.emg_column)):
             if value is not None:
                 raise ValueError(f"{option} applies to --input; a built-in --group has its own EMG")
+    motion_file = args.input is not None and Path(args.input).suffix.lower() in (".mot", ".sto")
+    for option, value in (
+        ("--flexion-column", args.flexion_column),
+        ("--deviation-column", args.deviation_column),
+    ):
+        if value is not None and not motion_file:
+            raise ValueError(
+                f"{option} names a column of a motion file (--input .mot/.sto); "
+                + ("a built-in --group has" if args.group is not None else "a CSV stroke has")
+                + " the columns flexion_deg and deviation_deg"
+            )
     variants = None if args.all_variants or args.variant is None else [args.variant]
     with _output(args, args.input, args.emg, args.mvc_emg) as d:
         _backhand(args, d, variants)
@@ -342,8 +353,8 @@ def _backhand(args, out, variants):
         emg=args.emg,
         emg_column=args.emg_column,
         variants=variants,
-        flexion_column=args.flexion_column,
-        deviation_column=args.deviation_column,
+        flexion_column=args.flexion_column or "flexion",
+        deviation_column=args.deviation_column or "deviation",
         emg_max=lambda: _emg_max(args),
         relaxed_start=args.relaxed_start,
         max_duration=args.max_duration,
@@ -817,12 +828,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--flexion-column",
-        default="flexion",
         help="motion-file column of wrist flexion (+), deg (default flexion)",
     )
     p.add_argument(
         "--deviation-column",
-        default="deviation",
         help="motion-file column of ulnar deviation (+), deg (default deviation)",
     )
     _mvc_options(p)

@@ -99,7 +99,7 @@
         <body name="distal_phalanx">
           <!-- IP joint: 0 = full extension, flexion positive (towards palmar, -z). -->
           <joint name="ip" type="hinge" axis="0 1 0"
-                 range="-0.174533 1.74533"/>
+                 range="-0.17453292519943295 1.7453292519943295"/>
           <!-- 7.5e-07 kg m^2 about the IP axis (stated 7.5 g cm^2). -->
           <inertial pos="0.01 0 0" mass="0.005"
                     diaginertia="1e-07 2.5e-07 2.5e-07"/>
@@ -200,7 +200,7 @@
              dynprm="19960314.0 3.0"/>
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
-              ctrlrange="-0.174533 1.74533"/>
+              ctrlrange="-0.17453292519943295 1.7453292519943295"/>
   </actuator>
 
   <sensor>

@@ -315,7 +315,7 @@
       <site name="fcu_rud_approach" pos="-0.025 -0.017738 -0.01"/>
       <body name="carpus">
         <!-- Radial (-) / ulnar (+) deviation about the capitate. -->
-        <joint name="deviation" type="hinge" axis="0 0 -1" range="-0.523599 0.785398"/>
+        <joint name="deviation" type="hinge" axis="0 0 -1" range="-0.5235987755982988 0.7853981633974483"/>
         <inertial pos="0 0 0" mass="0.001" diaginertia="1e-8 1e-8 1e-8"/>
         <geom name="capitate" type="sphere" size="0.008"/>
         <site name="ecrb_rud_anchor" pos="0.0118103 0.000398123 0.01"/>
@@ -341,7 +341,7 @@
         <body name="hand">
           <!-- Extension (-) / flexion (+) about the capitate; passive wrist-extensor
                stiffness 0.5 N m/rad (reconstructed). -->
-          <joint name="flexion" type="hinge" axis="0 1 0" range="-1.22173 1.22173"
+          <joint name="flexion" type="hinge" axis="0 1 0" range="-1.2217304763960306 1.2217304763960306"
                  stiffness="0.5"/>
           <!-- Hand and apparatus: 0.003 kg m^2 about each wrist axis (reconstructed). -->
           <inertial pos="0.06 0 0" mass="0.4"
@@ -706,7 +706,7 @@
     <general name="fcu_cc_length" tendon="fcu" dyntype="user" gainprm="0"
              dynprm="19960314.0 3.0"/>
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
-              ctrlrange="-1.22173 1.22173"/>
+              ctrlrange="-1.2217304763960306 1.2217304763960306"/>
   </actuator>
 
   <sensor>

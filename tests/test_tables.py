@@ -290,3 +290,22 @@ def test_a_storage_header_that_miscounts_is_refused(tmp_path, key, value, actual
     path.write_text(text.replace(f"{key}={actual}", f"{key}={value}"))
     with pytest.raises(InputFileError, match=rf"header says {key}={value}, the file has {actual}"):
         tables.read_table(path)
+
+
+def test_a_stroke_may_reach_the_models_range_exactly(tmp_path):
+    """The range's ends are the degrees the model is built from (70° flexion, -30° and 45°
+    deviation), written exactly: a stroke at 70.0° is inside (written to six digits, the
+    range was ±69.99997°, and 70° was refused)."""
+    ranges = bh.model_angle_ranges()
+    assert ranges["flexion_deg"] == (-70.0, 70.0)
+    lines = NOVICE.read_text().splitlines()
+    header_at = next(i for i, s in enumerate(lines) if not s.startswith("#"))
+    names = lines[header_at].split(",")
+    col = names.index("flexion_deg")
+    row = lines[header_at + 1].split(",")
+    row[col] = "70.0"
+    lines[header_at + 1] = ",".join(row)
+    path = tmp_path / "edge.csv"
+    path.write_text("\n".join(lines) + "\n")
+    stroke = bh.load_stroke(path)
+    assert np.degrees(stroke.flexion.max()) == pytest.approx(70.0, abs=1e-12)

@@ -125,7 +125,7 @@ def _thumb_xml(entry: registry.MuscleEntry, c: CentroidSet) -> str:
         <body name="distal_phalanx">
           <!-- IP joint: 0 = full extension, flexion positive (towards palmar, -z). -->
           <joint name="ip" type="hinge" axis="0 1 0"
-                 range="{math.radians(lo):.6g} {math.radians(hi):.6g}"/>
+                 range="{math.radians(lo)!r} {math.radians(hi)!r}"/>
           <!-- {thesis.DISTAL_PHALANX_INERTIA:g} kg m^2 about the IP axis (stated 7.5 g cm^2). -->
           <inertial pos="{com:g} 0 0" mass="{mass:g}"
                     diaginertia="{0.4 * inertia_com:.6g} {inertia_com:.6g} {inertia_com:.6g}"/>
@@ -176,7 +176,7 @@ def _thumb_xml(entry: registry.MuscleEntry, c: CentroidSet) -> str:
 {_muscle_actuators(n)}
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
-              ctrlrange="{math.radians(lo):.6g} {math.radians(hi):.6g}"/>
+              ctrlrange="{math.radians(lo)!r} {math.radians(hi)!r}"/>
   </actuator>
 
   <sensor>
@@ -318,14 +318,14 @@ def _wrist_xml(entries, centroids: Mapping[str, CentroidSet]) -> str:
 {each("forearm")}
       <body name="carpus">
         <!-- Radial (-) / ulnar (+) deviation about the capitate. -->
-        <joint name="deviation" type="hinge" axis="0 0 -1" range="{dl:.6g} {dh:.6g}"/>
+        <joint name="deviation" type="hinge" axis="0 0 -1" range="{dl!r} {dh!r}"/>
         <inertial pos="0 0 0" mass="0.001" diaginertia="1e-8 1e-8 1e-8"/>
         <geom name="capitate" type="sphere" size="0.008"/>
 {each("carpus")}
         <body name="hand">
           <!-- Extension (-) / flexion (+) about the capitate; passive wrist-extensor
                stiffness {reconstruction.WRIST_PASSIVE_STIFFNESS:g} N m/rad (reconstructed). -->
-          <joint name="flexion" type="hinge" axis="0 1 0" range="{fl:.6g} {fh:.6g}"
+          <joint name="flexion" type="hinge" axis="0 1 0" range="{fl!r} {fh!r}"
                  stiffness="{reconstruction.WRIST_PASSIVE_STIFFNESS:g}"/>
           <!-- Hand and apparatus: {inertia:g} kg m^2 about each wrist axis (reconstructed). -->
           <inertial pos="{d:g} 0 0" mass="{m:g}"
@@ -362,7 +362,7 @@ def _wrist_xml(entries, centroids: Mapping[str, CentroidSet]) -> str:
   <actuator>
 {each("actuators")}
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
-              ctrlrange="{fl:.6g} {fh:.6g}"/>
+              ctrlrange="{fl!r} {fh!r}"/>
   </actuator>
 
   <sensor>
