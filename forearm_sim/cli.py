@@ -587,6 +587,12 @@ def _limit_options(parser) -> None:
         default=MAX_DURATION_S,
         help=f"longest input time span accepted, s, > 0 (default {MAX_DURATION_S:g})",
     )
+    parser.add_argument(
+        "--max-memory-gb",
+        type=_positive,
+        help="memory a run's time series may take, GiB, > 0 (default 4): a longer run is "
+        "refused before it starts",
+    )
 
 
 def _formats(text: str) -> tuple[str, ...]:
@@ -994,6 +1000,11 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
+    from forearm_sim import budget
+
+    memory = budget.limit()  # restored at the end: main() may run in a longer process
+    if getattr(args, "max_memory_gb", None) is not None:
+        budget.set_limit(args.max_memory_gb * 2**30)
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
@@ -1017,6 +1028,7 @@ def main(argv=None) -> int:
         print("forearm-sim: interrupted", file=sys.stderr)
         return 130
     finally:
+        budget.set_limit(memory)
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
 

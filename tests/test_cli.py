@@ -564,3 +564,29 @@ def test_a_closed_pipe_ends_quietly_as_sigpipe():
     assert proc.stdout.splitlines()[0].startswith("FPL")
     assert proc.stdout.splitlines()[-1] == "rc 141"
     assert proc.stderr == ""
+
+
+def test_a_run_too_long_for_the_memory_budget_is_refused_before_it_starts(tmp_path, capsys):
+    """A 2-row trace spanning 1e5 s (allowed by --max-duration 1e6) would need 18 GiB of
+    series at 0.5 ms steps: refused naming the budget's option, nothing written."""
+    from conftest import cli_in_process
+
+    from forearm_sim import budget
+    from forearm_sim.coupling.simulation import Rig, run
+
+    long = tmp_path / "long.csv"
+    long.write_text("time_s,stimulation\n0,0\n100000,0.5\n")
+    for command in ("isometric", "sensitivity"):
+        rc, err = cli_in_process(
+            capsys, command, "--stim", long, "--max-duration", "1e6", "--out", tmp_path / "o"
+        )
+        assert rc == 2 and "over the 4 GiB budget for a run's series" in err, err
+        assert "(--max-memory-gb)" in err
+    assert not (tmp_path / "o").exists()
+    assert budget.limit() == budget.DEFAULT_BYTES  # the option was not given
+    rig = Rig.thumb(load="medium", timestep=1e-9)
+    try:
+        with pytest.raises(ValueError, match=r"a 1 s run at dt = 1e-09 s: 1000000002 steps"):
+            run(rig, 1.0, stimulation={"fpl": lambda t: 0.5})
+    finally:
+        rig.close()

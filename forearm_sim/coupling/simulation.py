@@ -10,8 +10,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from forearm_sim import budget, registry
 from forearm_sim import models as mjcf
-from forearm_sim import registry
 from forearm_sim.coupling import callbacks
 from forearm_sim.errors import MujocoWarningError, ParameterError
 from forearm_sim.io import tables
@@ -361,6 +361,9 @@ def run(
     dt = m.opt.timestep
     n = int(round(duration / dt))
     series = _Series(rig)
+    budget.check(
+        n + 2, series.width + len(stimulation) + 1, what=f"a {duration:g} s run at dt = {dt:g} s"
+    )
     t_end = _step_ends(float(d.time), dt, n + 1)
     names = list(stimulation)
     targets = np.array(

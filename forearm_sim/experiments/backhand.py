@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 from scipy import interpolate
 
-from forearm_sim import registry
+from forearm_sim import budget, registry
 from forearm_sim.coupling.callbacks import reference_path_length
 from forearm_sim.experiments.options import Variant
 from forearm_sim.models import load_wrist, tendon_jacobian
@@ -321,6 +321,13 @@ def prepare(
 ) -> dict[Variant, Motion]:
     """Resamples a stroke and computes each variant's path kinematics (no muscle)."""
     kin = kinematics or WristKinematics()
+    span = min(stroke.kin_time[-1], stroke.emg_time[-1])
+    span -= max(stroke.kin_time[0], stroke.emg_time[0])
+    budget.check(  # the grid, angles, rates and EMG; per variant its angles and each path
+        int(span / dt) + 2,
+        5 + len(stroke.emg) + len(variants) * (3 + 4 * len(kin.muscles)),
+        what=f"a {span:g} s replay",
+    )
     t, fe, dev, u, fe_rate, dev_rate = resample(stroke, dt)
     for name, angles in (("flexion", fe), ("deviation", dev)):
         lo, hi = kin.range[name]

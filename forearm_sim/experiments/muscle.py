@@ -12,10 +12,10 @@ import dataclasses
 
 import numpy as np
 
-from forearm_sim import thesis
+from forearm_sim import budget, thesis
 from forearm_sim.muscle import curves, reconstruction, signals
 from forearm_sim.muscle.activation import check_stimulation
-from forearm_sim.muscle.musculotendon import Musculotendon, Trajectory
+from forearm_sim.muscle.musculotendon import N_OUT, Musculotendon, Trajectory
 from forearm_sim.muscle.parameters import MuscleParameters, fpl
 
 
@@ -161,6 +161,9 @@ def isometric_contraction(
     """
     muscle = muscle or Musculotendon(fpl(), activation="isometric")
     time = np.asarray(time, dtype=float)
+    budget.check(  # the grid and the muscle's series, before either is allocated
+        int((time[-1] - time[0]) / dt) + 2, N_OUT + 3, what=f"a {time[-1] - time[0]:g} s run"
+    )
     t = np.arange(time[0], time[-1] + 0.5 * dt, dt)
     u = np.interp(t, time, check_stimulation(stimulation))
     length = float(fpl_mtu_length(muscle, thesis.FPL_OPTIMAL_ANGLE))

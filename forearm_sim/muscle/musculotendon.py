@@ -55,7 +55,10 @@ import typing
 import numpy as np
 from numba import njit
 
-from forearm_sim import _numba_cache  # noqa: F401  (the cache locators, first)
+from forearm_sim import (
+    _numba_cache,  # noqa: F401  (the cache locators, first)
+    budget,
+)
 from forearm_sim.errors import MuscleStateError
 from forearm_sim.muscle import curves
 from forearm_sim.muscle.activation import DelayLine, activation_step, check_stimulation
@@ -830,6 +833,7 @@ class Musculotendon:
         if initial_state is None:
             initial_state = self.equilibrium(lmtu[0], 0.0 if relaxed_start else float(u_del[0]))
         _check_state(initial_state, "initial_state")
+        budget.check(time.size, N_OUT + 3, what="a muscle simulation")
         out = np.zeros((time.size, N_OUT))
         done = simulate_kernel(
             self.packed, time, u_del, lmtu, initial_state.activation, initial_state.cc_length, out
