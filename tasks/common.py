@@ -40,6 +40,21 @@ class MusclePhysics(mujoco.Physics):
     def attach_muscles(self, muscles, reference_qpos):
         callbacks.attach(self.model.ptr, muscles, reference_qpos=reference_qpos)
 
+    # dm_control's copy() and pickle keep the data only, so a copy of a task's physics
+    # (an Environment sets legacy_step False) came back with the class default True and
+    # read its muscles one half-step apart from the original. Both carry it here.
+    def copy(self, share_model=False):
+        new = super().copy(share_model=share_model)
+        new.legacy_step = self.legacy_step
+        return new
+
+    def __getstate__(self):
+        return {"data": super().__getstate__(), "legacy_step": self.legacy_step}
+
+    def __setstate__(self, state):
+        super().__setstate__(state["data"])
+        self.legacy_step = state["legacy_step"]
+
     def step(self, nstep=1):
         callbacks.install_callbacks()
         t0 = float(self.data.time)

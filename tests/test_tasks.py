@@ -214,3 +214,58 @@ def test_wrist_posture_rewards_the_target_and_the_muscles_move_the_wrist_their_w
         flexion = env.physics.flexion_angle()
         assert sign * flexion > np.radians(60.0), (group, flexion)
         assert np.all(np.isfinite(ts.observation["muscle_force"]))
+
+
+def _stepped(physics, muscles, steps=50):
+    """State and every muscle reading after ``steps`` control steps at fixed stimulations."""
+    for k in range(steps):
+        for i, m in enumerate(muscles):
+            physics.set_stimulation(m, 0.2 + 0.6 * ((k + i) % 5) / 4)
+        physics.step(10)
+    readings = [physics.muscle_reading(m) for m in muscles]
+    return np.concatenate([
+        physics.data.qpos, physics.data.qvel, physics.data.act,
+        [r.force for r in readings], [r.cc_length for r in readings],
+        [r.activation for r in readings],
+    ])  # fmt: skip
+
+
+STEP_PICKLED = """
+import pickle, sys
+import numpy as np
+sys.path.insert(0, sys.argv[2])
+from test_tasks import _stepped
+physics, muscles = pickle.loads(open(sys.argv[1], "rb").read())
+np.save(sys.stdout.buffer, _stepped(physics, muscles))
+"""
+
+
+@pytest.mark.parametrize("name", tasks.ALL_TASKS)
+def test_copies_and_pickles_step_bitwise_like_the_original(name, tmp_path):
+    """In each dm_control mode: a copy (sharing the model or not) and a pickle stepped in
+    another process give bitwise the original's state and muscle readings; the copy
+    keeps the task's legacy_step (False), where dm_control's copy would reset it."""
+    import io
+    import pickle
+
+    env = tasks.load(name, task_kwargs={"random": 5})
+    env.reset()
+    muscles = env.task.muscles
+    for _ in range(3):
+        env.step(np.full(len(muscles), 0.4))
+    physics = env.physics
+    assert physics.legacy_step is False
+    copies = [physics.copy(), physics.copy(share_model=True), pickle.loads(pickle.dumps(physics))]
+    assert [c.legacy_step for c in copies] == [False] * 3
+    path = tmp_path / "physics.pkl"
+    path.write_bytes(pickle.dumps((physics, muscles)))
+    out = subprocess.run(
+        [sys.executable, "-c", STEP_PICKLED, str(path), os.path.dirname(__file__)],
+        capture_output=True,
+    )
+    assert out.returncode == 0, out.stderr.decode()[-2000:]
+    elsewhere = np.load(io.BytesIO(out.stdout))
+    reference = _stepped(physics, muscles)
+    for c in copies:
+        np.testing.assert_array_equal(_stepped(c, muscles), reference)
+    np.testing.assert_array_equal(elsewhere, reference)
