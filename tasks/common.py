@@ -57,6 +57,8 @@ class MusclePhysics(mujoco.Physics):
 
     def step(self, nstep=1):
         callbacks.install_callbacks()
+        if problem := callbacks.timestep_problem(float(self.model.opt.timestep)):
+            raise ValueError(f"model {callbacks.model_name(self.model.ptr)!r}: opt.{problem}")
         t0 = float(self.data.time)
         try:
             super().step(nstep)

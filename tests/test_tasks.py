@@ -269,3 +269,23 @@ def test_copies_and_pickles_step_bitwise_like_the_original(name, tmp_path):
     for c in copies:
         np.testing.assert_array_equal(_stepped(c, muscles), reference)
     np.testing.assert_array_equal(elsewhere, reference)
+
+
+@pytest.mark.parametrize("dt", [0.032, 0.0, -1e-3, float("nan")])
+def test_a_timestep_the_muscles_cannot_follow_is_refused_at_the_next_step(dt):
+    """Set on a task's physics after loading (at 32 ms the wrist ran to 108° against its
+    100° stop), or on a rig's model after it was made."""
+    from forearm_sim.coupling.simulation import Rig, run
+
+    env = tasks.load("wrist_posture")
+    env.reset()
+    env.physics.model.opt.timestep = dt
+    with pytest.raises(ValueError, match=r"opt.timestep must be > 0 and at most 0.016 s"):
+        env.step(np.full(5, 0.5))
+    rig = Rig.thumb(load="medium")
+    try:
+        rig.model.opt.timestep = dt
+        with pytest.raises(ValueError, match=r"model.opt.timestep must be > 0 and at most"):
+            run(rig, 0.1, stimulation={"fpl": lambda t: 0.5})
+    finally:
+        rig.close()

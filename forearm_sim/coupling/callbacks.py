@@ -930,11 +930,28 @@ def muscle(model: mujoco.MjModel, name: str) -> HillActuator:
     raise KeyError(f"model {model_name(model)!r} has no Hill muscle {name!r} (it has: {have})")
 
 
+MAX_TIMESTEP = 0.016
+"""The longest timestep the coupled muscle follows the joint at, s (docs/mujoco.md)."""
+
+
+def timestep_problem(dt: float) -> str | None:
+    """Why ``dt`` cannot step the muscles, or None."""
+    if math.isfinite(dt) and 0.0 < dt <= MAX_TIMESTEP:
+        return None
+    return (
+        f"timestep must be > 0 and at most {MAX_TIMESTEP:g} s, got {dt!r}: above 16 ms the "
+        "coupled muscle does not track the joint (at 32 ms the thumb passed its 100 deg stop "
+        "by 36-39 deg without a MuJoCo warning; see docs/mujoco.md, step limits)"
+    )
+
+
 def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
-    """Raises if a muscle failed in the last step (the native callback left a code).
+    """Raises if a muscle failed in the last step (the native callback left a code), or
+    if the model's timestep is one the muscles cannot follow.
 
     Raises:
-        ValueError: a stimulation outside [0, 1] (or non-finite), or RK4 selected.
+        ValueError: a stimulation outside [0, 1] (or non-finite), RK4 selected, or a
+            timestep out of (0, :data:`MAX_TIMESTEP`].
         MuscleStateError: any other failure; the message names muscle, time and cause.
         RuntimeError: the native callbacks are not installed (the muscles were inert).
     """
@@ -948,6 +965,8 @@ def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
         code = int(data.ctrl[h.rate_ids[0]])
         if code != ACT_OK:
             raise _error(code, h, model, data)
+    if problem := timestep_problem(float(model.opt.timestep)):
+        raise ValueError(f"model {model_name(model)!r}: opt.{problem}")
 
 
 def _error(code, h, model, data):

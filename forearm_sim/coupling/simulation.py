@@ -22,7 +22,7 @@ from forearm_sim.muscle.musculotendon import Musculotendon
 # The largest MuJoCo step measured to keep the muscles tracking the joints (docs/mujoco.md, step
 # limits: 0.18-0.34 rad angle error at 16 ms; at 32 ms runs end far past the range limits
 # without a MuJoCo warning, so a larger step would be a silent wrong answer).
-MAX_TIMESTEP = 0.016
+MAX_TIMESTEP = callbacks.MAX_TIMESTEP
 
 
 @dataclasses.dataclass
@@ -62,16 +62,8 @@ class Rig:
                 ``muscle_file``'s muscle is not one of the model's.
             InputFileError: ``muscle_file`` cannot be read or is malformed.
         """
-        if timestep is not None and not (
-            math.isfinite(timestep) and 0.0 < timestep <= MAX_TIMESTEP
-        ):
-            raise ParameterError(
-                f"timestep must be > 0 and at most {MAX_TIMESTEP:g} s, got {timestep!r}: "
-                "above 16 ms the coupled muscle does not track the joint (at 32 ms the "
-                "thumb passed its 100 deg stop by 36-39 deg without a MuJoCo warning; see "
-                "docs/mujoco.md, step limits)",
-                "timestep",
-            )
+        if timestep is not None and (problem := callbacks.timestep_problem(timestep)):
+            raise ParameterError(problem, "timestep")
         entry = registry.muscle(muscle)
         if entry.model is registry.Model.THUMB:
             model = mjcf.load_thumb(load=load)
@@ -359,6 +351,8 @@ def run(
     """
     m, d = rig.model, rig.data
     dt = m.opt.timestep
+    if problem := callbacks.timestep_problem(dt):  # set on the model after the rig was made
+        raise ValueError(f"model.opt.{problem}")
     n = int(round(duration / dt))
     series = _Series(rig)
     budget.check(
