@@ -309,3 +309,47 @@ def test_a_stroke_may_reach_the_models_range_exactly(tmp_path):
     path.write_text("\n".join(lines) + "\n")
     stroke = bh.load_stroke(path)
     assert np.degrees(stroke.flexion.max()) == pytest.approx(70.0, abs=1e-12)
+
+
+def test_a_measured_trace_written_in_ms_is_refused(tmp_path):
+    """A 20 ms raw EMG at 2 kHz written in ms (0, 0.5, ..., 20 'seconds'), and a stroke
+    written in ms, are refused: samples 0.5 s apart cannot carry a measured signal."""
+    t = np.arange(0.0, 20.5, 0.5)
+    raw = tmp_path / "raw.csv"
+    raw.write_text("time_s,emg_raw_V\n" + "".join(f"{a:g},{0.1 * (-1) ** i:g}\n"
+                                                 for i, a in enumerate(t)))  # fmt: skip
+    with pytest.raises(InputFileError, match=r"samples are 0.5 s apart .*is the time in ms\?"):
+        tables.read_stimulation(raw)
+    lines = NOVICE.read_text().splitlines()
+    header_at = next(i for i, s in enumerate(lines) if not s.startswith("#"))
+    rows = [s.split(",") for s in lines[header_at + 1 :]]
+    col = lines[header_at].split(",").index("time_s")
+    for r in rows:
+        r[col] = f"{float(r[col]) * 1000:.6g}"
+    path = tmp_path / "ms.csv"
+    path.write_text("\n".join([lines[header_at], *(",".join(r) for r in rows)]) + "\n")
+    with pytest.raises(InputFileError, match=r"ms.csv, line .*column 'time_s'.*in ms\?"):
+        bh.load_stroke(path, max_duration=1e6)
+    # A processed stimulation may be breakpoints 0.5 s apart (the rule is for measurements).
+    bp = tmp_path / "bp.csv"
+    bp.write_text("time_s,stimulation\n0,0\n0.5,1\n1.0,1\n")
+    assert tables.read_stimulation(bp)[1].max() == 1.0
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mot"])
+def test_radians_where_degrees_belong_are_refused(tmp_path, fmt):
+    stroke = bh.builtin_stroke("novice")
+    t, fe, dev = stroke.kin_time, stroke.flexion, stroke.deviation  # radians
+    if fmt == "csv":
+        path = tmp_path / "rad.csv"
+        path.write_text("time_s,flexion_deg,deviation_deg,emg\n" + "".join(
+            f"{a:.6f},{b:.6f},{c:.6f},0.2\n" for a, b, c in zip(t, fe, dev)))  # fmt: skip
+        kwargs = {}
+    else:
+        path = tmp_path / "rad.mot"
+        path.write_text("stroke\ninDegrees=yes\nendheader\ntime\tflexion\tdeviation\temg\n"
+                        + "".join(f"{a:.6f}\t{b:.6f}\t{c:.6f}\t0.2\n"
+                                  for a, b, c in zip(t, fe, dev)))  # fmt: skip
+        kwargs = {"emg_column": "emg"}
+    with pytest.raises(InputFileError, match=r"stay within ±1.571 .*these look like radians"):
+        bh.load_stroke(path, **kwargs)

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from forearm_sim import thesis
 from forearm_sim.errors import InputFileError
 
 MAX_DURATION_S = 60.0
@@ -43,6 +44,10 @@ TIME_ORIGIN_TOLERANCE_S = 1e-3
 # The EMG low-pass filter assumes uniform sampling: sample intervals may differ from
 # their median by at most this fraction.
 UNIFORM_SAMPLING_TOLERANCE = 0.01
+# A measured signal's samples (raw EMG, a motion) may be at most this far apart (median):
+# the Nyquist interval of the processed EMG's 3 Hz low-pass. A trace written in ms but
+# labelled s is 1000 times coarser than it should be and usually lands far beyond it.
+MAX_SAMPLE_INTERVAL_S = 1.0 / (2 * thesis.EMG_LOWPASS_HZ)
 # A replay covers the time kinematics and EMG share; EMG covering less than this
 # fraction of the motion is refused (the replay would be mostly start-up transient).
 MIN_EMG_COVERAGE = 0.9
@@ -499,8 +504,10 @@ def check_max_duration(value, option="--max-duration") -> float:
     return float(value)
 
 
-def check_time(table: Table, column: str, **rules) -> np.ndarray:
-    """The table's time column, checked by :func:`time_problem`'s ``rules``.
+def check_time(table: Table, column: str, *, measured: bool = False, **rules) -> np.ndarray:
+    """The table's time column, checked by :func:`time_problem`'s ``rules``; the samples
+    of a ``measured`` signal (a motion; raw EMG, which is ``uniform``) at most
+    :data:`MAX_SAMPLE_INTERVAL_S` apart. (A processed stimulation may be breakpoints.)
 
     Raises:
         InputFileError: naming the file, the line and the column of the first problem.
@@ -510,6 +517,15 @@ def check_time(table: Table, column: str, **rules) -> np.ndarray:
     if problem:
         i, message = problem
         raise table.error(message, row=min(i, t.size - 1), column=column)
+    interval = float(np.median(np.diff(t)))
+    if (measured or rules.get("uniform")) and interval > MAX_SAMPLE_INTERVAL_S:
+        raise table.error(
+            f"samples are {interval:g} s apart (the median): too coarse for a processed EMG "
+            f"or a motion (at most {MAX_SAMPLE_INTERVAL_S:.3g} s, the Nyquist interval of the "
+            f"EMG's {thesis.EMG_LOWPASS_HZ:g} Hz low-pass); is the time in ms?",
+            row=1,
+            column=column,
+        )
     return t
 
 
@@ -731,10 +747,12 @@ def read_stroke(
         if "indegrees" not in table.meta:  # the endheader line: where it belongs
             raise InputFileError(path, "header lacks inDegrees=yes|no", line=table.header_line - 1)
         scale = 1.0 if table.meta["indegrees"][0] == "yes" else math.degrees(1.0)
-    t = check_time(table, fmt.time_column, max_duration=max_duration)
+    t = check_time(table, fmt.time_column, max_duration=max_duration, measured=True)
     out = dict(kin_time=t)
-    for name, column, key in zip(("flexion", "deviation"), angles, ANGLE_KEYS):
-        deg = table.columns[column] * scale if opensim else table.columns[column]
+    degrees = [table.columns[c] * scale if opensim else table.columns[c] for c in angles]
+    if scale == 1.0:
+        _check_not_radians(table, angles, degrees)
+    for name, column, key, deg in zip(("flexion", "deviation"), angles, ANGLE_KEYS, degrees):
         if angle_range:
             _check_angle(table, column, deg, angle_range[key], radians=scale != 1.0)
         out[name] = np.radians(deg)
@@ -763,6 +781,27 @@ def read_stroke(
         check_emg_covers_motion(emg, out["emg_time"], t)
     out["impact"] = _impact(table, t)
     return out
+
+
+RADIAN_LOOK = (math.pi / 2, 0.2)  # deg: a stroke within ±1.571 that moves > 0.2
+
+
+def _check_not_radians(table, columns, degrees) -> None:
+    """Refuses a stroke whose degree columns look like radians: both stay within ±π/2
+    while the wrist moves (a backhand in degrees spans tens of degrees)."""
+    bound, moving = RADIAN_LOOK
+    largest = max(float(np.max(np.abs(d))) for d in degrees)
+    if largest <= bound and max(float(np.ptp(d)) for d in degrees) > moving:
+        where = (
+            "inDegrees=yes" if table.format is TableFormat.OPENSIM else "the columns are in degrees"
+        )
+        raise table.error(
+            f"the wrist angles stay within ±{bound:.4g} (largest |value| {largest:.4g}) while "
+            f"the wrist moves, yet {where}: these look like radians (a stroke in degrees "
+            "spans tens of degrees); convert them, or give a motion file with inDegrees=no",
+            row=None,
+            column=columns[0],
+        )
 
 
 def _check_angle(table, column, deg, lo_hi, *, radians: bool):
