@@ -23,8 +23,8 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from forearm_sim import coupling as _coupling  # noqa: F401  (installs the muscle callbacks)
 from forearm_sim import thesis
+from forearm_sim.coupling import callbacks as _callbacks  # noqa: F401  (installs them)
 
 MODELS_DIR = Path(__file__).resolve().parent
 THUMB = "thumb_ip.xml"

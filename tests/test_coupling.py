@@ -2,10 +2,15 @@
 callbacks, resets, warnings, integrators, several muscles."""
 
 import copy
+import ctypes
 import functools
 import gc
 import math
 import pickle
+import subprocess
+import sys
+import tempfile
+import textwrap
 
 import mujoco
 import numpy as np
@@ -631,3 +636,102 @@ def test_a_rig_takes_the_largest_measured_timestep():
         assert rig.model.opt.timestep == 0.016
     finally:
         rig.close()
+
+
+# --- issue 20, items 1-2: no silent inert muscle; the slots read from MuJoCo itself --------
+
+
+def _python(code: str) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter (nothing of forearm-sim imported before it)."""
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)],
+        capture_output=True, text=True, cwd=tempfile.gettempdir(),
+    )  # fmt: skip
+
+
+def test_the_models_alone_step_their_muscles_under_plain_mj_step():
+    out = _python("""
+        import mujoco
+        from forearm_sim import models
+        m = models.load_thumb(load="medium"); d = mujoco.MjData(m)
+        d.ctrl[m.actuator("fpl_stimulation").id] = 0.8
+        for _ in range(400):
+            mujoco.mj_step(m, d)
+        print(d.actuator_force[m.actuator("fpl").id])
+    """)
+    assert out.returncode == 0, out.stderr
+    assert float(out.stdout) < -1.0  # N: the muscle pulls (it was 0, inert)
+
+
+def test_a_slot_taken_before_import_is_reported_and_every_run_refuses():
+    out = _python("""
+        import ctypes, warnings
+        import mujoco
+        c = ctypes
+        signature = c.CFUNCTYPE(c.c_double, c.c_void_p, c.c_void_p, c.c_int)
+        other = signature(lambda m, d, i: 0.0)  # another library's native callback, first
+        mujoco.set_mjcb_act_bias(other)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            from forearm_sim.coupling import callbacks
+        print([str(w.message) for w in caught if "mjcb_act_bias" in str(w.message)][:1])
+        from forearm_sim.coupling.simulation import Rig, run
+        rig = Rig.thumb()
+        try:
+            run(rig, 0.01, stimulation={"fpl": lambda t: 0.5})
+        except RuntimeError as exc:
+            print("refused:", exc)
+    """)
+    assert out.returncode == 0, out.stderr
+    assert "need mujoco's mjcb_act_bias, but another callback holds it" in out.stdout
+    assert out.stdout.count("mjcb_act_bias") >= 2 and "refused:" in out.stdout
+
+
+def test_a_slot_written_by_c_code_is_seen_and_no_run_installs_over_it():
+    """A C library writing the global directly: the bindings' getter still returns our
+    object, but MuJoCo holds the other address."""
+    other = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int)(
+        lambda m, d, i: 0.0
+    )
+    slot = ctypes.c_void_p.in_dll(callbacks._LIBRARY, "mjcb_act_dyn")
+    ours = slot.value
+    slot.value = ctypes.cast(other, ctypes.c_void_p).value
+    try:
+        assert mujoco.get_mjcb_act_dyn() is not None  # the getter cannot tell
+        assert not callbacks.callbacks_installed()
+        with pytest.raises(RuntimeError, match="mjcb_act_dyn, but another callback holds it"):
+            callbacks.install_callbacks()
+        env_rig = Rig.thumb()
+        try:
+            with pytest.raises(RuntimeError, match="mjcb_act_dyn"):
+                run(env_rig, 0.01, stimulation={"fpl": lambda t: 0.5})
+        finally:
+            env_rig.close()
+        assert slot.value == ctypes.cast(other, ctypes.c_void_p).value  # left as it was
+    finally:
+        slot.value = ours
+    assert callbacks.callbacks_installed()
+
+
+def test_replacing_one_slot_later_is_caught_at_the_next_check():
+    """Replacing only mjcb_act_dyn froze the force (-115.5 N held at u = 0)."""
+    from forearm_sim import tasks
+
+    env = tasks.load("thumb_inertia_medium")
+    env.reset()
+    env.step([1.0])
+    mujoco.set_mjcb_act_dyn(lambda m, d, i: 0.0)
+    try:
+        with pytest.raises(RuntimeError, match="mjcb_act_dyn, but another callback holds it"):
+            env.step([0.0])
+    finally:
+        mujoco.set_mjcb_act_dyn(None)
+        callbacks.install_callbacks()
+
+
+def test_a_geared_force_actuator_is_refused_at_attach():
+    """A gear of 2 doubled the joint torque unchecked."""
+    model = mjcf.load_thumb()
+    model.actuator_gear[model.actuator("fpl").id, 0] = 2.0
+    with pytest.raises(ValueError, match=r"actuator 'fpl': gear must be 1 .*got 2"):
+        callbacks.attach(model, {"fpl": Musculotendon(fpl())})

@@ -111,7 +111,7 @@ def test_stretch_rejects_bad_arguments():
         X.stretch(muscle="fpl", amplitude_deg=3, duration_ms=9, torque_nm=5.0)
     with pytest.raises(ValueError, match="unknown muscle 'pl'"):
         X.stretch(muscle="pl", amplitude_deg=3, duration_ms=9, activation=0.5)
-    with pytest.raises(ValueError, match=r"amplitude_deg must be in \(0, 30\]"):
+    with pytest.raises(ValueError, match=r"amplitude_deg must be in \[0.001, 30\]"):
         X.stretch(muscle="fpl", amplitude_deg=-3, duration_ms=9, activation=0.5)
 
 

@@ -75,8 +75,8 @@ def test_cli_writes_the_csv_with_exactly_its_columns(tmp_path):
 
 @pytest.mark.parametrize(
     ("changes", "message"),
-    [("5,abc", "--changes must be comma-separated numbers"), ("0,10", "in (0, 100)"),
-     ("150", "in (0, 100)")],
+    [("5,abc", "argument --changes: each change must be a number of % in (0, 100), got 'abc'"),
+     ("0,10", "in (0, 100)"), ("150", "in (0, 100)")],
 )  # fmt: skip
 def test_cli_bad_changes_exit_2(tmp_path, changes, message):
     proc = run_cli("sensitivity", "--out", str(tmp_path / "x"), "--changes", changes)

@@ -70,11 +70,14 @@ belly's aponeurosis, which the lumped model has not); the numeric stores that of
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import math
+import warnings
 import weakref
 import zlib
 from collections.abc import Mapping
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -457,31 +460,54 @@ def _act_bias(m, d, i):
     )
 
 
+def _mujoco_library() -> ctypes.CDLL:
+    """The MuJoCo library the bindings load (the same loaded copy: dlopen shares it)."""
+    folder = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
+        found = sorted(folder.glob(pattern))
+        if found:
+            return ctypes.CDLL(str(found[0]))
+    raise ImportError(f"forearm-sim: no MuJoCo library in {folder} to read the callback slots")
+
+
+_LIBRARY = _mujoco_library()
+_SLOTS = {"act_dyn": _act_dyn, "act_bias": _act_bias}
+
+
+def _slot(name: str) -> int:
+    """The address MuJoCo's global ``mjcb_<name>`` holds now (0 if none). Read from the
+    library itself: the bindings' getter returns the last object set through them, not
+    what a C library may have written since."""
+    return ctypes.c_void_p.in_dll(_LIBRARY, f"mjcb_{name}").value or 0
+
+
 def install_callbacks() -> None:
     """Installs the native callbacks as ``mjcb_act_dyn`` and ``mjcb_act_bias``.
 
     Raises:
-        RuntimeError: another callback is installed in either slot.
+        RuntimeError: another callback holds either slot (named, with its address).
     """
-    for name, ours in (("act_dyn", _act_dyn.ctypes), ("act_bias", _act_bias.ctypes)):
-        current = getattr(mujoco, f"get_mjcb_{name}")()
-        if current is not None and current is not ours:
+    for name, ours in _SLOTS.items():
+        current = _slot(name)
+        if current not in (0, ours.address):
             raise RuntimeError(
                 f"forearm-sim's Hill muscles need mujoco's mjcb_{name}, but another callback "
-                f"is installed there ({current!r}); without it the muscles are inert"
+                f"holds it (address {current:#x}); without it the muscles are inert. Remove "
+                "the other callback (mujoco.set_mjcb_" + name + "(None)) before stepping"
             )
-        getattr(mujoco, f"set_mjcb_{name}")(ours)
+    for name, ours in _SLOTS.items():
+        getattr(mujoco, f"set_mjcb_{name}")(ours.ctypes)
 
 
 def callbacks_installed() -> bool:
-    return (
-        mujoco.get_mjcb_act_dyn() is _act_dyn.ctypes
-        and mujoco.get_mjcb_act_bias() is _act_bias.ctypes
-    )
+    """True if both of MuJoCo's slots hold forearm-sim's callbacks (read from MuJoCo)."""
+    return all(_slot(name) == ours.address for name, ours in _SLOTS.items())
 
 
-with contextlib.suppress(RuntimeError):  # hill_callbacks() and the run loops say why
+try:
     install_callbacks()
+except RuntimeError as exc:  # reported now; every check and run loop refuses to step
+    warnings.warn(str(exc), RuntimeWarning, stacklevel=2)
 
 
 @contextlib.contextmanager
@@ -834,12 +860,19 @@ def attach(
         The attached actuators.
 
     Raises:
-        ValueError: a part is missing or of the wrong type, or the integrator is RK4.
+        ValueError: a part is missing or of the wrong type, the force actuator's gear is
+            not 1, or the integrator is RK4.
     """
     if model.opt.integrator == _RK4:
         raise ValueError(RK4_MESSAGE)
     for name, muscle in muscles.items():
         layout = _Layout.of(model, name)
+        gear = model.actuator_gear[layout.force_id]
+        if gear[0] != 1.0 or np.any(gear[1:] != 0.0):
+            raise ValueError(
+                f"actuator {name!r}: gear must be 1 (the force is the muscle's, in N, along "
+                f"its tendon), got {gear[0]:g}; a gear would scale the joint torque unchecked"
+            )
         posture = (postures or {}).get(name, reference_qpos or {})
         model.numeric_data[layout.numeric_adr : layout.numeric_adr + NUMERIC_SIZE] = muscle_numeric(
             model, name, muscle, reference_qpos=posture
