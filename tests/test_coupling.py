@@ -376,13 +376,30 @@ def test_the_run_loop_records_what_a_forward_before_each_step_reads(which):
     assert np.ptp(cols[f"{joint}_angle_rad"]) > 0.01 and np.ptp(cols[f"{name}_force_N"]) > 1.0
 
 
-def test_the_run_loop_raises_when_a_muscle_fails_mid_run(thumb):
+def test_the_run_loop_refuses_a_bad_stimulation_before_it_starts(thumb):
     thumb.reset({"ip": 0.3})
     with pytest.raises(
-        ValueError, match=r"stimulation of fpl must be finite and within \[0, 1\], got 1.5"
+        ValueError,
+        match=r"stimulation of fpl must be finite and within \[0, 1\], got 1.5 at t = 0.02025 s",
     ):
         run(thumb, 0.05, stimulation={"fpl": lambda t: 1.5 if t > 0.02 else 0.5})
-    assert 0.02 < thumb.data.time < 0.0211  # it stopped at the step, did not carry on
+    assert thumb.data.time == 0.0  # nothing was stepped
+
+
+def test_under_plain_mj_step_a_stimulation_is_clamped_as_mujoco_clamps_a_limited_control(thumb):
+    """2.0, inf and 1 + 1e-12 act as 1, -1 as 0 (MuJoCo's rule for ctrlrange 0 1, with
+    ctrllimited); the force is not 0 for the step, as it was."""
+    h = thumb.muscles["fpl"]
+    ends = {}
+    for u in (1.0, 2.0, math.inf, 1 + 1e-12, 0.0, -1.0):
+        thumb.reset({"ip": 0.3})
+        for _ in range(100):
+            thumb.data.ctrl[h.stimulation_id] = u
+            mujoco.mj_step(thumb.model, thumb.data)
+        callbacks.check(thumb.model, thumb.data)
+        ends[u] = callbacks.read(h, thumb.data).force
+    assert ends[2.0] == ends[math.inf] == ends[1 + 1e-12] == ends[1.0] > 10.0  # N
+    assert ends[-1.0] == ends[0.0]
 
 
 def test_a_bad_stimulation_raises_after_the_step(thumb):

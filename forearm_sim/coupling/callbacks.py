@@ -53,10 +53,12 @@ callbacks that are not set), except that the force's velocity gain keeps its las
 value ``-K dt / 2`` (a damper of K dt / 2, N s/m); every forearm-sim run
 loop checks that the callbacks are installed.
 
-A native callback cannot raise. A failing muscle (stimulation outside [0, 1], impossible
-state, step that did not converge, a model whose ids or parameter layout do not match,
-RK4) is inert for that step, its code is left in the ``ctrl`` of its activation actuator
-and MuJoCo's ``mjWARN_BADCTRL`` counter is raised (``lastinfo`` = that actuator);
+A native callback cannot raise. A stimulation outside [0, 1] is clamped, as MuJoCo clamps
+any limited control (``ctrlrange`` 0 1); the run loops and tasks refuse one first. A
+failing muscle (NaN stimulation, impossible state, step that did not converge, a model
+whose ids or parameter layout do not match, RK4) is inert for that step, its code is
+left in the ``ctrl`` of its activation actuator and MuJoCo's ``mjWARN_BADCTRL`` counter
+is raised (``lastinfo`` = that actuator);
 :func:`check` turns it into an exception that names the muscle, time and cause (the tasks
 call it after every step; the run loop reads the codes and warning counters after every
 step with :func:`exchange` and calls it when one is set).
@@ -308,8 +310,11 @@ def hill_rate(
     if not (l_cc > 0.0 and 0.0 <= a <= 1.0):
         return _fail(i, ACT_BAD_STATE, ids, ctrl)
     u = ctrl[sid]
-    if not (0.0 <= u <= 1.0):
+    if u != u:  # NaN: MuJoCo warns (mjWARN_BADCTRL) and zeroes ctrl; we refuse the step
         return _fail(i, ACT_BAD_STIMULATION, ids, ctrl)
+    # A limited control, as MuJoCo treats one: clamped to ctrlrange [0, 1] where it is used
+    # (a plain mj_step loop); forearm-sim's runs and tasks refuse it before stepping.
+    u = min(max(u, 0.0), 1.0)
     out = np.empty(N_OUT)
     l_end = l_mtu + dt * ten_velocity[t]
     extrapolated_step_kernel(p, a, l_cc, u, l_mtu, l_end, dt, out)

@@ -367,6 +367,13 @@ def run(
     values = np.empty((n + 1, len(names)))
     for j, name in enumerate(names):
         values[:, j] = _inputs(stimulation[name], t_end - 0.5 * dt)  # midpoints
+        bad = np.flatnonzero(~((values[:, j] >= 0.0) & (values[:, j] <= 1.0)))
+        if bad.size:  # refused before the run (the native step would clamp it, as MuJoCo)
+            k = int(bad[0])
+            raise ValueError(
+                callbacks.STIMULATION_MESSAGE.format(name=name, value=float(values[k, j]))
+                + f" at t = {t_end[k] - 0.5 * dt:.6g} s"
+            )
     rows = np.empty((n + 2, series.width))
     callbacks.install_callbacks()
     before = warning_counts(d)
