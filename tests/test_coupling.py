@@ -752,3 +752,44 @@ def test_a_geared_force_actuator_is_refused_at_attach():
     model.actuator_gear[model.actuator("fpl").id, 0] = 2.0
     with pytest.raises(ValueError, match=r"actuator 'fpl': gear must be 1 .*got 2"):
         callbacks.attach(model, {"fpl": Musculotendon(fpl())})
+
+
+def test_a_plain_mj_step_loop_with_the_midpoint_stimulation_is_run():
+    """docs/mujoco.md's plain loop (ctrl = u(t + dt/2 - delay) before each mj_step) gives
+    run()'s forces, so run()'s 1 ms accuracy is the plain user's; ctrl = u(t - delay), at
+    the step's start, is first order and several times worse."""
+    from forearm_sim.coupling.simulation import stimulation_schedule
+    from forearm_sim.experiments import mujoco_runs as X
+
+    time, u = X.maximal_stimulation(0.35)
+    model = mjcf.load_thumb(load="medium")
+    model.opt.timestep = dt = 1e-3
+    delay = registry.muscle("fpl").musculotendon().activation.delay
+    fid, sid = model.actuator("fpl").id, model.actuator("fpl_stimulation").id
+    plain = {}
+    for name, shift in (("middle", dt / 2), ("start", 0.0)):
+        data = mujoco.MjData(model)
+        forces = []
+        while data.time < 0.35 - dt / 2:
+            data.ctrl[sid] = np.interp(data.time + shift - delay, time, u)
+            mujoco.mj_step(model, data)
+            forces.append(-data.actuator_force[fid])
+        plain[name] = np.array(forces)
+    rig = Rig.thumb(load="medium", activation="methods", timestep=dt)  # the file's muscle
+    try:
+        rig.reset({"ip": 0.0})
+        sched = stimulation_schedule(time, u, rig.muscles["fpl"].muscle.activation.delay)
+        cols = run(rig, 0.35, stimulation={"fpl": sched})
+    finally:
+        rig.close()
+    np.testing.assert_allclose(plain["middle"], cols["fpl_force_N"][:-1], rtol=0, atol=1e-12)
+    t_ref, angle_ref, f_ref = _reference_contraction("medium")
+    stop = t_ref[np.argmax(angle_ref >= math.radians(90.0))]
+    t = cols["time_s"][:-1]
+    sel = t <= stop
+
+    def error(f):
+        return np.max(np.abs(f[sel] - np.interp(t[sel], t_ref, f_ref))) / f_ref.max()
+
+    assert error(plain["middle"]) < ONE_MS_FORCE_ERROR
+    assert error(plain["start"]) > 4 * error(plain["middle"])
