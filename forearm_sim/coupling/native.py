@@ -19,7 +19,14 @@ import functools
 
 import mujoco
 import numpy as np
-from mujoco.introspect import ast_nodes, structs
+
+try:
+    from mujoco.introspect import ast_nodes, structs
+except ModuleNotFoundError:  # an older MuJoCo (3.2.7: none) ships no declarations
+    raise ImportError(
+        f"forearm-sim needs mujoco.introspect, which MuJoCo {mujoco.__version__} lacks; "
+        "install the version pyproject.toml pins (pip install 'mujoco>=4.1,<4.2')"
+    ) from None
 
 MODEL_POINTERS = {  # field -> the C type of its elements, as the kernels read them
     "numeric_adr": "int",
