@@ -99,7 +99,7 @@ def test_bad_stimulation_files(tmp_path, capsys, body, message):
 
 
 def test_max_duration_option_allows_a_longer_trace(tmp_path, capsys):
-    t = np.arange(0, 61.0, 0.5)
+    t = np.arange(0, 61.0, 0.1)
     path = write_csv(tmp_path / "long.csv", "time_s,stimulation", t, np.full(t.size, 0.1))
     assert cli(capsys, "isometric", "--stim", path, "--out", tmp_path / "o")[0] == 2
     rc, err = cli(

@@ -330,10 +330,15 @@ def test_a_measured_trace_written_in_ms_is_refused(tmp_path):
     path.write_text("\n".join([lines[header_at], *(",".join(r) for r in rows)]) + "\n")
     with pytest.raises(InputFileError, match=r"ms.csv, line .*column 'time_s'.*in ms\?"):
         bh.load_stroke(path, max_duration=1e6)
-    # A processed stimulation may be breakpoints 0.5 s apart (the rule is for measurements).
+    # A processed stimulation may be breakpoints 0.5 s apart; a sampled one (20 samples
+    # or more: a processed EMG) written in ms is refused like the raw one.
     bp = tmp_path / "bp.csv"
     bp.write_text("time_s,stimulation\n0,0\n0.5,1\n1.0,1\n")
     assert tables.read_stimulation(bp)[1].max() == 1.0
+    processed = tmp_path / "processed_ms.csv"
+    processed.write_text("time_s,stimulation\n" + "".join(f"{a:g},0.3\n" for a in t))
+    with pytest.raises(InputFileError, match=r"samples are 0.5 s apart"):
+        tables.read_stimulation(processed)
 
 
 @pytest.mark.parametrize("fmt", ["csv", "mot"])
