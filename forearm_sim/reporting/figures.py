@@ -172,7 +172,7 @@ def inertia_kinematics(results, path: Path) -> None:
     for i, r in enumerate(results):
         c = r.columns
         colour = f"C{i}"
-        label = f"{r.summary['load']} ({r.summary['inertia_kgm2']:.2e} kg m²)"
+        label = f"{r.summary['load']} ({r.summary['inertia_kgm2']:.2e} kg m², load and phalanx)"
         axes[0].plot(c["time_s"], np.degrees(c["ip_angle_rad"]), color=colour, label=label)
         shown = c["time_s"] <= r.summary["impulse_momentum_compared_until_s"]
         axes[0].plot(
