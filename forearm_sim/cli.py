@@ -9,7 +9,6 @@ import argparse
 import json
 import math
 import os
-import shutil
 import signal
 import sys
 import threading
@@ -401,23 +400,14 @@ def _cmd_sweep(args) -> int:
                 f"{out}: folder holds files that are not a sweep's (no store/spec.json); "
                 "choose a new or empty folder, or add --force"
             )
-    made = [p for p in (out, *out.parents) if not p.exists()]
-    made_store = not (out / "store").exists()
-    try:
-        result = sweeps.run(
-            spec,
-            out,
-            workers=2 if args.workers is None else args.workers,
-            scheduler=args.scheduler,
-            progress=_counter("sweep", "sample"),
-        )
-    except BaseException:
-        if not any((out / "store").glob("b*.parquet")):  # a refused run leaves nothing
-            if made:
-                shutil.rmtree(made[-1], ignore_errors=True)
-            elif made_store:
-                shutil.rmtree(out / "store", ignore_errors=True)
-        raise
+    # A run that ends before its first batch takes back what it made (sweeps.run).
+    result = sweeps.run(
+        spec,
+        out,
+        workers=2 if args.workers is None else args.workers,
+        scheduler=args.scheduler,
+        progress=_counter("sweep", "sample"),
+    )
     # The old summary goes only now, once every sample is in: a run refused or stopped
     # before keeps the old, complete result; from here the summary is written last.
     (out / "summary.json").unlink(missing_ok=True)

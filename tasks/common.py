@@ -52,6 +52,9 @@ class MusclePhysics(mujoco.Physics):
         return {"data": super().__getstate__(), "legacy_step": self.legacy_step}
 
     def __setstate__(self, state):
+        if not isinstance(state, dict):  # pickled before legacy_step was kept: data only
+            super().__setstate__(state)
+            return
         super().__setstate__(state["data"])
         self.legacy_step = state["legacy_step"]
 

@@ -316,3 +316,21 @@ def test_a_mount_point_is_refused_before_any_work():
     with pytest.raises(OutputFolderError, match="is a mount point"):
         with output.run_output(mount):
             raise AssertionError("the run must not start")
+
+
+@pytest.mark.parametrize("existed", [True, False])
+def test_a_folder_that_changes_while_the_run_runs_is_not_replaced(tmp_path, existed):
+    """A file of the user's added to OUT during a (long) run is kept, whether OUT held an
+    earlier result or was absent when the run began."""
+    out = tmp_path / "res"
+    if existed:
+        with output.run_output(out) as d:
+            (d / "a.txt").write_text("first")
+    with pytest.raises(OutputFolderError, match=r"res: changed while the run ran \("):
+        with output.run_output(out) as d:
+            (d / "a.txt").write_text("second")
+            out.mkdir(exist_ok=True)
+            (out / "notes.md").write_text("mine")  # the user, meanwhile
+    assert (out / "notes.md").read_text() == "mine"
+    assert (out / "a.txt").read_text() == "first" if existed else not (out / "a.txt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]

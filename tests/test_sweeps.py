@@ -458,3 +458,25 @@ def test_one_parameter_is_refused_and_a_failing_sample_is_named(tmp_path, capsys
     rc, err = cli_in_process(capsys, "sweep", huge, "--out", tmp_path / "o", "--workers", "1")
     assert rc == 2 and "sweep ish: sample " in err and "are not finite: narrow the" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_sweep_refused_by_a_running_one_takes_nothing_away(tmp_path, capsys):
+    """A second sweep on the folder of one that runs is refused (the store's lock) and
+    removes nothing of it; a refused first sweep removes only what it made."""
+    spec = ishigami_spec(n=16, batch=1000)
+    out = tmp_path / "new" / "s"
+    first = sweeps.Store(out, spec)  # a sweep holding the store, its folders just made
+    try:
+        with pytest.raises(sweeps.SpecError, match="in use by another sweep"):
+            sweeps.run(spec, out, workers=1)
+        rc, err = cli_in_process(capsys, "sweep", ishigami_file(tmp_path), "--out", out)
+        assert rc == 2 and ("in use by another sweep" in err or "different sweep spec" in err)
+        assert (out / "store" / "spec.json").exists() and (out / "store" / ".lock").exists()
+    finally:
+        first.close()
+    (tmp_path / "new" / "other.txt").write_text("another run's")
+    bad = ishigami_file(tmp_path, bounds=(-1e300, 1e300))
+    rc, err = cli_in_process(capsys, "sweep", bad, "--out", tmp_path / "new" / "t")
+    assert rc == 2 and "are not finite" in err
+    assert not (tmp_path / "new" / "t").exists()
+    assert (tmp_path / "new" / "other.txt").read_text() == "another run's"

@@ -256,6 +256,16 @@ def test_an_endless_line_is_refused():
         tables.read_stimulation("/dev/zero")
 
 
+def test_line_numbers_hold_after_a_crlf_line_at_the_limit(tmp_path):
+    """A CRLF line of exactly MAX_LINE_CHARS characters (its end beyond) is refused as
+    too long, not split into a line and a blank one that shifts every line number."""
+    cell = "0.5" + "0" * (tables.MAX_LINE_CHARS - 5)  # "0,<cell>" is MAX_LINE_CHARS long
+    path = tmp_path / "crlf.csv"
+    path.write_bytes(f"time_s,stimulation\r\n0,{cell}\r\n0.1,x\r\n".encode())
+    with pytest.raises(InputFileError, match=r"crlf.csv, line 2: line longer than"):
+        tables.read_stimulation(path)
+
+
 def test_ordinary_comments_may_repeat_but_a_key_the_reader_uses_may_not(tmp_path):
     rows = "time_s,stimulation\n0,0\n0.1,0.5\n0.2,0\n"
     ok = tmp_path / "ok.csv"
@@ -330,15 +340,13 @@ def test_a_measured_trace_written_in_ms_is_refused(tmp_path):
     path.write_text("\n".join([lines[header_at], *(",".join(r) for r in rows)]) + "\n")
     with pytest.raises(InputFileError, match=r"ms.csv, line .*column 'time_s'.*in ms\?"):
         bh.load_stroke(path, max_duration=1e6)
-    # A processed stimulation may be breakpoints 0.5 s apart; a sampled one (20 samples
-    # or more: a processed EMG) written in ms is refused like the raw one.
+    # A processed stimulation may be breakpoints, of any number: a 6 s raised cosine in 25
+    # points 0.25 s apart is valid (the rule is for measured signals).
+    tb = np.arange(25) * 0.25
     bp = tmp_path / "bp.csv"
-    bp.write_text("time_s,stimulation\n0,0\n0.5,1\n1.0,1\n")
-    assert tables.read_stimulation(bp)[1].max() == 1.0
-    processed = tmp_path / "processed_ms.csv"
-    processed.write_text("time_s,stimulation\n" + "".join(f"{a:g},0.3\n" for a in t))
-    with pytest.raises(InputFileError, match=r"samples are 0.5 s apart"):
-        tables.read_stimulation(processed)
+    bp.write_text("time_s,stimulation\n" + "".join(
+        f"{a:g},{0.5 - 0.5 * np.cos(2 * np.pi * a / 6):.6f}\n" for a in tb))  # fmt: skip
+    assert tables.read_stimulation(bp)[1].max() == pytest.approx(1.0, abs=1e-3)
 
 
 @pytest.mark.parametrize("fmt", ["csv", "mot"])

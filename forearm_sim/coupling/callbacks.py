@@ -988,8 +988,8 @@ def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     if the model's timestep is one the muscles cannot follow.
 
     Raises:
-        ValueError: a stimulation outside [0, 1] (or non-finite), RK4 selected, or a
-            timestep out of (0, :data:`MAX_TIMESTEP`].
+        ValueError: a NaN stimulation (one outside [0, 1] is clamped, as MuJoCo clamps a
+            limited control), RK4 selected, or a timestep out of (0, :data:`MAX_TIMESTEP`].
         MuscleStateError: any other failure; the message names muscle, time and cause.
         RuntimeError: the native callbacks are not installed (the muscles were inert).
     """

@@ -32,6 +32,7 @@ replay. Parameters are changed with :func:`forearm_sim.muscle.variation.with_cha
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -437,8 +438,12 @@ class Store:
 
         self.dir = Path(out) / "store"
         self.spec = spec
+        # What this store makes, so that a run that ends before its first batch can take
+        # exactly that away again (discard_unused), and nothing else.
+        self._made_dirs = [p for p in (self.dir, *self.dir.parents) if not p.exists()]
         self.dir.mkdir(parents=True, exist_ok=True)
-        self._lock = open(self.dir / ".lock", "w")  # held until close()
+        self._made_files = [f for f in (self.dir / ".lock",) if not f.exists()]
+        self._lock = open(self.dir / ".lock", "a")  # held until close()
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -474,6 +479,7 @@ class Store:
                 json.dumps({"fingerprint": spec.fingerprint(), "spec": _plain(spec.canonical())})
             )
             os.replace(tmp, marker)
+            self._made_files.append(marker)
         for leftover in self.dir.glob("*.tmp"):
             leftover.unlink()  # a batch being written when the last run was killed
 
@@ -517,6 +523,17 @@ class Store:
         tmp = path.with_suffix(".tmp")  # the lock makes this name ours alone
         pq.write_table(pa.table(cols), tmp)
         os.replace(tmp, path)
+
+    def discard_unused(self) -> None:
+        """Removes what this store made (its spec.json and lock, new folders: only if
+        empty), unless a batch is in it; called, holding the lock, when a run ends first."""
+        if any(self.dir.glob("b*.parquet")):
+            return
+        for f in self._made_files:
+            f.unlink(missing_ok=True)
+        for d in self._made_dirs:  # deepest first; rmdir leaves a folder with anything in it
+            with contextlib.suppress(OSError):
+                d.rmdir()
 
     def close(self) -> None:
         self._lock.close()
@@ -605,12 +622,16 @@ def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
     import struct
     from urllib.parse import urlsplit
 
+    if "://" not in address:
+        address = f"tcp://{address}"  # Dask's default protocol
     parts = urlsplit(address)
+    if parts.scheme != "tcp":
+        return  # tls://, ucx:// ...: Dask's own client connects, with its timeout
     try:
         host, port = parts.hostname, parts.port
     except ValueError as exc:  # a port that is no number
         raise ValueError(f"--scheduler {address}: {exc}") from None
-    if parts.scheme != "tcp" or not host or port is None or parts.path not in ("", "/"):
+    if not host or port is None or parts.path not in ("", "/"):
         raise ValueError(f"--scheduler {address}: give the scheduler's address as tcp://HOST:PORT")
     try:
         with socket.create_connection((host, port), timeout=timeout) as sock:
@@ -668,6 +689,7 @@ def run(
     try:
         return _run(spec, store, x, workers, scheduler, progress, start_time)
     except BaseException:
+        store.discard_unused()
         # Closing the cluster after a stop (SIGTERM, Ctrl-C, a refused batch) can make
         # distributed log its closed comms as CommClosedError tracebacks; the stop's own
         # message is the one to read.

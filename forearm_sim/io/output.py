@@ -111,6 +111,10 @@ def read_manifest(out: Path) -> dict | None:
     return data
 
 
+def _nonempty(folder: Path) -> bool:
+    return folder.is_dir() and any(folder.iterdir())
+
+
 def _foreign(out: Path) -> str | None:
     """Why ``out`` is not wholly the tool's (None if it is): a file its complete manifest
     does not list, or a listed file whose size or SHA-256 is no longer the manifest's."""
@@ -328,6 +332,14 @@ def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
                         + ("them" if len(clashes) > 1 else "it")
                         + " away or choose another folder"
                     )
+                # OUT may have changed while the run ran (a run can take hours): what is
+                # there now must still be wholly ours before it is swapped out and deleted.
+                late = _foreign(out) if why is None and _nonempty(out) else None
+                if late is not None:
+                    raise OutputFolderError(
+                        f"{out}: changed while the run ran ({late}); nothing was replaced, "
+                        "your files are as they are: run again into a new or empty folder"
+                    )
             except BaseException:
                 shutil.rmtree(scratch, ignore_errors=True)
                 raise
@@ -336,12 +348,20 @@ def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
             if why is not None:
                 (out / MANIFEST).unlink(missing_ok=True)  # ours, if any: now out of date
                 _merge(scratch, out)
-            elif out.exists():
+            elif os.path.lexists(out):
                 old = parent / f".{name}.old-{run_id}"
                 _journal(journal, "old", old.name)
                 os.rename(out, old)
-                os.rename(scratch, out)
-                shutil.rmtree(old)
+                try:
+                    os.rename(scratch, out)
+                except BaseException:  # an interrupt between the renames: the old back
+                    os.rename(old, out)
+                    raise
+                try:
+                    shutil.rmtree(old)
+                except BaseException:  # interrupted while deleting our old result
+                    shutil.rmtree(old, ignore_errors=True)
+                    raise
             else:
                 os.rename(scratch, out)
     except BaseException:

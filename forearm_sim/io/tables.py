@@ -48,9 +48,6 @@ UNIFORM_SAMPLING_TOLERANCE = 0.01
 # the Nyquist interval of the processed EMG's 3 Hz low-pass. A trace written in ms but
 # labelled s is 1000 times coarser than it should be and usually lands far beyond it.
 MAX_SAMPLE_INTERVAL_S = 1.0 / (2 * thesis.EMG_LOWPASS_HZ)
-# A processed stimulation of this many samples or more is a sampled trace (a processed
-# EMG), not breakpoints of a synthetic one, and is held to the interval above too.
-SAMPLED_ROWS = 20
 # A replay covers the time kinematics and EMG share; EMG covering less than this
 # fraction of the motion is refused (the replay would be mostly start-up transient).
 MIN_EMG_COVERAGE = 0.9
@@ -251,7 +248,7 @@ def _bounded_lines(f, path):
         line = f.readline(MAX_LINE_CHARS + 1)
         if not line:
             return
-        if len(line) > MAX_LINE_CHARS and not line.endswith(("\n", "\r")):
+        if len(line) > MAX_LINE_CHARS and not line.endswith("\n"):  # its end included
             raise InputFileError(
                 path, f"line longer than {MAX_LINE_CHARS} characters (the limit)", line=lineno
             )
@@ -509,9 +506,9 @@ def check_max_duration(value, option="--max-duration") -> float:
 
 def check_time(table: Table, column: str, *, measured: bool = False, **rules) -> np.ndarray:
     """The table's time column, checked by :func:`time_problem`'s ``rules``; the samples
-    of a ``measured`` signal (a motion; raw EMG, which is ``uniform``), and of any trace of
-    :data:`SAMPLED_ROWS` samples or more, at most :data:`MAX_SAMPLE_INTERVAL_S` apart (a
-    processed stimulation of fewer samples may be breakpoints).
+    of a ``measured`` signal (a motion; raw EMG, which is ``uniform``) at most
+    :data:`MAX_SAMPLE_INTERVAL_S` apart (a processed stimulation may be breakpoints, of
+    any number: a 6 s raised cosine in 25 points 0.25 s apart is one).
 
     Raises:
         InputFileError: naming the file, the line and the column of the first problem.
@@ -522,8 +519,7 @@ def check_time(table: Table, column: str, *, measured: bool = False, **rules) ->
         i, message = problem
         raise table.error(message, row=min(i, t.size - 1), column=column)
     interval = float(np.median(np.diff(t)))
-    sampled = measured or rules.get("uniform") or t.size >= SAMPLED_ROWS
-    if sampled and interval > MAX_SAMPLE_INTERVAL_S:
+    if (measured or rules.get("uniform")) and interval > MAX_SAMPLE_INTERVAL_S:
         raise table.error(
             f"samples are {interval:g} s apart (the median): too coarse for a processed EMG "
             f"or a motion (at most {MAX_SAMPLE_INTERVAL_S:.3g} s, the Nyquist interval of the "
