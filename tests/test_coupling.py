@@ -793,3 +793,35 @@ def test_a_plain_mj_step_loop_with_the_midpoint_stimulation_is_run():
 
     assert error(plain["middle"]) < ONE_MS_FORCE_ERROR
     assert error(plain["start"]) > 4 * error(plain["middle"])
+
+
+def test_muscles_attached_to_a_spec_survive_compile_xml_recompile_and_copy():
+    """Issue 20 item 3: a muscle attached to a compiled model is not in its spec (the
+    spec's compile, XML and recompile reverted to the file's muscle: 28 N off a 38 N
+    peak); attach_spec puts it in the spec itself."""
+    stronger = Musculotendon(fpl().replace(max_isometric_force=1.5 * fpl().max_isometric_force))
+
+    def peak(model):
+        data = mujoco.MjData(model)
+        h = callbacks.muscle(model, "fpl")
+        best = 0.0
+        for _ in range(300):
+            data.ctrl[h.stimulation_id] = 1.0
+            mujoco.mj_step(model, data)
+            best = max(best, callbacks.read(h, data).force)
+        callbacks.check(model, data)
+        return best
+
+    reference = mjcf.load_thumb(load="large")
+    callbacks.attach(reference, {"fpl": stronger}, reference_qpos={"ip": thesis.FPL_OPTIMAL_ANGLE})
+    spec = mjcf.thumb_spec(load="large")
+    callbacks.attach_spec(spec, {"fpl": stronger}, reference_qpos={"ip": thesis.FPL_OPTIMAL_ANGLE})
+    expected = peak(reference)
+    assert expected > peak(mjcf.load_thumb(load="large")) + 5.0  # the change shows
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    spec.recompile(model, data)
+    assert peak(model) == expected
+    assert peak(spec.copy().compile()) == expected
+    # XML keeps the muscle's numbers exactly and the geometry to MuJoCo's 6 digits.
+    assert peak(mujoco.MjModel.from_xml_string(spec.to_xml())) == pytest.approx(expected, rel=1e-9)

@@ -888,6 +888,35 @@ def attach(
     return [h for h in muscles_of(model) if h.name in muscles]
 
 
+def attach_spec(
+    spec: mujoco.MjSpec,
+    muscles: dict[str, Musculotendon],
+    *,
+    reference_qpos: Mapping[str, float] | None = None,
+    postures: Mapping[str, Mapping[str, float]] | None = None,
+) -> None:
+    """Writes Hill muscles into a spec (as :func:`attach` into a model), so that every
+    model compiled from it, ``spec.recompile``, ``spec.to_xml()`` and ``spec.copy()``
+    carry them with their parameters. (A muscle attached to a compiled model lives in
+    that model only: its spec still holds the file's muscle.)
+
+    Raises:
+        ValueError: as :func:`attach`.
+    """
+    model = spec.copy().compile()  # the muscles' numerics and ids, as attach writes them
+    attach(model, muscles, reference_qpos=reference_qpos, postures=postures)
+    for name in muscles:
+        layout = _Layout.of(model, name)
+        spec.numeric(NUMERIC_PREFIX + name).data = model.numeric_data[
+            layout.numeric_adr : layout.numeric_adr + NUMERIC_SIZE
+        ]
+        for i in (layout.force_id, layout.activation_id, layout.cc_id):
+            actuator = spec.actuator(model.actuator(i).name)
+            actuator.dynprm = model.actuator_dynprm[i]
+            actuator.biasprm = model.actuator_biasprm[i]
+    _REGISTRY.forget(model)
+
+
 def add_muscle(spec: mujoco.MjSpec, name: str, *, tendon: str | None = None) -> None:
     """Adds a Hill muscle's numeric and actuators to a spec, on tendon ``tendon``
     (default ``name``); after compiling, :func:`attach` gives it parameters."""
