@@ -49,22 +49,35 @@ def snapshot(folder: Path):
 
 @st.composite
 def out_state(draw, root: Path):
-    """An output folder: absent, empty, an earlier run's, or a user's own."""
+    """An output folder: absent, empty, an earlier run's (or one edited since), a user's
+    own, one holding a folder named like an output; beside it, sometimes, folders of the
+    user's named like a scratch or an old result (``siblings.json`` lists them)."""
     out = root / "out"
-    kinds = ["absent", "ours", "empty", "absent", "ours", "foreign", "foreign-partial"]
+    kinds = ["absent", "ours", "empty", "absent", "ours", "foreign", "foreign-partial",
+             "ours-edited", "output-named-folder"]  # fmt: skip
     kind = draw(st.sampled_from(kinds))
     if kind != "absent":
         out.mkdir()
-    if kind == "ours":
+    if kind in ("ours", "ours-edited"):
         (out / "summary.json").write_text('{"old": 1}')
         data = (out / "summary.json").read_bytes()
         files = {"summary.json": {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}}
         (out / "manifest.json").write_text(json.dumps({"complete": True, "files": files}))
+        if kind == "ours-edited":
+            (out / "summary.json").write_text('{"my": "edit"}')
+    elif kind == "output-named-folder":
+        (out / "summary.json").mkdir()
+        (out / "summary.json" / "mine.txt").write_text("u")
     elif kind == "foreign":
         (out / draw(st.sampled_from(["report.md", "summary.json", "run.rrd"]))).write_text("u")
     elif kind == "foreign-partial":
         (out / ".partial").mkdir()
         (out / ".partial" / "mine.txt").write_text("u")
+    siblings = draw(st.sampled_from([[]] * 4 + [[".out.tmp-mybackup"], [".out.old-mine"]]))
+    for name in siblings:
+        (root / name).mkdir()
+        (root / name / "important.txt").write_text("keep")
+    (root / "siblings.json").write_text(json.dumps(siblings))
     return out, kind
 
 
@@ -179,7 +192,11 @@ def check(rc, err, out: Path, before, named: list[str]):
         assert rc == 2, err
         assert any(n in err for n in named) or "--" in err, err
         assert snapshot(out) == before
-    assert sorted(p.name for p in out.parent.iterdir() if p.name.startswith(".")) == []
+    # Beside OUT: no scratch or old folder of the tool's, every one of the user's intact.
+    siblings = json.loads((out.parent / "siblings.json").read_text())
+    assert sorted(p.name for p in out.parent.iterdir() if p.name.startswith(".")) == siblings
+    for name in siblings:
+        assert (out.parent / name / "important.txt").read_text() == "keep"
 
 
 @given(data=st.data())
