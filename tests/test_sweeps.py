@@ -410,7 +410,6 @@ def test_a_peer_that_is_no_dask_scheduler_is_refused_quickly(
     tmp_path, capsys, monkeypatch, handler, message
 ):
     monkeypatch.setattr(sweeps, "SCHEDULER_TIMEOUT_S", 0.5)
-    monkeypatch.setattr(sweeps.check_scheduler, "__defaults__", (0.5,))
     server, address = _serve(handler)
     try:
         t0 = time.monotonic()

@@ -609,7 +609,7 @@ def analyse(spec: Spec, x: np.ndarray, y: np.ndarray) -> list[dict]:
 SCHEDULER_TIMEOUT_S = 10.0  # a Dask scheduler greets a new connection at once
 
 
-def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
+def check_scheduler(address: str, timeout: float | None = None) -> None:
     """A ValueError unless a Dask scheduler answers at ``address`` (``tcp://HOST:PORT``).
 
     Dask's client waits on a peer that accepts but never answers, and reads an HTTP
@@ -621,6 +621,8 @@ def check_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> None:
     import socket
     import struct
     from urllib.parse import urlsplit
+
+    timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
 
     if "://" not in address:
         address = f"tcp://{address}"  # Dask's default protocol
