@@ -168,28 +168,58 @@ def test_copies_of_a_model_step_its_muscles_as_the_original(how, tmp_path):
 
 
 @pytest.mark.parametrize("share_model", [False, True])
-def test_dm_control_physics_copy_carries_the_muscles(share_model):
+@pytest.mark.parametrize("copy_legacy", [False, True])
+@pytest.mark.parametrize("legacy", [False, True])
+def test_dm_control_physics_copy_carries_the_muscles(legacy, copy_legacy, share_model):
     from forearm_sim.tasks import wrist as wrist_task
 
     physics = wrist_task.make_physics()
-    # As the tasks do: with legacy_step=True, dm_control's copy recomputes the constraint
-    # forces at the end of mj_step1, so even a model without muscles would drift apart.
-    physics.legacy_step = False
+    physics.legacy_step = legacy
     physics.reset()
     physics.initialize_muscles(0.0)
     physics.set_stimulation("ecrb", 1.0)
     physics.step(200)
     clone = physics.copy(share_model=share_model)
-    clone.legacy_step = False
+    assert clone.legacy_step == legacy
+    # A copy stepped in the other mode too: the two modes take the same steps (legacy
+    # finishes each with mj_step1), but dm_control's copy leaves actuator_velocity 0 (a
+    # forward with actuation disabled), which the muscle's force must not depend on.
+    clone.legacy_step = copy_legacy
     for p in (physics, clone):
         p.set_stimulation("ecrb", 1.0)
         p.step(400)
-    np.testing.assert_array_equal(clone.data.act, physics.data.act)
-    assert clone.muscle_force("ecrb") == physics.muscle_force("ecrb")
+    for field in ("qpos", "qvel", "act"):
+        np.testing.assert_array_equal(getattr(clone.data, field), getattr(physics.data, field))
+    if copy_legacy == legacy:  # else the tendon length read is one step apart
+        assert clone.muscle_force("ecrb") == physics.muscle_force("ecrb")
     assert clone.muscle_force("ecrb") > 10.0
     assert 0 < clone.muscle_reading("ecrb").activation <= 1.0
     with pytest.raises(KeyError, match="model 'wrist' has no Hill muscle 'fpl' .it has: ecrb"):
         clone.muscle_force("fpl")
+
+
+@pytest.mark.parametrize("copy_legacy", [False, True])
+def test_a_plain_dm_control_copy_steps_like_the_original(copy_legacy):
+    """dm_control's own Physics of the model file (not the tasks' subclass) in the mode a
+    Physics starts in and the one an Environment sets (issue 20, item 4: a copy stepped
+    with legacy_step=True drifted by 3.5 mrad in 40 steps)."""
+    from dm_control.mujoco import Physics
+
+    physics = Physics.from_xml_path(str(mjcf.path("thumb_ip.xml")))
+    physics.legacy_step = False
+    u = physics.model.actuator("fpl_stimulation").id
+    for _ in range(30):
+        physics.data.ctrl[u] = 0.8
+        physics.step()
+    clone = physics.copy()
+    clone.legacy_step = copy_legacy
+    for p in (physics, clone):
+        for k in range(40):
+            p.data.ctrl[u] = 0.8 if k < 20 else 0.1
+            p.step()
+    for field in ("qpos", "qvel", "act"):
+        np.testing.assert_array_equal(getattr(clone.data, field), getattr(physics.data, field))
+    assert abs(physics.data.qpos[0]) > 0.1  # it moved
 
 
 def test_attach_writes_the_muscle_into_the_model_and_the_layout_follows_n_params(thumb):

@@ -330,28 +330,32 @@ def hill_rate(
 
 
 @njit(cache=True)
-def hill_bias(i, dynprm, biasprm, trnid, actadr, act, ctrl, ten_velocity):
+def hill_bias(i, dynprm, biasprm, actadr, act, ctrl, actuator_velocity):
     """Bias of user-bias actuator ``i``: for a muscle's force actuator -F - c v, with -F
     left in its ``ctrl`` by :func:`hill_rate` in this forward and c its velocity gain
     (its act), so that the force is -F at the current velocity v while
     implicitfast/implicit see the derivative c = -K dt / 2: the step feels
-    -F - K dt (v' - v) / 2 at its new velocity v'."""
+    -F - K dt (v' - v) / 2 at its new velocity v'.
+
+    v is MuJoCo's own ``actuator_velocity`` of this actuator, the velocity its gain term
+    multiplies, so the two cancel whatever that velocity holds (a dm_control
+    ``Physics.copy`` leaves it 0 until the next ``mj_step1`` while the tendon velocity is
+    current; cancelling with the tendon's would leave a force of c times the difference).
+    """
     if not (biasprm[i * NBIAS] == MARK and biasprm[i * NBIAS + 1] == ROLE_FORCE):
         return 0.0
     nu = ctrl.shape[0]
     j = int(biasprm[i * NBIAS + 2])
-    t = trnid[2 * i]
     iv = actadr[i]
     if not (
         0 <= j < nu
         and dynprm[j * NDYN + P_MARK] == MARK
         and dynprm[j * NDYN + P_ROLE] == ROLE_ACTIVATION
         and dynprm[j * NDYN + P_FORCE] == i
-        and 0 <= t < ten_velocity.shape[0]
         and 0 <= iv < act.shape[0]
     ):
         return 0.0
-    gain = act[iv] * ten_velocity[t]  # MuJoCo's gain term for this actuator
+    gain = act[iv] * actuator_velocity[i]  # MuJoCo's gain term for this actuator
     if ctrl[j] != ACT_OK:
         return -gain  # the muscle failed in this step (its code is in ctrl[j]): no force
     return ctrl[i] - gain
@@ -368,6 +372,7 @@ _M_DYNPRM, _M_BIASPRM = _OFF["m.actuator_dynprm"], _OFF["m.actuator_biasprm"]
 _M_TIMESTEP, _M_INTEGRATOR = _OFF["m.opt.timestep"], _OFF["m.opt.integrator"]
 _D_ACT, _D_CTRL = _OFF["d.act"], _OFF["d.ctrl"]
 _D_TEN_LENGTH, _D_TEN_VELOCITY = _OFF["d.ten_length"], _OFF["d.ten_velocity"]
+_D_ACTUATOR_VELOCITY = _OFF["d.actuator_velocity"]
 
 _D_WARNING = _OFF["d.warning"]
 
@@ -457,11 +462,10 @@ def _act_bias(m, d, i):
         i,
         _f64(mb, _M_DYNPRM, nu * NDYN),
         biasprm,
-        _i32(mb, _M_TRNID, 2 * nu),
         _i32(mb, _M_ACTADR, nu),
         _f64(db, _D_ACT, _i64p(mb + _M_NA)[0]),
         _f64(db, _D_CTRL, nu),
-        _f64(db, _D_TEN_VELOCITY, _i64p(mb + _M_NTENDON)[0]),
+        _f64(db, _D_ACTUATOR_VELOCITY, nu),
     )
 
 

@@ -42,6 +42,7 @@ DATA_POINTERS = {
     "ctrl": "mjtNum",
     "ten_length": "mjtNum",
     "ten_velocity": "mjtNum",
+    "actuator_velocity": "mjtNum",
 }
 MODEL_SIZES = ("nu", "na", "ntendon", "nnumeric", "nnumericdata")  # mjtSize
 MODEL_SCALARS = {"opt.timestep": "mjtNum", "opt.integrator": "int"}
