@@ -12,6 +12,21 @@ from forearm_sim.muscle.parameters import ForceLengthAxis, TendonModel, fpl
 from forearm_sim.muscle.scaling import ecrb
 
 
+@pytest.fixture(scope="session", autouse=True)
+def mujoco_warnings_to_logging():
+    """MuJoCo's warnings (its own and the muscles' mju_warning) go to the ``mujoco``
+    logger during the tests, where caplog sees them, instead of stdout and a
+    MUJOCO_LOG.TXT in the working directory."""
+    import logging
+
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(logging.getLogger("mujoco").warning)
+    yield
+    mujoco.set_mju_user_warning(previous)
+
+
 @pytest.fixture(scope="session")
 def fpl_params():
     return fpl()

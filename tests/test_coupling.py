@@ -5,6 +5,7 @@ import copy
 import ctypes
 import functools
 import gc
+import logging
 import math
 import pickle
 import subprocess
@@ -462,6 +463,64 @@ def test_rk4_is_refused_at_attach_and_at_the_step(thumb):
     thumb.model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     with pytest.raises(ValueError, match="cannot be integrated with RK4"):
         step_checked(thumb.model, thumb.data)
+
+
+_NO_FORCE = {
+    "rk4": (
+        "cannot be integrated with RK4 and exerts no force; use implicitfast",
+        "cannot be integrated with RK4",
+    ),
+    "timestep 0": ("needs a timestep > 0 and exerts no force", "opt.timestep must be > 0"),
+    "timestep < 0": ("needs a timestep > 0 and exerts no force", "opt.timestep must be > 0"),
+}
+
+
+@pytest.mark.parametrize("setting", list(_NO_FORCE))
+def test_a_setting_the_muscle_cannot_step_is_warned_by_mujoco_and_raised(thumb, setting, caplog):
+    """RK4 or a timestep <= 0 set after attach under a plain mj_step: the muscle exerts no
+    force, MuJoCo's mjWARN_BADCTRL counts it and mju_warning says why once, at the first
+    count, as MuJoCo's own mj_warning does (issue 20, item 5: nothing was printed)."""
+    thumb.reset({"ip": 0.3})
+    h = thumb.muscles["fpl"]
+    if setting == "rk4":
+        thumb.model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    else:
+        thumb.model.opt.timestep = 0.0 if setting == "timestep 0" else -1e-3
+    said, raised = _NO_FORCE[setting]
+    with caplog.at_level(logging.WARNING, logger="mujoco"):
+        for _ in range(3):
+            thumb.data.ctrl[h.stimulation_id] = 0.8
+            mujoco.mj_step(thumb.model, thumb.data)
+    messages = [r.getMessage() for r in caplog.records if r.name == "mujoco"]
+    assert len(messages) == 1, messages
+    assert messages[0].startswith(f"forearm-sim: the Hill muscle of actuator {h.rate_ids[0]} ")
+    assert said in messages[0]
+    warning = thumb.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL]
+    assert warning.number == 3 * (4 if setting == "rk4" else 1)  # RK4: four stages a step
+    assert warning.lastinfo == h.rate_ids[0]
+    assert thumb.data.actuator_force[h.force_id] == 0.0
+    with pytest.raises(ValueError, match=raised):
+        callbacks.check(thumb.model, thumb.data)
+
+
+def test_without_a_warning_handler_mujoco_prints_the_muscles_warning(tmp_path):
+    """MuJoCo's default for a warning: printed to stderr and appended to MUJOCO_LOG.TXT."""
+    code = """
+        import mujoco
+        from forearm_sim import models
+        m = models.load_thumb()
+        d = mujoco.MjData(m)
+        m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+        mujoco.mj_step(m, d)
+        print("force", d.actuator_force[m.actuator("fpl").id])
+    """
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert out.returncode == 0, out.stderr
+    assert "WARNING: forearm-sim: the Hill muscle of actuator" in out.stderr
+    assert "cannot be integrated with RK4" in (tmp_path / "MUJOCO_LOG.TXT").read_text()
+    assert "force 0.0" in out.stdout
 
 
 @pytest.mark.parametrize("integrator", ["mjINT_EULER", "mjINT_IMPLICIT", "mjINT_IMPLICITFAST"])

@@ -83,8 +83,10 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from llvmlite import binding as llvm
 from llvmlite import ir
 from numba import carray, cfunc, njit, types
+from numba.core import cgutils
 from numba.core.extending import intrinsic
 
 from forearm_sim import _numba_cache  # noqa: F401  (the cache locators, first)
@@ -136,6 +138,7 @@ NBIAS = 10  # mjNBIAS
 # Status codes left in the ctrl of the activation actuator.
 ACT_OK, ACT_BAD_STIMULATION, ACT_BAD_STATE, ACT_STEP_FAILED = 0, 1, 2, 3
 ACT_RESET_FAILED, ACT_BAD_LAYOUT, ACT_RK4, ACT_NO_PARAMETERS = 4, 5, 6, 7
+ACT_BAD_TIMESTEP = 8
 _CODE_TEXT = {
     ACT_BAD_STATE: "has an impossible state",
     ACT_STEP_FAILED: "step failed",
@@ -296,6 +299,8 @@ def hill_rate(
     act[iv] = 0.0  # no implicit stiffness unless this step succeeds
     if integrator == _RK4:
         return _fail(i, ACT_RK4, ids, ctrl)
+    if not (0.0 < dt < math.inf):
+        return _fail(i, ACT_BAD_TIMESTEP, ids, ctrl)
     values = _decode(ndata, adr)
     p = values[:N_PARAMS]
     l_mtu = values[N_PARAMS] + ten_length[t]
@@ -413,6 +418,72 @@ def _i32(base, offset, n):
     return carray(_i32p(_i64p(base + offset)[0]), (n,))
 
 
+def _mujoco_library() -> Path:
+    """The MuJoCo library the bindings load (the same loaded copy: dlopen shares it)."""
+    folder = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
+        found = sorted(folder.glob(pattern))
+        if found:
+            return found[0]
+    raise ImportError(f"forearm-sim: no MuJoCo library in {folder} to read the callback slots")
+
+
+_LIBRARY_PATH = _mujoco_library()
+_LIBRARY = ctypes.CDLL(str(_LIBRARY_PATH))
+# The callbacks call mju_warning by name; the JIT links the name against this library
+# when it compiles or loads them from the cache (no process's address is baked in).
+llvm.load_library_permanently(str(_LIBRARY_PATH))
+
+
+@intrinsic(prefer_literal=True)
+def _mju_warning(typingctx, text, actuator):
+    """Calls MuJoCo's ``mju_warning(text, actuator)``: ``text`` a string literal with one
+    ``%d``. It reaches ``mju_user_warning`` if one is set (e.g.
+    ``mujoco.set_mju_user_warning(logging.getLogger("mujoco").warning)``), else MuJoCo
+    prints it to stderr and appends it to ``MUJOCO_LOG.TXT``, as for its own warnings."""
+    if not isinstance(text, types.StringLiteral):
+        return None
+    message = text.literal_value
+
+    def codegen(context, builder, signature, args):
+        char_p = ir.IntType(8).as_pointer()
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [char_p], var_arg=True), "mju_warning"
+        )
+        builder.call(fn, [context.insert_const_string(builder.module, message), args[1]])
+        return context.get_dummy_value()
+
+    return types.void(text, types.int32), codegen
+
+
+@njit(inline="always")
+def _warn(code, i):
+    """What MuJoCo's mj_warning prints on a warning's first count, for a muscle's code."""
+    if code == ACT_RK4:
+        _mju_warning(
+            "forearm-sim: the Hill muscle of actuator %d cannot be integrated with RK4 and "
+            "exerts no force; use implicitfast, implicit or Euler",
+            i,
+        )
+    elif code == ACT_BAD_TIMESTEP:
+        _mju_warning(
+            "forearm-sim: the Hill muscle of actuator %d needs a timestep > 0 and exerts no force",
+            i,
+        )
+    elif code == ACT_BAD_STIMULATION:
+        _mju_warning(
+            "forearm-sim: NaN stimulation of the Hill muscle of actuator %d: no force this step",
+            i,
+        )
+    else:
+        _mju_warning(
+            "forearm-sim: the Hill muscle of actuator %d failed and exerts no force this "
+            "step (its code is in that actuator's ctrl; forearm_sim.coupling.check names "
+            "the cause)",
+            i,
+        )
+
+
 _SIGNATURE = types.float64(types.voidptr, types.voidptr, types.int32)
 
 
@@ -443,9 +514,11 @@ def _act_dyn(m, d, i):
         _i32p(mb + _M_INTEGRATOR)[0],
     )
     if status != ACT_OK and status != ACT_NO_PARAMETERS:
-        # As mj_warning(d, mjWARN_BADCTRL, i) without the print: mjWarningStat is
-        # {int lastinfo, int number}.
+        # As mj_warning(d, mjWARN_BADCTRL, i), with our message on the first count
+        # (mjWarningStat is {int lastinfo, int number}).
         w = _i32p(db + _D_WARNING + 8 * _BADCTRL)
+        if w[1] == 0:
+            _warn(status, i)
         w[0] = i
         w[1] += 1
     return rate
@@ -469,17 +542,6 @@ def _act_bias(m, d, i):
     )
 
 
-def _mujoco_library() -> ctypes.CDLL:
-    """The MuJoCo library the bindings load (the same loaded copy: dlopen shares it)."""
-    folder = Path(mujoco.__file__).parent
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
-        found = sorted(folder.glob(pattern))
-        if found:
-            return ctypes.CDLL(str(found[0]))
-    raise ImportError(f"forearm-sim: no MuJoCo library in {folder} to read the callback slots")
-
-
-_LIBRARY = _mujoco_library()
 _SLOTS = {"act_dyn": _act_dyn, "act_bias": _act_bias}
 
 
@@ -1046,6 +1108,9 @@ def _error(code, h, model, data):
         return ValueError(STIMULATION_MESSAGE.format(name=h.name, value=u))
     if code == ACT_RK4:
         return ValueError(RK4_MESSAGE)
+    if code == ACT_BAD_TIMESTEP:
+        problem = timestep_problem(float(model.opt.timestep))
+        return ValueError(f"model {model_name(model)!r}: opt.{problem}")
     s = h.state(data)
     what = _CODE_TEXT.get(code, f"failed with code {code}")
     return MuscleStateError(
