@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 
 from forearm_sim import thesis
-from forearm_sim.coupling import callbacks as _callbacks  # noqa: F401  (installs them)
+from forearm_sim.coupling import callbacks as _callbacks  # noqa: F401  (registers the plugin)
 
 MODELS_DIR = Path(__file__).resolve().parent
 THUMB = "thumb_ip.xml"

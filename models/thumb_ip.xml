@@ -7,6 +7,14 @@
      Units: m, kg, s, rad. -->
 <mujoco model="thumb_ip">
   <compiler angle="radian" autolimits="true"/>
+  <!-- The Hill muscles' actuator plugin, registered by importing forearm_sim.models,
+       forearm_sim.tasks or forearm_sim.coupling.simulation: without it this file does
+       not load ("plugin forearm_sim.hill not found"). -->
+  <extension>
+    <plugin plugin="forearm_sim.hill">
+      <instance name="fpl_activation"/>
+    </plugin>
+  </extension>
   <!-- Gravity off: the thesis's loads turn in the horizontal plane. Actuator group 3
        (the torque motor) is disabled until an experiment enables it. -->
   <option timestep="0.0005" integrator="implicitfast" gravity="0 0 0"
@@ -183,19 +191,18 @@
   </equality>
 
   <actuator>
-    <!-- FPL as a Hill muscle (forearm_sim.coupling.callbacks): "fpl" carries the force -F (user
-         bias: a pull shortens the tendon); the neural stimulation u in [0, 1] is the
-         ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
-         two user-dynamics actuators. The force's velocity gain (its act = -K dt / 2, K the
-         muscle step's stiffness) makes implicitfast integrate it implicitly. The
-         parameters are the custom numeric "forearm_sim:fpl". Without forearm-sim's
-         callbacks the muscle is inert. -->
+    <!-- FPL as a Hill muscle (forearm_sim.coupling.callbacks): "fpl" carries the force -F (a
+         pull shortens the tendon), written by the plugin instance "fpl_activation"; the
+         neural stimulation u in [0, 1] is the ctrl of "fpl_stimulation"; the state
+         (activation, CC length) is the act of "fpl_activation" and "fpl_cc_length". The
+         force's velocity gain (its act = -K dt / 2, K the muscle step's stiffness) makes
+         implicitfast integrate it implicitly. The parameters are the custom numeric
+         "forearm_sim:fpl". -->
     <general name="fpl" tendon="fpl" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" dynprm="19960314.0 1.0 2.0"
-             biastype="user" biasprm="19960314.0 1.0 2.0"/>
+             dyntype="user" dynprm="19960314.0 1.0 2.0" biasprm="19960314.0 1.0 2.0"/>
     <general name="fpl_stimulation" tendon="fpl" gainprm="0" ctrlrange="0 1"/>
-    <general name="fpl_activation" tendon="fpl" dyntype="user" gainprm="0"
-             dynprm="19960314.0 2.0 4.0 0.0 1.0 3.0 1478507013.0"/>
+    <plugin name="fpl_activation" instance="fpl_activation" tendon="fpl" actdim="1"
+            dynprm="19960314.0 2.0 4.0 0.0 1.0 3.0 1478507013.0"/>
     <general name="fpl_cc_length" tendon="fpl" dyntype="user" gainprm="0"
              dynprm="19960314.0 3.0"/>
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->

@@ -7,11 +7,17 @@ maximal, the other prime movers at 0.3 of it), at steps from 0.5 to 16 ms agains
 90 deg for the force, 99 deg for the angle; the wrist: within 1 deg of a limit): how a
 run bounces off a hard stop depends on the step.
 
-    python scripts/coupling_accuracy.py          # about a minute
+    python scripts/coupling_accuracy.py                     # about a minute
+    python scripts/coupling_accuracy.py --integrator euler  # the force coupled explicitly
+
+Under ``euler`` MuJoCo treats no actuator velocity derivative implicitly, so the
+muscle's force enters each step explicitly: the coupling an actuator plugin would get
+without a gain MuJoCo can differentiate (docs/mujoco.md, "The plugin route").
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import numpy as np
@@ -23,11 +29,14 @@ from forearm_sim.experiments import mujoco_runs
 DURATION = 0.35
 STEPS = (5e-4, 1e-3, 2e-3, 4e-3, 8e-3, 16e-3)
 REFERENCE_STEP = 5e-5
+INTEGRATORS = {"implicitfast": 3, "euler": 0}  # mjtIntegrator
+_integrator = INTEGRATORS["implicitfast"]
 
 
 def _run(rig: Rig, levels: dict[str, float], reset) -> dict[str, np.ndarray]:
     time, stim = mujoco_runs.maximal_stimulation(DURATION)
     try:
+        rig.model.opt.integrator = _integrator
         reset(rig)
         schedules = {
             name: stimulation_schedule(
@@ -87,6 +96,11 @@ def report(name, simulate, until, muscles, joints):
 
 
 def main() -> None:
+    global _integrator
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--integrator", choices=sorted(INTEGRATORS), default="implicitfast")
+    _integrator = INTEGRATORS[parser.parse_args().integrator]
+
     def thumb_until(ref):
         a = ref["ip_angle_rad"]
         t = ref["time_s"]

@@ -59,7 +59,7 @@ class MusclePhysics(mujoco.Physics):
         self.legacy_step = state["legacy_step"]
 
     def step(self, nstep=1):
-        callbacks.install_callbacks()
+        callbacks.check_plugin(self.model.ptr)
         if problem := callbacks.timestep_problem(float(self.model.opt.timestep)):
             raise ValueError(f"model {callbacks.model_name(self.model.ptr)!r}: opt.{problem}")
         t0 = float(self.data.time)
@@ -124,9 +124,10 @@ def add_delay_lines(spec, muscles: Mapping[str, Musculotendon]) -> None:
         a.target = name
         a.trntype = mj.mjtTrn.mjTRN_TENDON
         a.gainprm = [0] * 10
-        a.dyntype = mj.mjtDyn.mjDYN_USER
         a.dynprm = [callbacks.MARK, callbacks.ROLE_DELAY] + [0] * 8
         a.actdim = n
+        # A plugin instance: MuJoCo zeroes its rates and calls no global mjcb_act_dyn.
+        callbacks.make_plugin_instance(spec, a)
 
 
 class MuscleTask(base.Task):

@@ -2,7 +2,6 @@
 callbacks, resets, warnings, integrators, several muscles."""
 
 import copy
-import ctypes
 import functools
 import gc
 import logging
@@ -239,7 +238,9 @@ def test_attach_writes_the_muscle_into_the_model_and_the_layout_follows_n_params
 # --- item 2: stepping never drifts ------------------------------------------------------------
 
 
-def test_plain_mj_step_anywhere_steps_the_muscle_and_without_callbacks_it_is_inert(thumb):
+def test_plain_mj_step_anywhere_steps_the_muscle_whatever_the_global_callbacks_hold(thumb):
+    """The muscle is an actuator plugin: MuJoCo's global mjcb_act_dyn/mjcb_act_bias, which
+    another library may set, neither step it nor change its force."""
     thumb.reset({"ip": 0.3})
     h = thumb.muscles["fpl"]
     ref = copy.copy(thumb.data)
@@ -249,31 +250,21 @@ def test_plain_mj_step_anywhere_steps_the_muscle_and_without_callbacks_it_is_ine
         mujoco.mj_step(thumb.model, ref)
     mujoco.mj_forward(thumb.model, ref)
     np.testing.assert_array_equal(ref.act, thumb.data.act)
-    # With the callbacks removed (another library took the slots), the state stays put
-    # and the force is zero: nothing integrates stale rates.
-    before = thumb.data.act.copy()
-    mujoco.set_mjcb_act_dyn(None)
-    mujoco.set_mjcb_act_bias(None)
+    other = copy.copy(thumb.data)
+    mujoco.set_mjcb_act_dyn(lambda m, d, i: 123.0)  # another library's callbacks
+    mujoco.set_mjcb_act_bias(lambda m, d, i: -456.0)
     try:
-        for _ in range(500):
-            mujoco.mj_step(thumb.model, thumb.data)
-        np.testing.assert_array_equal(thumb.data.act, before)
-        assert thumb.data.act[h.act_adr[0]] <= 1.0
-        with pytest.raises(RuntimeError, match="native callbacks were not installed"):
-            callbacks.check(thumb.model, thumb.data)
-    finally:
-        callbacks.install_callbacks()
-    assert callbacks.callbacks_installed()
-
-
-def test_another_callback_in_the_slot_is_refused():
-    mujoco.set_mjcb_act_dyn(lambda m, d, i: 0.0)
-    try:
-        with pytest.raises(RuntimeError, match="need mujoco's mjcb_act_dyn, but another"):
-            callbacks.install_callbacks()
+        for _ in range(100):
+            mujoco.mj_step(thumb.model, other)
     finally:
         mujoco.set_mjcb_act_dyn(None)
-        callbacks.install_callbacks()
+        mujoco.set_mjcb_act_bias(None)
+    for _ in range(100):
+        mujoco.mj_step(thumb.model, thumb.data)
+    np.testing.assert_array_equal(other.act, thumb.data.act)
+    np.testing.assert_array_equal(other.qpos, thumb.data.qpos)
+    np.testing.assert_array_equal(other.actuator_force, thumb.data.actuator_force)
+    callbacks.check(thumb.model, thumb.data)
 
 
 # --- item 3: the registry -----------------------------------------------------------------------
@@ -744,7 +735,7 @@ def test_a_rig_takes_the_largest_measured_timestep():
         rig.close()
 
 
-# --- issue 20, items 1-2: no silent inert muscle; the slots read from MuJoCo itself --------
+# --- issue 20, items 1-2: no silent inert muscle; nothing rests on MuJoCo's global slots ---
 
 
 def _python(code: str) -> subprocess.CompletedProcess:
@@ -769,70 +760,91 @@ def test_the_models_alone_step_their_muscles_under_plain_mj_step():
     assert float(out.stdout) < -1.0  # N: the muscle pulls (it was 0, inert)
 
 
-def test_a_slot_taken_before_import_is_reported_and_every_run_refuses():
+def test_without_forearm_sim_a_model_file_does_not_load():
+    """A model names its plugin: where forearm-sim has not registered it, loading fails
+    loudly instead of stepping an inert muscle (the callbacks' failure mode)."""
+    out = _python(f"""
+        import mujoco
+        try:
+            mujoco.MjModel.from_xml_path({str(mjcf.path("thumb_ip.xml"))!r})
+        except ValueError as exc:
+            print("refused:", exc)
+        import forearm_sim.models
+        m = mujoco.MjModel.from_xml_path({str(mjcf.path("thumb_ip.xml"))!r})
+        print("loaded", m.nplugin)
+    """)
+    assert out.returncode == 0, out.stderr
+    assert "refused: XML Error: plugin forearm_sim.hill not found" in out.stdout
+    assert "loaded 1" in out.stdout
+
+
+def test_c_callbacks_set_before_import_or_written_into_the_globals_change_nothing():
+    """Another library's native callbacks in MuJoCo's global slots, set before forearm-sim
+    was imported or written into the globals by C code: the muscle's run is the same."""
     out = _python("""
-        import ctypes, warnings
+        import ctypes
         import mujoco
         c = ctypes
         signature = c.CFUNCTYPE(c.c_double, c.c_void_p, c.c_void_p, c.c_int)
-        other = signature(lambda m, d, i: 0.0)  # another library's native callback, first
+        other = signature(lambda m, d, i: 7.0)  # another library's native callback, first
         mujoco.set_mjcb_act_bias(other)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            from forearm_sim.coupling import callbacks
-        print([str(w.message) for w in caught if "mjcb_act_bias" in str(w.message)][:1])
+        from forearm_sim.coupling import callbacks
         from forearm_sim.coupling.simulation import Rig, run
-        rig = Rig.thumb()
-        try:
-            run(rig, 0.01, stimulation={"fpl": lambda t: 0.5})
-        except RuntimeError as exc:
-            print("refused:", exc)
+        def peak():
+            rig = Rig.thumb(load="medium")
+            try:
+                return run(rig, 0.1, stimulation={"fpl": lambda t: 0.5})["fpl_force_N"].max()
+            finally:
+                rig.close()
+        with_bias = peak()
+        mujoco.set_mjcb_act_bias(None)
+        slot = c.c_void_p.in_dll(callbacks._LIBRARY, "mjcb_act_dyn")
+        slot.value = c.cast(other, c.c_void_p).value  # C code writing the global
+        with_dyn = peak()
+        slot.value = None
+        print(float(with_bias), float(with_dyn), float(peak()))
     """)
     assert out.returncode == 0, out.stderr
-    assert "need mujoco's mjcb_act_bias, but another callback holds it" in out.stdout
-    assert out.stdout.count("mjcb_act_bias") >= 2 and "refused:" in out.stdout
+    with_bias, with_dyn, alone = (float(x) for x in out.stdout.split())
+    assert with_bias == with_dyn == alone > 1.0  # N
 
 
-def test_a_slot_written_by_c_code_is_seen_and_no_run_installs_over_it():
-    """A C library writing the global directly: the bindings' getter still returns our
-    object, but MuJoCo holds the other address."""
-    other = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int)(
-        lambda m, d, i: 0.0
-    )
-    slot = ctypes.c_void_p.in_dll(callbacks._LIBRARY, "mjcb_act_dyn")
-    ours = slot.value
-    slot.value = ctypes.cast(other, ctypes.c_void_p).value
+def test_a_model_pointing_at_another_plugin_slot_is_refused_before_it_steps():
+    """A model stores its plugin's slot in MuJoCo's table, a number of one process (an MJB
+    pickle from a process that registered other plugins first would point elsewhere)."""
+    rig = Rig.thumb()
     try:
-        assert mujoco.get_mjcb_act_dyn() is not None  # the getter cannot tell
-        assert not callbacks.callbacks_installed()
-        with pytest.raises(RuntimeError, match="mjcb_act_dyn, but another callback holds it"):
-            callbacks.install_callbacks()
-        env_rig = Rig.thumb()
-        try:
-            with pytest.raises(RuntimeError, match="mjcb_act_dyn"):
-                run(env_rig, 0.01, stimulation={"fpl": lambda t: 0.5})
-        finally:
-            env_rig.close()
-        assert slot.value == ctypes.cast(other, ctypes.c_void_p).value  # left as it was
+        instance = rig.model.actuator_plugin[rig.model.actuator("fpl_activation").id]
+        rig.model.plugin[instance] = callbacks.PLUGIN_SLOT - 1
+        with pytest.raises(RuntimeError, match=r"'fpl_activation' is an instance of the plugin"):
+            run(rig, 0.01, stimulation={"fpl": lambda t: 0.5})
+        with pytest.raises(RuntimeError, match=r"forearm_sim.hill' is at slot"):
+            callbacks.check(rig.model, rig.data)
+        assert rig.data.time == 0.0
     finally:
-        slot.value = ours
-    assert callbacks.callbacks_installed()
+        rig.model.plugin[instance] = callbacks.PLUGIN_SLOT
+        rig.close()
 
 
-def test_replacing_one_slot_later_is_caught_at_the_next_check():
-    """Replacing only mjcb_act_dyn froze the force (-115.5 N held at u = 0)."""
+def test_a_foreign_callback_set_mid_task_changes_nothing():
+    """Replacing only mjcb_act_dyn froze the callbacks' force (-115.5 N held at u = 0)."""
     from forearm_sim import tasks
 
-    env = tasks.load("thumb_inertia_medium")
-    env.reset()
-    env.step([1.0])
+    envs = [tasks.load("thumb_inertia_medium", task_kwargs={"random": 1}) for _ in range(2)]
+    for env in envs:
+        env.reset()
+        for _ in range(20):  # past the 50 ms delay
+            env.step([1.0])
     mujoco.set_mjcb_act_dyn(lambda m, d, i: 0.0)
     try:
-        with pytest.raises(RuntimeError, match="mjcb_act_dyn, but another callback holds it"):
-            env.step([0.0])
+        envs[0].step([0.0])
     finally:
         mujoco.set_mjcb_act_dyn(None)
-        callbacks.install_callbacks()
+    envs[1].step([0.0])
+    a, b = (e.physics for e in envs)
+    np.testing.assert_array_equal(a.data.act, b.data.act)
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+    assert a.muscle_force("fpl") == b.muscle_force("fpl") != 0.0
 
 
 def test_a_geared_force_actuator_is_refused_at_attach():

@@ -158,11 +158,10 @@ def test_cc_axis_through_the_mujoco_coupling_holds_act_fl_po():
         data.qpos[0] = 0.52
         callbacks.initialize(model, data, activation=0.6)
         mjcf.set_lock(model, data, "ip_lock", active=True, angle=0.52)
-        with callbacks.hill_callbacks():
-            for _ in range(400):
-                data.ctrl[h.stimulation_id] = 0.6
-                mujoco.mj_step(model, data)
-            mujoco.mj_forward(model, data)
+        for _ in range(400):
+            data.ctrl[h.stimulation_id] = 0.6
+            mujoco.mj_step(model, data)
+        mujoco.mj_forward(model, data)
         s = h.state(data)
         fl = muscle.force_length_factor(s.cc_length, h.mtu_length(data))
         # On the cc axis F-L is read at the CC length: here, away from 1.

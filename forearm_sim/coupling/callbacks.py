@@ -1,67 +1,70 @@
-"""The Hill muscle inside MuJoCo: native callbacks that read the muscle from the model.
+"""The Hill muscle inside MuJoCo: an actuator plugin whose native callbacks read the muscle
+from the model.
 
 A model carries its muscles (see ``models/README.md``). Per muscle ``<name>`` it has a
 tendon ``<name>``, a custom numeric ``forearm_sim:<name>`` holding the packed parameters
 (:func:`forearm_sim.muscle.musculotendon.pack`) and the length offset, and four actuators on the
 tendon:
 
-* ``<name>`` — the force: ``biastype="user"``, ``dyntype="user"`` and
-  ``gaintype="affine"`` with ``gainprm="0 0 1"`` (a gain on the tendon velocity times its
-  ``act``). Each forward sets its ``act`` to ``-K dt / 2`` (K = dF/dL of the implicit
-  muscle step: the SEC in series with the CC's force-velocity response, N/m; half of it
-  is stable at any step, see ``_IMPLICIT_SHARE``) and its bias cancels that gain: the
-  force is -F at the current velocity v, and ``implicitfast``/``implicit`` integrate it
+* ``<name>`` — the force: ``gaintype="affine"`` with ``gainprm="0 0 1"`` (a gain on the
+  tendon velocity times its ``act``, ``dyntype="user"``). Each forward sets its ``act``
+  to ``-K dt / 2`` (K = dF/dL of the implicit muscle step: the SEC in series with the
+  CC's force-velocity response, N/m; half of it is stable at any step, see
+  ``_IMPLICIT_SHARE``) and the plugin writes its force, -F, in place of the gain term:
+  MuJoCo differentiates the gain, so ``implicitfast``/``implicit`` integrate the force
   as ``-F - K dt (v' - v) / 2`` at the step's new velocity v' — the muscle's stiffness
   is treated implicitly, which keeps 2 ms steps stable on the 7.5e-7 kg m^2 phalanx;
 * ``<name>_stimulation`` — no force; its ``ctrl`` is the neural stimulation u in [0, 1]
   (already past the electromechanical delay);
-* ``<name>_activation`` and ``<name>_cc_length`` — ``dyntype="user"``, no force; their
-  ``act`` is the muscle state (activation, CC length in m).
+* ``<name>_activation`` — an instance of the actuator plugin :data:`PLUGIN_NAME`
+  (``<plugin plugin="forearm_sim.hill" .../>``, declared in the model's
+  ``<extension>``); its ``act`` is the activation;
+* ``<name>_cc_length`` — ``dyntype="user"``, no force; its ``act`` is the CC length, m.
 
 The ids that tie these together are written into the activation actuator's ``dynprm``
 (:func:`attach` fixes them from the names), with a tag of the muscle's name that the
 numeric repeats, so a copy of a model is its own description: ``copy.copy``, pickling,
 dm_control's ``Physics.copy`` with or without ``share_model``, ``mj_saveLastXML`` and a
-reload, and a recompiled :class:`mujoco.MjSpec` (from such XML) all carry their muscles
-and their state, and step exactly as the original.
+reload, and :class:`mujoco.MjSpec` (from such XML, or written by :func:`attach_spec`)
+all carry their muscles and their state, and step exactly as the original.
 
-MuJoCo computes ``act_dot`` of user dynamics with ``mjcb_act_dyn`` and user bias forces
-with ``mjcb_act_bias``, both inside ``mj_fwdActuation`` (so in ``mj_step2``, after any
-new stimulation). This module installs two numba ``@cfunc`` callbacks there at import
-(when no other is installed): they run natively, without the GIL, and read everything
-from the raw ``mjModel``/``mjData`` — no Python registry is involved in stepping. For
-the activation actuator, one compiled kernel per step
+Importing this module registers the plugin with MuJoCo (``mjp_registerPlugin``; its
+callbacks are numba ``@cfunc``\\ s: they run natively, without the GIL, and read
+everything from the raw ``mjModel``/``mjData``). A model file names the plugin, so
+where it is not registered the file does not load ("plugin forearm_sim.hill not
+found") instead of stepping an inert muscle, and MuJoCo's global ``mjcb_act_dyn`` and
+``mjcb_act_bias``, which another library may hold, play no part. Inside
+``mj_fwdActuation`` (so in ``mj_step2``, after any new stimulation) MuJoCo calls, per
+muscle, the plugin's ``actuator_act_dot`` (after the built-in rates) and its
+``compute`` (after the built-in forces). The first (:func:`hill_rate`), one compiled
+kernel per step,
 
 1. re-initialises a state that a reset zeroed (activation 0, CC length at passive
    equilibrium at the current posture),
-2. writes the force -F at the current state and tendon length for the bias callback
-   (into the force actuator's ``ctrl``, which MuJoCo does not use),
+2. computes the force -F at the current state and tendon length, for ``compute``
+   (left in the force actuator's ``ctrl``, which MuJoCo does not use),
 3. takes the second-order muscle step over ``opt.timestep``
    (:func:`~forearm_sim.muscle.musculotendon.extrapolated_step_kernel`: backward Euler
    extrapolated from steps of dt and dt/2, L-stable) along the tendon length from L to
-   the length predicted at the step's end (L + dt dL/dt), and returns its increments
+   the length predicted at the step's end (L + dt dL/dt), and writes its increments
    divided by dt as the rates, so MuJoCo's Euler update of ``act`` lands exactly on it,
 4. sets the force's velocity gain from that step's stiffness dF/dL at its end (exact, by
    the implicit function theorem at the three solves' roots).
 
-Actuators marked with role ``ROLE_DELAY`` (the tasks' delay lines) get zero rates: their
-``act`` holds stimulations in flight, written by the task between steps.
-
-Without these callbacks (a process that never imported forearm-sim, or one that replaced
-them) the muscle is inert: its rates and force are zero (MuJoCo's rule for user
-callbacks that are not set), except that the force's velocity gain keeps its last
-value ``-K dt / 2`` (a damper of K dt / 2, N s/m); every forearm-sim run
-loop checks that the callbacks are installed.
+The second (:func:`hill_force`) writes the force. Actuators marked with role
+``ROLE_DELAY`` (the tasks' delay lines) are plugin instances too, so MuJoCo leaves their
+rates zero: their ``act`` holds stimulations in flight, written by the task between
+steps.
 
 A native callback cannot raise. A stimulation outside [0, 1] is clamped, as MuJoCo clamps
 any limited control (``ctrlrange`` 0 1); the run loops and tasks refuse one first. A
 failing muscle (NaN stimulation, impossible state, step that did not converge, a model
-whose ids or parameter layout do not match, RK4) is inert for that step, its code is
-left in the ``ctrl`` of its activation actuator and MuJoCo's ``mjWARN_BADCTRL`` counter
-is raised (``lastinfo`` = that actuator);
-:func:`check` turns it into an exception that names the muscle, time and cause (the tasks
-call it after every step; the run loop reads the codes and warning counters after every
-step with :func:`exchange` and calls it when one is set).
+whose ids or parameter layout do not match, RK4, a timestep <= 0) exerts no force for
+that step, its code is left in the ``ctrl`` of its activation actuator and MuJoCo's
+``mjWARN_BADCTRL`` counter is raised (``lastinfo`` = that actuator, ``mju_warning`` on
+the first count); :func:`check` turns it into an exception that names the muscle, time
+and cause (the tasks call it after every step; the run loop reads the codes and warning
+counters after every step with :func:`exchange` and calls it when one is set).
 RK4 is refused: it would combine four secant slopes of the implicit step.
 
 The muscle sees its musculotendon length as the model's reference length plus the change
@@ -71,11 +74,10 @@ belly's aponeurosis, which the lumped model has not); the numeric stores that of
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import dataclasses
 import math
-import warnings
+import re
 import weakref
 import zlib
 from collections.abc import Mapping
@@ -202,7 +204,7 @@ def _fail(i, code, ids, ctrl):
         if 0 <= j < ctrl.shape[0]:
             ctrl[j] = 0.0
     ctrl[i] = code
-    return 0.0, code
+    return code
 
 
 @njit(cache=True)
@@ -268,34 +270,30 @@ def hill_rate(
     trnid,
     actadr,
     act,
+    act_dot,
     ctrl,
     ten_length,
     ten_velocity,
     dt,
     integrator,
 ):
-    """act_dot of user-dynamics actuator ``i``: what the native callback computes.
+    """The plugin's ``actuator_act_dot`` for the muscle whose activation actuator is ``i``.
 
-    For an activation actuator, steps its muscle (see the module docstring): writes the
-    CC rate into the ``ctrl`` of the CC-length actuator and the status into its own.
+    Steps the muscle (see the module docstring): writes the rates of its activation and
+    CC length into ``act_dot`` (0 for the force's act, its velocity gain, set here),
+    the force -F into the force actuator's ``ctrl`` for :func:`hill_force` and the
+    status into its own ``ctrl``.
 
     Returns:
-        (rate, status): act_dot and an ACT_* code.
+        An ACT_* code.
     """
-    base = i * NDYN
-    if dynprm[base + P_MARK] != MARK:
-        return 0.0, ACT_OK
-    role = dynprm[base + P_ROLE]
-    if role == ROLE_CC:
-        return ctrl[i], ACT_OK
-    if role != ROLE_ACTIVATION:  # CC done; the force's act (its gain) is set below
-        return 0.0, ACT_OK
     code, fid, sid, cid, adr, t, ia, ic, iv = _muscle(
         i, dynprm, biasprm, nadr, nsize, ndata, trnid, actadr, act
     )
     ids = (fid, cid)
     if code != ACT_OK or t >= ten_length.shape[0]:
         return _fail(i, code if code != ACT_OK else ACT_BAD_LAYOUT, ids, ctrl)
+    act_dot[ia] = act_dot[ic] = act_dot[iv] = 0.0  # MuJoCo's Euler update keeps act[iv]
     act[iv] = 0.0  # no implicit stiffness unless this step succeeds
     if integrator == _RK4:
         return _fail(i, ACT_RK4, ids, ctrl)
@@ -328,42 +326,35 @@ def hill_rate(
     # The step's stiffness K = dF/dL at its end (SEC in series with the CC's F-V
     # response): the force actuator's velocity gain is -K dt / 2.
     act[iv] = -_IMPLICIT_SHARE * max(out[OUT_STIFFNESS], 0.0) * dt
-    ctrl[fid] = -force_kernel(p, a, l_cc, l_mtu)  # the force, for hill_bias
-    ctrl[cid] = (out[OUT_LCC] - l_cc) / dt
+    ctrl[fid] = -force_kernel(p, a, l_cc, l_mtu)  # the force, for hill_force
+    act_dot[ia] = (out[OUT_ACT] - a) / dt
+    act_dot[ic] = (out[OUT_LCC] - l_cc) / dt
     ctrl[i] = ACT_OK
-    return (out[OUT_ACT] - a) / dt, ACT_OK
+    return ACT_OK
 
 
 @njit(cache=True)
-def hill_bias(i, dynprm, biasprm, actadr, act, ctrl, actuator_velocity):
-    """Bias of user-bias actuator ``i``: for a muscle's force actuator -F - c v, with -F
-    left in its ``ctrl`` by :func:`hill_rate` in this forward and c its velocity gain
-    (its act), so that the force is -F at the current velocity v while
-    implicitfast/implicit see the derivative c = -K dt / 2: the step feels
-    -F - K dt (v' - v) / 2 at its new velocity v'.
-
-    v is MuJoCo's own ``actuator_velocity`` of this actuator, the velocity its gain term
-    multiplies, so the two cancel whatever that velocity holds (a dm_control
-    ``Physics.copy`` leaves it 0 until the next ``mj_step1`` while the tendon velocity is
-    current; cancelling with the tendon's would leave a force of c times the difference).
+def hill_force(i, dynprm, biasprm, ctrl, force):
+    """The plugin's ``compute`` for the muscle whose activation actuator is ``i``: the
+    force actuator's force is -F, left in its ``ctrl`` by :func:`hill_rate` in this
+    forward (0 if the muscle failed in it), in place of MuJoCo's gain term (its act
+    times its velocity), whose derivative -K dt / 2 implicitfast/implicit keep: the step
+    feels -F - K dt (v' - v) / 2 at its new velocity v'. The plugin's own actuator
+    exerts none.
     """
-    if not (biasprm[i * NBIAS] == MARK and biasprm[i * NBIAS + 1] == ROLE_FORCE):
-        return 0.0
+    force[i] = 0.0
     nu = ctrl.shape[0]
-    j = int(biasprm[i * NBIAS + 2])
-    iv = actadr[i]
+    fid = int(dynprm[i * NDYN + P_FORCE])
     if not (
-        0 <= j < nu
-        and dynprm[j * NDYN + P_MARK] == MARK
-        and dynprm[j * NDYN + P_ROLE] == ROLE_ACTIVATION
-        and dynprm[j * NDYN + P_FORCE] == i
-        and 0 <= iv < act.shape[0]
+        dynprm[i * NDYN + P_MARK] == MARK
+        and dynprm[i * NDYN + P_ROLE] == ROLE_ACTIVATION
+        and 0 <= fid < nu
+        and biasprm[fid * NBIAS] == MARK
+        and biasprm[fid * NBIAS + 1] == ROLE_FORCE
+        and biasprm[fid * NBIAS + 2] == i
     ):
-        return 0.0
-    gain = act[iv] * actuator_velocity[i]  # MuJoCo's gain term for this actuator
-    if ctrl[j] != ACT_OK:
-        return -gain  # the muscle failed in this step (its code is in ctrl[j]): no force
-    return ctrl[i] - gain
+        return
+    force[fid] = ctrl[fid] if ctrl[i] == ACT_OK else 0.0
 
 
 # --- native callbacks -------------------------------------------------------------------
@@ -377,7 +368,8 @@ _M_DYNPRM, _M_BIASPRM = _OFF["m.actuator_dynprm"], _OFF["m.actuator_biasprm"]
 _M_TIMESTEP, _M_INTEGRATOR = _OFF["m.opt.timestep"], _OFF["m.opt.integrator"]
 _D_ACT, _D_CTRL = _OFF["d.act"], _OFF["d.ctrl"]
 _D_TEN_LENGTH, _D_TEN_VELOCITY = _OFF["d.ten_length"], _OFF["d.ten_velocity"]
-_D_ACTUATOR_VELOCITY = _OFF["d.actuator_velocity"]
+_D_ACT_DOT, _D_ACTUATOR_FORCE = _OFF["d.act_dot"], _OFF["d.actuator_force"]
+_M_ACTUATOR_PLUGIN, _M_NOUT = _OFF["m.actuator_plugin"], _OFF["m.nout"]
 
 _D_WARNING = _OFF["d.warning"]
 
@@ -484,20 +476,29 @@ def _warn(code, i):
         )
 
 
-_SIGNATURE = types.float64(types.voidptr, types.voidptr, types.int32)
+@njit(inline="always")
+def _actuator_of(mb, nu, instance):
+    """The actuator that is plugin instance ``instance`` (MuJoCo calls a plugin once per
+    instance; each Hill muscle's activation actuator is one), -1 if none."""
+    plugin = _i32(mb, _M_ACTUATOR_PLUGIN, nu)
+    for i in range(nu):
+        if plugin[i] == instance:
+            return i
+    return -1
 
 
-@cfunc(_SIGNATURE, nopython=True, cache=True)
-def _act_dyn(m, d, i):
+@cfunc(types.void(types.voidptr, types.voidptr, types.int32), nopython=True, cache=True)
+def _act_dot(m, d, instance):
     mb, db = _address(m), _address(d)
     nu = _i64p(mb + _M_NU)[0]
     na = _i64p(mb + _M_NA)[0]
+    i = _actuator_of(mb, nu, instance)
+    dynprm = _f64(mb, _M_DYNPRM, nu * NDYN)
+    if i < 0 or dynprm[i * NDYN + P_MARK] != MARK or dynprm[i * NDYN + P_ROLE] != ROLE_ACTIVATION:
+        return  # a delay line (ROLE_DELAY): MuJoCo zeroed its rates; the task writes its act
     ntendon = _i64p(mb + _M_NTENDON)[0]
     nnum = _i64p(mb + _M_NNUMERIC)[0]
-    dynprm = _f64(mb, _M_DYNPRM, nu * NDYN)
-    if dynprm[i * NDYN + P_MARK] != MARK:
-        return 0.0
-    rate, status = hill_rate(
+    status = hill_rate(
         i,
         dynprm,
         _f64(mb, _M_BIASPRM, nu * NBIAS),
@@ -507,6 +508,7 @@ def _act_dyn(m, d, i):
         _i32(mb, _M_TRNID, 2 * nu),
         _i32(mb, _M_ACTADR, nu),
         _f64(db, _D_ACT, na),
+        _f64(db, _D_ACT_DOT, na),
         _f64(db, _D_CTRL, nu),
         _f64(db, _D_TEN_LENGTH, ntendon),
         _f64(db, _D_TEN_VELOCITY, ntendon),
@@ -521,78 +523,159 @@ def _act_dyn(m, d, i):
             _warn(status, i)
         w[0] = i
         w[1] += 1
-    return rate
 
 
-@cfunc(_SIGNATURE, nopython=True, cache=True)
-def _act_bias(m, d, i):
+@cfunc(
+    types.void(types.voidptr, types.voidptr, types.int32, types.int32), nopython=True, cache=True
+)
+def _compute(m, d, instance, capability):
     mb, db = _address(m), _address(d)
     nu = _i64p(mb + _M_NU)[0]
-    biasprm = _f64(mb, _M_BIASPRM, nu * NBIAS)
-    if biasprm[i * NBIAS] != MARK:
-        return 0.0
-    return hill_bias(
+    i = _actuator_of(mb, nu, instance)
+    if i < 0 or _i64p(mb + _M_NOUT)[0] != nu:  # attach refuses multi-output actuators
+        return
+    hill_force(
         i,
         _f64(mb, _M_DYNPRM, nu * NDYN),
-        biasprm,
-        _i32(mb, _M_ACTADR, nu),
-        _f64(db, _D_ACT, _i64p(mb + _M_NA)[0]),
+        _f64(mb, _M_BIASPRM, nu * NBIAS),
         _f64(db, _D_CTRL, nu),
-        _f64(db, _D_ACTUATOR_VELOCITY, nu),
+        _f64(db, _D_ACTUATOR_FORCE, nu),
     )
 
 
-_SLOTS = {"act_dyn": _act_dyn, "act_bias": _act_bias}
+@cfunc(types.int32(types.voidptr, types.int32), nopython=True, cache=True)
+def _nstate(m, instance):
+    return 0  # the muscle's state is its actuators' act
 
 
-def _slot(name: str) -> int:
-    """The address MuJoCo's global ``mjcb_<name>`` holds now (0 if none). Read from the
-    library itself: the bindings' getter returns the last object set through them, not
-    what a C library may have written since."""
-    return ctypes.c_void_p.in_dll(_LIBRARY, f"mjcb_{name}").value or 0
+@cfunc(types.int32(types.voidptr, types.voidptr, types.int32), nopython=True, cache=True)
+def _init(m, d, instance):
+    return 0
 
 
-def install_callbacks() -> None:
-    """Installs the native callbacks as ``mjcb_act_dyn`` and ``mjcb_act_bias``.
+@cfunc(
+    types.void(types.voidptr, types.voidptr, types.voidptr, types.int32),
+    nopython=True,
+    cache=True,
+)
+def _reset(m, plugin_state, plugin_data, instance):
+    return  # a zeroed act is re-initialised at rest by the next step (hill_rate)
+
+
+def _plugin_members() -> list[str]:
+    """The members of ``mjpPlugin`` in the order MuJoCo's shipped ``mjplugin.h``
+    declares them (``mujoco.introspect`` describes no plugin struct)."""
+    header = Path(mujoco.__file__).parent / "include" / "mujoco" / "mjplugin.h"
+    try:
+        text = header.read_text()
+    except OSError as exc:
+        raise ImportError(f"forearm-sim: cannot read MuJoCo's {header}: {exc}") from None
+    body = re.search(r"struct mjpPlugin_ \{(.*?)\n\}", text, re.S)
+    if body is None:
+        raise ImportError(f"forearm-sim: no struct mjpPlugin_ in {header}")
+    code = re.sub(r"//[^\n]*", "", body.group(1))
+    return [f or v for f, v in re.findall(r"\(\s*\*\s*(\w+)\s*\)\s*\(|(\w+)\s*(?:\[\w*\])?;", code)]
+
+
+_CALL = ctypes.c_void_p  # a function pointer
+_PLUGIN_LAYOUT = [
+    ("name", ctypes.c_char_p),
+    ("nattribute", ctypes.c_int),
+    ("attributes", ctypes.c_void_p),
+    ("capabilityflags", ctypes.c_int),
+    ("needstage", ctypes.c_int),
+    *(
+        (name, _CALL)
+        for name in (
+            "nstate nsensordata init destroy copy reset compute advance visualize "
+            "actuator_act_dot sdf_distance sdf_gradient sdf_staticdistance sdf_attribute sdf_aabb"
+        ).split()
+    ),
+]
+if _plugin_members() != [name for name, _ in _PLUGIN_LAYOUT]:
+    raise ImportError(
+        f"forearm-sim: MuJoCo {mujoco.__version__}'s mjpPlugin has the members "
+        f"{_plugin_members()}, forearm-sim registers {[n for n, _ in _PLUGIN_LAYOUT]}"
+    )
+
+
+class _MjpPlugin(ctypes.Structure):
+    _fields_ = _PLUGIN_LAYOUT
+
+
+PLUGIN_NAME = "forearm_sim.hill"
+"""The actuator plugin every Hill muscle's activation actuator is an instance of."""
+_OURS = {
+    "nstate": _nstate,
+    "init": _init,
+    "reset": _reset,
+    "compute": _compute,
+    "actuator_act_dot": _act_dot,
+}
+_LIBRARY.mjp_getPlugin.restype = ctypes.POINTER(_MjpPlugin)
+_LIBRARY.mjp_getPlugin.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_int)]
+_LIBRARY.mjp_getPluginAtSlot.restype = ctypes.POINTER(_MjpPlugin)
+_LIBRARY.mjp_getPluginAtSlot.argtypes = [ctypes.c_int]
+_LIBRARY.mjp_registerPlugin.restype = ctypes.c_int
+
+
+def _is_ours(plugin) -> bool:
+    return bool(plugin) and all(
+        getattr(plugin.contents, name) == f.address for name, f in _OURS.items()
+    )
+
+
+def _register() -> int:
+    """Registers the plugin with MuJoCo (once per process), returns its slot.
 
     Raises:
-        RuntimeError: another callback holds either slot (named, with its address).
+        ImportError: another plugin holds the name (MuJoCo would abort on registering it).
     """
-    for name, ours in _SLOTS.items():
-        current = _slot(name)
-        if current not in (0, ours.address):
-            raise RuntimeError(
-                f"forearm-sim's Hill muscles need mujoco's mjcb_{name}, but another callback "
-                f"holds it (address {current:#x}); without it the muscles are inert. Remove "
-                "the other callback (mujoco.set_mjcb_" + name + "(None)) before stepping"
+    slot = ctypes.c_int(-1)
+    found = _LIBRARY.mjp_getPlugin(PLUGIN_NAME.encode(), ctypes.byref(slot))
+    if found:
+        if not _is_ours(found):
+            raise ImportError(
+                f"forearm-sim: another library registered a MuJoCo plugin named {PLUGIN_NAME!r}"
             )
-    for name, ours in _SLOTS.items():
-        getattr(mujoco, f"set_mjcb_{name}")(ours.ctypes)
+        return slot.value
+    plugin = _MjpPlugin()
+    _LIBRARY.mjp_defaultPlugin(ctypes.byref(plugin))
+    plugin.name = PLUGIN_NAME.encode()  # MuJoCo copies the name and the struct
+    plugin.capabilityflags = int(mujoco.mjtPluginCapabilityBit.mjPLUGIN_ACTUATOR)
+    for name, f in _OURS.items():
+        setattr(plugin, name, f.address)
+    return _LIBRARY.mjp_registerPlugin(ctypes.byref(plugin))
 
 
-def callbacks_installed() -> bool:
-    """True if both of MuJoCo's slots hold forearm-sim's callbacks (read from MuJoCo)."""
-    return all(_slot(name) == ours.address for name, ours in _SLOTS.items())
+PLUGIN_SLOT = _register()
 
 
-try:
-    install_callbacks()
-except RuntimeError as exc:  # reported now; every check and run loop refuses to step
-    warnings.warn(str(exc), RuntimeWarning, stacklevel=2)
+def plugin_problem(model: mujoco.MjModel) -> str | None:
+    """Why a model's Hill muscles would not run forearm-sim's plugin, or None.
+
+    A model stores the plugin's slot in MuJoCo's table of registered plugins, a number
+    of this process: a model pickled (MJB) in a process that registered other plugins
+    first would point at another plugin."""
+    for i in range(model.nactuator):
+        instance = int(model.actuator_plugin[i])
+        if instance < 0 or model.actuator_dynprm[i, P_MARK] != MARK:
+            continue
+        slot = int(model.plugin[instance])
+        if slot != PLUGIN_SLOT:
+            return (
+                f"actuator {model.actuator(i).name!r} is an instance of the plugin at slot "
+                f"{slot} of MuJoCo's plugin table, forearm-sim's {PLUGIN_NAME!r} is at slot "
+                f"{PLUGIN_SLOT} in this process (a model pickled or saved as MJB in a process "
+                "that registered other plugins first): load it from XML instead"
+            )
+    return None
 
 
-@contextlib.contextmanager
-def hill_callbacks():
-    """Makes sure the native callbacks are installed for the block (they stay installed).
-
-    Kept for code written when the callback had to be installed around each run; the
-    callbacks are installed at import and any ``mj_step`` anywhere steps the muscles.
-
-    Raises:
-        RuntimeError: another ``mjcb_act_dyn``/``mjcb_act_bias`` is installed.
-    """
-    install_callbacks()
-    yield
+def check_plugin(model: mujoco.MjModel) -> None:
+    """Raises :class:`RuntimeError` with :func:`plugin_problem`'s reason, if any."""
+    if problem := plugin_problem(model):
+        raise RuntimeError(f"model {model_name(model)!r}: {problem}")
 
 
 # --- run loops: reading and writing mjData by address -----------------------------------
@@ -729,19 +812,27 @@ class _Layout:
             tid = model.tendon(name).id
         except KeyError:
             raise ValueError(f"model has no tendon {name!r}") from None
-        user_dyn, user_bias = mujoco.mjtDyn.mjDYN_USER, mujoco.mjtBias.mjBIAS_USER
+        user_dyn, none = mujoco.mjtDyn.mjDYN_USER, mujoco.mjtBias.mjBIAS_NONE
         layout = cls(
             name=name,
             numeric_id=nid,
             numeric_adr=adr,
             tendon_id=tid,
-            force_id=_actuator(model, name, dyntype=user_dyn, biastype=user_bias),
+            force_id=_actuator(model, name, dyntype=user_dyn, biastype=none),
             stimulation_id=_actuator(model, f"{name}_stimulation"),
-            activation_id=_actuator(model, f"{name}_activation", dyntype=user_dyn),
+            activation_id=_actuator(model, f"{name}_activation"),
             cc_id=_actuator(model, f"{name}_cc_length", dyntype=user_dyn),
         )
-        if model.nu != model.nactuator:
-            raise ValueError(f"model has {model.nu} controls for {model.nactuator} actuators")
+        if model.actuator_plugin[layout.activation_id] < 0:
+            raise ValueError(
+                f"actuator {name}_activation must be an instance of the plugin {PLUGIN_NAME!r} "
+                "(a model of an older forearm-sim: regenerate it)"
+            )
+        if not model.nu == model.nout == model.nactuator:
+            raise ValueError(
+                f"model has {model.nu} controls and {model.nout} force outputs for "
+                f"{model.nactuator} actuators; the Hill muscles need one of each per actuator"
+            )
         if not layout.activation_id < layout.cc_id:
             raise ValueError(f"actuator {name}_activation must come before {name}_cc_length")
         if model.actuator_gaintype[layout.force_id] != mujoco.mjtGain.mjGAIN_AFFINE:
@@ -990,7 +1081,7 @@ def add_muscle(spec: mujoco.MjSpec, name: str, *, tendon: str | None = None) -> 
     numeric.name = NUMERIC_PREFIX + name
     numeric.data = np.zeros(NUMERIC_SIZE)
     trn = mujoco.mjtTrn.mjTRN_TENDON
-    user_dyn, user_bias = mujoco.mjtDyn.mjDYN_USER, mujoco.mjtBias.mjBIAS_USER
+    user_dyn = mujoco.mjtDyn.mjDYN_USER
     for suffix, kw in (
         (
             "",
@@ -999,12 +1090,11 @@ def add_muscle(spec: mujoco.MjSpec, name: str, *, tendon: str | None = None) -> 
                 gainprm=[0, 0, 1] + [0] * 7,
                 dyntype=user_dyn,
                 dynprm=[MARK, ROLE_FORCE] + [0] * 8,
-                biastype=user_bias,
                 biasprm=[MARK, ROLE_FORCE] + [0] * 8,
             ),
         ),
         ("_stimulation", dict(ctrlrange=[0, 1], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE)),
-        ("_activation", dict(dyntype=user_dyn, dynprm=[MARK, ROLE_ACTIVATION] + [0] * 8)),
+        ("_activation", dict(actdim=1, dynprm=[MARK, ROLE_ACTIVATION] + [0] * 8)),
         ("_cc_length", dict(dyntype=user_dyn, dynprm=[MARK, ROLE_CC] + [0] * 8)),
     ):
         a = spec.add_actuator()
@@ -1014,6 +1104,19 @@ def add_muscle(spec: mujoco.MjSpec, name: str, *, tendon: str | None = None) -> 
         a.gainprm = kw.pop("gainprm", [0] * 10)
         for key, value in kw.items():
             setattr(a, key, value)
+        if suffix == "_activation":
+            make_plugin_instance(spec, a)
+
+
+def make_plugin_instance(spec: mujoco.MjSpec, actuator) -> None:
+    """Makes a spec's actuator an instance of forearm-sim's plugin, named after it
+    (``MjSpec.copy()`` loses the link to an unnamed instance made through the API)."""
+    spec.activate_plugin(PLUGIN_NAME)  # idempotent
+    instance = spec.add_plugin()
+    instance.name = actuator.name
+    instance.plugin_name = PLUGIN_NAME
+    instance.active = True
+    actuator.plugin = instance
 
 
 def remove_muscle(spec: mujoco.MjSpec, name: str) -> None:
@@ -1086,14 +1189,10 @@ def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
         ValueError: a NaN stimulation (one outside [0, 1] is clamped, as MuJoCo clamps a
             limited control), RK4 selected, or a timestep out of (0, :data:`MAX_TIMESTEP`].
         MuscleStateError: any other failure; the message names muscle, time and cause.
-        RuntimeError: the native callbacks are not installed (the muscles were inert).
+        RuntimeError: the model's muscles point at another plugin than forearm-sim's
+            (:func:`plugin_problem`).
     """
-    if not callbacks_installed():
-        install_callbacks()  # raises if another callback holds the slot
-        raise RuntimeError(
-            "forearm-sim's native callbacks were not installed during the step (the muscles "
-            f"of model {model_name(model)!r} were inert); they are now"
-        )
+    check_plugin(model)
     for h in muscles_of(model):
         code = int(data.ctrl[h.rate_ids[0]])
         if code != ACT_OK:

@@ -1,12 +1,13 @@
 """Where the MuJoCo structs keep what the native Hill callbacks read.
 
-The callbacks of :mod:`forearm_sim.coupling.callbacks` are numba ``@cfunc``\\ s that MuJoCo calls
-with raw ``mjModel*``/``mjData*`` pointers, without the GIL. They need the byte offsets
-of a few fields. These come from MuJoCo's own declarations of its structs,
-``mujoco.introspect.structs`` (the source its Python bindings are generated from): each
-struct becomes a ``ctypes.Structure`` with the platform's C layout, and a field's offset
-is ctypes'. At import every offset is checked once against the live bindings (a pointer
-field must hold the address of the array the binding exposes, a scalar its value), and
+The callbacks of the actuator plugin in :mod:`forearm_sim.coupling.callbacks` are numba
+``@cfunc``\\ s that MuJoCo calls with raw ``mjModel*``/``mjData*`` pointers, without the
+GIL. They need the byte offsets of a few fields. These come from MuJoCo's own
+declarations of its structs, ``mujoco.introspect.structs`` (the source its Python
+bindings are generated from): each struct becomes a ``ctypes.Structure`` with the
+platform's C layout, and a field's offset is ctypes'. At import every offset is checked
+once against the live bindings (a pointer field must hold the address of the array the
+binding exposes, a scalar its value), and
 every field's declared type must be the one the kernels read (``mjtNum`` as float64,
 ``int`` as int32, ``mjtSize`` as int64); anything else raises :class:`ImportError`
 naming the field. Nothing is read outside a struct.
@@ -36,15 +37,17 @@ MODEL_POINTERS = {  # field -> the C type of its elements, as the kernels read t
     "actuator_actadr": "int",
     "actuator_dynprm": "mjtNum",
     "actuator_biasprm": "mjtNum",
+    "actuator_plugin": "int",
 }
 DATA_POINTERS = {
     "act": "mjtNum",
     "ctrl": "mjtNum",
     "ten_length": "mjtNum",
     "ten_velocity": "mjtNum",
-    "actuator_velocity": "mjtNum",
+    "actuator_force": "mjtNum",
+    "act_dot": "mjtNum",
 }
-MODEL_SIZES = ("nu", "na", "ntendon", "nnumeric", "nnumericdata")  # mjtSize
+MODEL_SIZES = ("nu", "nout", "na", "ntendon", "nnumeric", "nnumericdata")  # mjtSize
 MODEL_SCALARS = {"opt.timestep": "mjtNum", "opt.integrator": "int"}
 DATA_SCALARS = {"time": "mjtNum"}
 

@@ -375,7 +375,7 @@ def run(
                 + f" at t = {t_end[k] - 0.5 * dt:.6g} s"
             )
     rows = np.empty((n + 2, series.width))
-    callbacks.install_callbacks()
+    callbacks.check_plugin(m)
     before = warning_counts(d)
     expected = int(before.sum())
     series.read(rows, 0, targets, values)  # the initial state; the first step's inputs
@@ -397,7 +397,7 @@ def run(
             _raise_step_failure(m, d, before, time=float(rows[k, series.index["time"]]))
     if series.read(rows, n + 1) != expected:
         _raise_step_failure(m, d, before, time=float(rows[n, series.index["time"]]))
-    callbacks.check(m, d)  # raises if the callbacks were not installed throughout
+    callbacks.check(m, d)
     return series.columns(rows[: n + 1], rows[1 : n + 2])
 
 

@@ -95,6 +95,7 @@ def _thumb_xml(entry: registry.MuscleEntry, c: CentroidSet) -> str:
         )
         + f"""<mujoco model="thumb_ip">
   <compiler angle="radian" autolimits="true"/>
+{_plugin_extension([n])}
   <!-- Gravity off: the thesis's loads turn in the horizontal plane. Actuator group 3
        (the torque motor) is disabled until an experiment enables it. -->
   <option timestep="0.0005" integrator="implicitfast" gravity="0 0 0"
@@ -166,13 +167,13 @@ def _thumb_xml(entry: registry.MuscleEntry, c: CentroidSet) -> str:
   </equality>
 
   <actuator>
-    <!-- FPL as a Hill muscle (forearm_sim.coupling.callbacks): "fpl" carries the force -F (user
-         bias: a pull shortens the tendon); the neural stimulation u in [0, 1] is the
-         ctrl of "fpl_stimulation"; the state (activation, CC length) is the act of the
-         two user-dynamics actuators. The force's velocity gain (its act = -K dt / 2, K the
-         muscle step's stiffness) makes implicitfast integrate it implicitly. The
-         parameters are the custom numeric "forearm_sim:fpl". Without forearm-sim's
-         callbacks the muscle is inert. -->
+    <!-- FPL as a Hill muscle (forearm_sim.coupling.callbacks): "fpl" carries the force -F (a
+         pull shortens the tendon), written by the plugin instance "fpl_activation"; the
+         neural stimulation u in [0, 1] is the ctrl of "fpl_stimulation"; the state
+         (activation, CC length) is the act of "fpl_activation" and "fpl_cc_length". The
+         force's velocity gain (its act = -K dt / 2, K the muscle step's stiffness) makes
+         implicitfast integrate it implicitly. The parameters are the custom numeric
+         "forearm_sim:fpl". -->
 {_muscle_actuators(n)}
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
@@ -291,6 +292,7 @@ def _wrist_xml(entries, centroids: Mapping[str, CentroidSet]) -> str:
         )
         + f"""<mujoco model="wrist">
   <compiler angle="radian" autolimits="true"/>
+{_plugin_extension([e.name for e in entries])}
   <!-- Frame: x distal along the forearm, y radial, z dorsal; origin at the head of the
        capitate, through which both wrist axes pass. Gravity off (isometric and
        horizontal-plane experiments). Actuator group 3 (torque motor) disabled. -->
@@ -414,17 +416,33 @@ def generate(centroids: Mapping[str, CentroidSet]) -> dict[str, str]:
 # --- Hill muscles ---------------------------------------------------------------------------
 
 
+def _plugin_extension(names) -> str:
+    """The ``<extension>`` declaring the Hill muscles' plugin and one named instance per
+    muscle (MuJoCo's XML writer drops a named instance added through MjSpec after an
+    unnamed one, such as an actuator's ``plugin=`` makes: the task's delay lines)."""
+    from forearm_sim.coupling.callbacks import PLUGIN_NAME
+
+    instances = "\n".join(f'      <instance name="{n}_activation"/>' for n in names)
+    return f"""  <!-- The Hill muscles' actuator plugin, registered by importing forearm_sim.models,
+       forearm_sim.tasks or forearm_sim.coupling.simulation: without it this file does
+       not load ("plugin {PLUGIN_NAME} not found"). -->
+  <extension>
+    <plugin plugin="{PLUGIN_NAME}">
+{instances}
+    </plugin>
+  </extension>"""
+
+
 def _muscle_actuators(name: str) -> str:
     """The four actuators of a Hill muscle (see :mod:`forearm_sim.coupling.callbacks`); the ids in
     the activation actuator's dynprm are filled by :func:`_fill_muscles`."""
     from forearm_sim.coupling.callbacks import MARK, ROLE_CC
 
     return f"""    <general name="{name}" tendon="{name}" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" dynprm="@BIASPRM:{name}@"
-             biastype="user" biasprm="@BIASPRM:{name}@"/>
+             dyntype="user" dynprm="@BIASPRM:{name}@" biasprm="@BIASPRM:{name}@"/>
     <general name="{name}_stimulation" tendon="{name}" gainprm="0" ctrlrange="0 1"/>
-    <general name="{name}_activation" tendon="{name}" dyntype="user" gainprm="0"
-             dynprm="@DYNPRM:{name}@"/>
+    <plugin name="{name}_activation" instance="{name}_activation" tendon="{name}" actdim="1"
+            dynprm="@DYNPRM:{name}@"/>
     <general name="{name}_cc_length" tendon="{name}" dyntype="user" gainprm="0"
              dynprm="{MARK!r} {ROLE_CC!r}"/>"""
 
