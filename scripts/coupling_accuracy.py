@@ -12,7 +12,7 @@ run bounces off a hard stop depends on the step.
 
 Under ``euler`` MuJoCo treats no actuator velocity derivative implicitly, so the
 muscle's force enters each step explicitly: the coupling an actuator plugin would get
-without a gain MuJoCo can differentiate (docs/mujoco.md, "The plugin route").
+without a gain MuJoCo can differentiate (docs/mujoco.md, "why a plugin").
 """
 
 from __future__ import annotations

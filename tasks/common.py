@@ -126,7 +126,8 @@ def add_delay_lines(spec, muscles: Mapping[str, Musculotendon]) -> None:
         a.gainprm = [0] * 10
         a.dynprm = [callbacks.MARK, callbacks.ROLE_DELAY] + [0] * 8
         a.actdim = n
-        # A plugin instance: MuJoCo zeroes its rates and calls no global mjcb_act_dyn.
+        # A plugin instance: its rates are the plugin's (zero), whatever a global
+        # mjcb_act_dyn of another library writes.
         callbacks.make_plugin_instance(spec, a)
 
 

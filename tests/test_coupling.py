@@ -835,16 +835,48 @@ def test_a_foreign_callback_set_mid_task_changes_nothing():
         env.reset()
         for _ in range(20):  # past the 50 ms delay
             env.step([1.0])
-    mujoco.set_mjcb_act_dyn(lambda m, d, i: 0.0)
+
+    def other(m, d, i):  # writes every rate, as a higher-order mjcb_act_dyn may
+        d.act_dot[:] = 0.5
+        return 0.5
+
+    mujoco.set_mjcb_act_dyn(other)
     try:
         envs[0].step([0.0])
     finally:
         mujoco.set_mjcb_act_dyn(None)
     envs[1].step([0.0])
     a, b = (e.physics for e in envs)
-    np.testing.assert_array_equal(a.data.act, b.data.act)
+    np.testing.assert_array_equal(a.data.act, b.data.act)  # the delay line's too
+    assert a.delay_line("fpl").size == 10
     np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
     assert a.muscle_force("fpl") == b.muscle_force("fpl") != 0.0
+
+
+def test_a_disabled_actuator_group_takes_the_muscles_force_away():
+    """The plugin writes the force after MuJoCo's own loop, which skips a disabled
+    actuator: a disabled force actuator must exert nothing (it pulled -51.6 N)."""
+    rig = Rig.thumb(load="medium")
+    try:
+        rig.reset({"ip": 0.3}, activation=0.5)
+        fid = rig.muscles["fpl"].force_id
+        free = copy.copy(rig.data)
+        mujoco.mj_step(rig.model, free)
+        assert free.actuator_force[fid] < -10.0  # N
+        rig.model.opt.disableactuator |= 1 << int(rig.model.actuator_group[fid])
+        mujoco.mj_step(rig.model, rig.data)
+        assert rig.data.actuator_force[fid] == 0.0
+        assert np.all(rig.data.qfrc_actuator == 0.0)
+    finally:
+        rig.close()
+
+
+def test_a_delayed_stimulation_actuator_is_refused_at_attach():
+    """MuJoCo 4.1's actuator delay would not reach the muscle, which reads the ctrl."""
+    model = mjcf.load_thumb()
+    model.actuator_delay[model.actuator("fpl_stimulation").id] = 0.02
+    with pytest.raises(ValueError, match="actuator fpl_stimulation: delay must be 0"):
+        callbacks.attach(model, {"fpl": Musculotendon(fpl())})
 
 
 def test_a_geared_force_actuator_is_refused_at_attach():

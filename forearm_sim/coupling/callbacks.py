@@ -370,6 +370,8 @@ _D_ACT, _D_CTRL = _OFF["d.act"], _OFF["d.ctrl"]
 _D_TEN_LENGTH, _D_TEN_VELOCITY = _OFF["d.ten_length"], _OFF["d.ten_velocity"]
 _D_ACT_DOT, _D_ACTUATOR_FORCE = _OFF["d.act_dot"], _OFF["d.actuator_force"]
 _M_ACTUATOR_PLUGIN, _M_NOUT = _OFF["m.actuator_plugin"], _OFF["m.nout"]
+_M_ACTNUM, _M_GROUP = _OFF["m.actuator_actnum"], _OFF["m.actuator_group"]
+_M_DISABLEACTUATOR = _OFF["m.opt.disableactuator"]
 
 _D_WARNING = _OFF["d.warning"]
 
@@ -487,15 +489,30 @@ def _actuator_of(mb, nu, instance):
     return -1
 
 
+@njit(inline="always")
+def _disabled(mb, nu, i):
+    """MuJoCo's mj_actuatorDisabled: actuator i's group is in opt.disableactuator."""
+    group = _i32(mb, _M_GROUP, nu)[i]
+    return 0 <= group <= 30 and (_i32p(mb + _M_DISABLEACTUATOR)[0] >> group) & 1 == 1
+
+
 @cfunc(types.void(types.voidptr, types.voidptr, types.int32), nopython=True, cache=True)
 def _act_dot(m, d, instance):
     mb, db = _address(m), _address(d)
     nu = _i64p(mb + _M_NU)[0]
     na = _i64p(mb + _M_NA)[0]
     i = _actuator_of(mb, nu, instance)
+    if i < 0:
+        return
+    # MuJoCo calls a global mjcb_act_dyn, if another library set one, for a plugin
+    # actuator too (dyntype none): its rates are ours, whatever that wrote.
+    act_dot = _f64(db, _D_ACT_DOT, na)
+    adr, num = _i32(mb, _M_ACTADR, nu)[i], _i32(mb, _M_ACTNUM, nu)[i]
+    for k in range(max(adr, 0), min(adr + num, na)):
+        act_dot[k] = 0.0
     dynprm = _f64(mb, _M_DYNPRM, nu * NDYN)
-    if i < 0 or dynprm[i * NDYN + P_MARK] != MARK or dynprm[i * NDYN + P_ROLE] != ROLE_ACTIVATION:
-        return  # a delay line (ROLE_DELAY): MuJoCo zeroed its rates; the task writes its act
+    if dynprm[i * NDYN + P_MARK] != MARK or dynprm[i * NDYN + P_ROLE] != ROLE_ACTIVATION:
+        return  # a delay line (ROLE_DELAY): rates zero; the task writes its act
     ntendon = _i64p(mb + _M_NTENDON)[0]
     nnum = _i64p(mb + _M_NNUMERIC)[0]
     status = hill_rate(
@@ -508,7 +525,7 @@ def _act_dot(m, d, instance):
         _i32(mb, _M_TRNID, 2 * nu),
         _i32(mb, _M_ACTADR, nu),
         _f64(db, _D_ACT, na),
-        _f64(db, _D_ACT_DOT, na),
+        act_dot,
         _f64(db, _D_CTRL, nu),
         _f64(db, _D_TEN_LENGTH, ntendon),
         _f64(db, _D_TEN_VELOCITY, ntendon),
@@ -534,6 +551,9 @@ def _compute(m, d, instance, capability):
     i = _actuator_of(mb, nu, instance)
     if i < 0 or _i64p(mb + _M_NOUT)[0] != nu:  # attach refuses multi-output actuators
         return
+    fid = int(_f64(mb, _M_DYNPRM, nu * NDYN)[i * NDYN + P_FORCE])
+    if 0 <= fid < nu and _disabled(mb, nu, fid):
+        return  # MuJoCo zeroed a disabled actuator's force (actuatorgroupdisable)
     hill_force(
         i,
         _f64(mb, _M_DYNPRM, nu * NDYN),
@@ -823,6 +843,11 @@ class _Layout:
             activation_id=_actuator(model, f"{name}_activation"),
             cc_id=_actuator(model, f"{name}_cc_length", dyntype=user_dyn),
         )
+        if model.actuator_delay[layout.stimulation_id] != 0.0:
+            raise ValueError(
+                f"actuator {name}_stimulation: delay must be 0 (the muscle reads its ctrl; "
+                "its electromechanical delay is the muscle's own, ActivationParameters.delay)"
+            )
         if model.actuator_plugin[layout.activation_id] < 0:
             raise ValueError(
                 f"actuator {name}_activation must be an instance of the plugin {PLUGIN_NAME!r} "

@@ -38,6 +38,8 @@ MODEL_POINTERS = {  # field -> the C type of its elements, as the kernels read t
     "actuator_dynprm": "mjtNum",
     "actuator_biasprm": "mjtNum",
     "actuator_plugin": "int",
+    "actuator_actnum": "int",
+    "actuator_group": "int",
 }
 DATA_POINTERS = {
     "act": "mjtNum",
@@ -48,7 +50,7 @@ DATA_POINTERS = {
     "act_dot": "mjtNum",
 }
 MODEL_SIZES = ("nu", "nout", "na", "ntendon", "nnumeric", "nnumericdata")  # mjtSize
-MODEL_SCALARS = {"opt.timestep": "mjtNum", "opt.integrator": "int"}
+MODEL_SCALARS = {"opt.timestep": "mjtNum", "opt.integrator": "int", "opt.disableactuator": "int"}
 DATA_SCALARS = {"time": "mjtNum"}
 
 # C value types of MuJoCo's structs -> ctypes; what each element type must be in numpy.
