@@ -155,6 +155,10 @@ class Posture(MuscleTask):
     within = math.radians(5.0)
     margin = math.radians(30.0)
 
+    def __init__(self, random=None):
+        super().__init__(random=random)
+        self.target = np.zeros(2)  # neutral until the first episode draws one (specs)
+
     def initialize_episode(self, physics):
         self.target = np.array(
             [self.random.uniform(*self.flexion_range), self.random.uniform(*self.deviation_range)]

@@ -59,6 +59,20 @@ def test_task_specs_values_determinism_and_reset(name):
     np.testing.assert_array_equal(np.array(trace), np.array(again))
 
 
+@pytest.mark.parametrize("name", tasks.ALL_TASKS)
+def test_specs_before_the_first_reset_are_the_specs_after_it(name):
+    """As dm_control's suite checks: a wrapper (shimmy, our gymnasium adapter) reads the
+    specs before any reset (wrist_posture raised AttributeError: no 'target')."""
+    env = tasks.load(name, task_kwargs={"random": 7})
+    obs, action = env.observation_spec(), env.action_spec()
+    env.reset()
+    after = env.observation_spec()
+    assert list(obs) == list(after)
+    for key, spec in obs.items():
+        assert (spec.shape, spec.dtype, spec.name) == (after[key].shape, after[key].dtype, key)
+    assert action == env.action_spec()
+
+
 def test_actions_are_stimulations_never_forces():
     env = tasks.load("thumb_inertia_medium")
     env.reset()
