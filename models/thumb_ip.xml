@@ -51,6 +51,8 @@
 
   <worldbody>
     <light name="light" pos="0 -0.3 0.3" dir="0 1 -1"/>
+    <!-- Side view (from the ulnar side, -y): flexion turns the phalanx down the image. -->
+    <camera name="side" pos="0.01 -0.25 -0.02" xyaxes="1 0 0 0 0 1"/>
     <body name="forearm">
       <geom name="forearm" type="capsule" fromto="-0.28 0 0.005 -0.06 0 0.005" size="0.022"
             rgba="0.85 0.8 0.7 0.25"/>

@@ -79,6 +79,10 @@
 
   <worldbody>
     <light name="light" pos="0 -0.3 0.4" dir="0 1 -1"/>
+    <!-- Dorsal view (from +z: deviation in the image plane) and radial view (from +y:
+         flexion-extension in the image plane, dorsal up). -->
+    <camera name="dorsal" pos="-0.02 0 0.4" xyaxes="1 0 0 0 1 0"/>
+    <camera name="radial" pos="-0.02 0.4 0" xyaxes="-1 0 0 0 0 1"/>
     <body name="forearm">
       <geom name="radius" type="capsule" fromto="-0.30 0.01 0 -0.03 0.012 0" size="0.012"
             rgba="0.85 0.8 0.7 0.3"/>

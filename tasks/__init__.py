@@ -22,6 +22,15 @@ from forearm_sim.tasks.common import SUITE
 
 ALL_TASKS = tuple(sorted(SUITE))
 
+try:  # the gymnasium ids (forearm_sim/<TaskName>-v0), where the gym extra is installed
+    import gymnasium  # noqa: F401
+except ModuleNotFoundError:
+    pass
+else:
+    from forearm_sim.tasks import gym as _gym
+
+    _gym.register()
+
 
 def load(
     task_name: str, task_kwargs=None, environment_kwargs=None, *, changes=None, muscle_file=None

@@ -28,6 +28,25 @@ def mujoco_warnings_to_logging():
 
 
 @pytest.fixture(scope="session")
+def gl_backend():
+    """The first of MUJOCO_GL=egl and osmesa that makes a GL context here (the test is
+    skipped, saying why, where neither does): a render that fails with a working
+    context is then a failure of ours, never a skip."""
+    import os
+
+    failures = []
+    for gl in ("egl", "osmesa"):
+        out = subprocess.run(
+            [sys.executable, "-c", "import mujoco; mujoco.GLContext(8, 8).make_current()"],
+            env={**os.environ, "MUJOCO_GL": gl}, capture_output=True, text=True,
+        )  # fmt: skip
+        if out.returncode == 0:
+            return gl
+        failures.append(f"{gl}: {(out.stderr.strip().splitlines() or ['?'])[-1]}")
+    pytest.skip("no EGL or OSMesa GL context on this machine (" + "; ".join(failures) + ")")
+
+
+@pytest.fixture(scope="session")
 def fpl_params():
     return fpl()
 

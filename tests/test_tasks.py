@@ -140,26 +140,20 @@ RENDER = """
 from forearm_sim import tasks
 env = tasks.load("thumb_inertia_medium")
 env.reset()
-image = env.physics.render(height=48, width=64)
+image = env.physics.render(height=48, width=64, camera_id="side")
 print(image.shape, int(image.max()))
 """
 
 
-def test_a_task_renders_where_the_machine_has_egl_or_osmesa():
-    failures = []
-    for gl in ("egl", "osmesa"):
-        env = {**os.environ, "MUJOCO_GL": gl}
-        out = subprocess.run(
-            [sys.executable, "-c", RENDER], env=env, capture_output=True, text=True,
-            cwd=tempfile.gettempdir(),  # the installed package, not the source tree
-        )  # fmt: skip
-        if out.returncode == 0:
-            shape, peak = out.stdout.strip().rsplit(" ", 1)
-            assert shape == "(48, 64, 3)" and int(peak) > 0  # not a black image
-            return
-        last = (out.stderr.strip().splitlines() or [f"exit code {out.returncode}"])[-1]
-        failures.append(f"{gl}: {last}")
-    pytest.skip("no EGL or OSMesa rendering on this machine (" + "; ".join(failures) + ")")
+def test_a_task_renders_its_named_camera_headless(gl_backend):
+    out = subprocess.run(
+        [sys.executable, "-c", RENDER], env={**os.environ, "MUJOCO_GL": gl_backend},
+        capture_output=True, text=True,
+        cwd=tempfile.gettempdir(),  # the installed package, not the source tree
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    shape, peak = out.stdout.strip().rsplit(" ", 1)
+    assert shape == "(48, 64, 3)" and int(peak) > 0  # not a black image
 
 
 @pytest.mark.parametrize("name", ["thumb_inertia_medium", "wrist_stretch"])

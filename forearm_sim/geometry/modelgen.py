@@ -113,6 +113,8 @@ def _thumb_xml(entry: registry.MuscleEntry, c: CentroidSet) -> str:
 
   <worldbody>
     <light name="light" pos="0 -0.3 0.3" dir="0 1 -1"/>
+    <!-- Side view (from the ulnar side, -y): flexion turns the phalanx down the image. -->
+    <camera name="side" pos="0.01 -0.25 -0.02" xyaxes="1 0 0 0 0 1"/>
     <body name="forearm">
       <geom name="forearm" type="capsule" fromto="-0.28 0 0.005 -0.06 0 0.005" size="0.022"
             rgba="0.85 0.8 0.7 0.25"/>
@@ -312,6 +314,10 @@ def _wrist_xml(entries, centroids: Mapping[str, CentroidSet]) -> str:
 
   <worldbody>
     <light name="light" pos="0 -0.3 0.4" dir="0 1 -1"/>
+    <!-- Dorsal view (from +z: deviation in the image plane) and radial view (from +y:
+         flexion-extension in the image plane, dorsal up). -->
+    <camera name="dorsal" pos="-0.02 0 0.4" xyaxes="1 0 0 0 1 0"/>
+    <camera name="radial" pos="-0.02 0.4 0" xyaxes="-1 0 0 0 0 1"/>
     <body name="forearm">
       <geom name="radius" type="capsule" fromto="-0.30 0.01 0 -0.03 0.012 0" size="0.012"
             rgba="0.85 0.8 0.7 0.3"/>

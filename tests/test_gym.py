@@ -1,0 +1,146 @@
+"""The tasks as Gymnasium environments: ids, checker, vector envs, seeding, rendering."""
+
+import os
+import subprocess
+import sys
+import tempfile
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from forearm_sim import tasks
+from forearm_sim.tasks import gym as fgym
+
+
+def test_every_task_has_an_id():
+    assert sorted(fgym.IDS.values()) == sorted(tasks.ALL_TASKS)
+    assert fgym.IDS["forearm_sim/WristPosture-v0"] == "wrist_posture"
+    for gym_id in fgym.IDS:
+        assert gym_id in gymnasium.registry
+
+
+@pytest.mark.parametrize("gym_id", sorted(fgym.IDS))
+def test_gymnasium_env_checker_passes(gym_id):
+    env = gymnasium.make(gym_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # The observations are physical quantities without finite bounds (dm_control's
+        # specs are unbounded too); the checker says so for every key.
+        warnings.filterwarnings("ignore", message=".*Box observation space m(in|ax)imum")
+        check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def _episode(env, actions, seed):
+    obs, _ = env.reset(seed=seed)
+    out = [np.concatenate([v.ravel() for v in obs.values()])]
+    for a in actions:
+        obs, reward, terminated, truncated, _ = env.step(a)
+        out.append(np.concatenate([[reward], *(v.ravel() for v in obs.values())]))
+    return np.concatenate(out)
+
+
+def test_a_gymnasium_episode_is_the_dm_control_episode():
+    actions = np.random.default_rng(0).uniform(0, 1, size=(30, 5))
+    env = gymnasium.make("forearm_sim/WristPosture-v0")
+    got = _episode(env, actions, seed=11)
+    dm = tasks.load("wrist_posture", task_kwargs={"random": 11})
+    ts = dm.reset()
+    want = [np.concatenate([v.ravel() for v in ts.observation.values()])]
+    for a in actions:
+        ts = dm.step(a)
+        want.append(np.concatenate([[ts.reward], *(v.ravel() for v in ts.observation.values())]))
+    np.testing.assert_array_equal(got, np.concatenate(want))
+    # The seed draws the target: the same seed, the same target; another, another.
+    first = env.reset(seed=3)[0]["target"]
+    assert np.array_equal(env.reset(seed=3)[0]["target"], first)
+    assert not np.array_equal(env.reset(seed=4)[0]["target"], first)
+
+
+def test_the_time_limit_truncates_and_nothing_terminates():
+    env = gymnasium.make("forearm_sim/ThumbInertiaSmall-v0")
+    env.reset(seed=0)
+    n, terminated, truncated = 0, False, False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, _ = env.step(np.array([0.5]))
+        n += 1
+    assert truncated and not terminated
+    assert n == 100  # the task's 0.5 s of 5 ms control steps
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_vector_envs_step_each_env_as_it_steps_alone(mode):
+    actions = np.random.default_rng(1).uniform(0, 1, size=(12, 2, 5))
+    vec = gymnasium.make_vec("forearm_sim/WristPosture-v0", num_envs=2, vectorization_mode=mode)
+    try:
+        obs, _ = vec.reset(seed=[5, 6])
+        rows = [[np.concatenate([obs[k][i] for k in obs]) for i in range(2)]]
+        for a in actions:
+            obs, reward, *_ = vec.step(a)
+            rows.append(
+                [np.concatenate([[reward[i]], *(obs[k][i] for k in obs)]) for i in range(2)]
+            )
+    finally:
+        vec.close()
+    for i, seed in enumerate((5, 6)):
+        alone = _episode(gymnasium.make("forearm_sim/WristPosture-v0"), actions[:, i], seed)
+        np.testing.assert_array_equal(np.concatenate([r[i] for r in rows]), alone)
+
+
+def test_an_unknown_camera_or_render_mode_is_refused():
+    with pytest.raises(ValueError, match=r"no camera 'top' \(it has \['dorsal', 'radial'\]\)"):
+        fgym.TaskEnv("wrist_posture", camera="top")
+    with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array'"):
+        fgym.TaskEnv("wrist_posture", render_mode="human")
+
+
+RENDER = """
+import gymnasium
+import forearm_sim.tasks
+from gymnasium.utils.env_checker import check_env
+import warnings
+warnings.simplefilter("ignore")
+for gym_id, camera in (("forearm_sim/ThumbInertiaMedium-v0", "side"),
+                       ("forearm_sim/WristPosture-v0", "dorsal"),
+                       ("forearm_sim/WristPosture-v0", "radial")):
+    env = gymnasium.make(gym_id, render_mode="rgb_array", camera=camera, width=64, height=48)
+    check_env(env.unwrapped)
+    env.reset(seed=0)
+    image = env.render()
+    print(gym_id, camera, image.shape, int(image.max()))
+"""
+
+
+def test_every_camera_renders_headless_where_egl_or_osmesa_is_available(gl_backend):
+    out = subprocess.run(
+        [sys.executable, "-c", RENDER], env={**os.environ, "MUJOCO_GL": gl_backend},
+        capture_output=True, text=True, cwd=tempfile.gettempdir(),
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr  # a GL context works here: any failure is ours
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == 3
+    for line in lines:
+        assert "(48, 64, 3)" in line and int(line.rsplit(" ", 1)[1]) > 0, line  # not black
+
+
+def test_without_a_gl_backend_render_raises_naming_mujoco_gl():
+    code = """
+import gymnasium, forearm_sim.tasks
+env = gymnasium.make("forearm_sim/ThumbInertiaMedium-v0", render_mode="rgb_array")
+env.reset(seed=0)
+try:
+    env.render()
+except RuntimeError as exc:
+    print("refused:", exc)
+"""
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env={**env, "MUJOCO_GL": "glfw"},
+        capture_output=True, text=True, cwd=tempfile.gettempdir(),
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr  # a Python error, not an abort
+    assert "refused: rendering needs an OpenGL backend: MUJOCO_GL=glfw" in out.stdout
+    assert "MUJOCO_GL=egl" in out.stdout
