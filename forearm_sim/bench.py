@@ -172,6 +172,49 @@ def run_over_bare_loop(seconds: float = 1.0, repeats: int = 7) -> dict:
     }
 
 
+def env_over_physics(steps: int = 200, repeats: int = 7) -> dict:
+    """The ``wrist_posture`` task's env step (action check, delay lines, 10 physics steps
+    with the muscle checks, observation, reward) against a raw loop of the same physics
+    steps: a copy of the physics stepped with plain ``mj_step`` under the same
+    stimulations. The two interleaved in one process; the figure is the median of the
+    per-pair ratios. Also the wall µs of one env step and of its raw physics.
+    """
+    import mujoco
+
+    from forearm_sim import tasks
+
+    env = tasks.load("wrist_posture", task_kwargs={"random": 0})
+    n_sub = int(round(env.control_timestep() / env.physics.model.opt.timestep))
+    actions = np.random.default_rng(0).uniform(0, 1, size=(steps, len(env.task.muscles)))
+    stim = [env.physics.model.actuator(f"{m}_stimulation").id for m in env.task.muscles]
+
+    def stepped():
+        env.reset()
+        t0 = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        return (time.perf_counter() - t0) / steps
+
+    def raw():
+        env.reset()
+        m, d = env.physics.model.ptr, env.physics.data.ptr
+        t0 = time.perf_counter()
+        for a in actions:
+            d.ctrl[stim] = a
+            for _ in range(n_sub):
+                mujoco.mj_step(m, d)
+        return (time.perf_counter() - t0) / steps
+
+    stepped(), raw()  # warm up
+    pairs = [(stepped(), raw()) for _ in range(repeats)]
+    e, r = np.array(pairs).T
+    return {
+        "env_step_us": float(np.median(e)) * 1e6,
+        "env_raw_physics_us": float(np.median(r)) * 1e6,
+        "env_over_physics": float(np.median(e / r)),
+    }
+
+
 def rollout_speedup(trials: int = 64, seconds: float = 1.0, repeats: int = 3) -> dict:
     """``mujoco.rollout`` of ``trials`` maximal FPL contractions (u = 1 for ``seconds`` s
     at 0.5 ms steps on the Imed thumb, starting angles 0-0.5 rad) on one and on two
@@ -388,6 +431,7 @@ def run() -> dict:
     result.update(mujoco_coupling())
     result.update(wrist_muscles())
     result.update(run_over_bare_loop())
+    result.update(env_over_physics())
     result.update(rollout_speedup())
     result.update(replay_ms_per_stroke())
     result.update(sweep_figures())

@@ -66,18 +66,23 @@ class MusclePhysics(mujoco.Physics):
         try:
             super().step(nstep)
         except control.PhysicsError as exc:
-            callbacks.check(self.model.ptr, self.data.ptr)  # a muscle's own failure first
+            callbacks.check_codes(self.model.ptr, self.data.ptr)  # a muscle's own failure first
             raise MujocoWarningError(
                 f"model {callbacks.model_name(self.model.ptr)!r}, step from t={t0!r} s "
                 f"(dt={self.model.opt.timestep!r} s): {exc}"
             ) from exc
-        callbacks.check(self.model.ptr, self.data.ptr)
+        callbacks.check_codes(self.model.ptr, self.data.ptr)
 
     def muscles(self):
         return callbacks.muscles_of(self.model.ptr)
 
     def muscle_reading(self, name):
         return callbacks.read(callbacks.muscle(self.model.ptr, name), self.data.ptr)
+
+    def muscle_readings(self, names):
+        """:meth:`muscle_reading` of several muscles in one compiled call: each field an
+        array in the order of ``names``."""
+        return callbacks.readings(self.model.ptr, self.data.ptr, tuple(names))
 
     def muscle_force(self, name) -> float:
         return self.muscle_reading(name).force
@@ -175,19 +180,36 @@ class MuscleTask(base.Task):
                 f"({', '.join(self.muscles)}), got shape {action.shape}"
             )
         action = check_stimulation(action, name="action")
-        for name, u in zip(self.muscles, action):
-            physics.set_stimulation(name, DelayLine.push(self._line(physics, name), u))
+        stimulation, lines = self._inputs(physics)
+        physics.data.ctrl[stimulation] = [DelayLine.push(q, u) for q, u in zip(lines, action)]
+
+    def _inputs(self, physics):
+        """The muscles' stimulation ids and delay lines (views into this data's act),
+        found once per data."""
+        data = physics.data.ptr
+        cached = getattr(self, "_inputs_of", None)
+        if cached is None or cached[0] is not data:
+            ids = [callbacks.muscle(physics.model.ptr, m).stimulation_id for m in self.muscles]
+            lines = [self._line(physics, m) for m in self.muscles]
+            cached = self._inputs_of = (data, np.array(ids), lines)
+        return cached[1], cached[2]
 
     def get_observation(self, physics):
         obs = collections.OrderedDict()
-        obs["joint_angles"] = np.array([physics.named.data.qpos[j][0] for j in self.joints])
-        obs["joint_velocities"] = np.array([physics.named.data.qvel[j][0] for j in self.joints])
-        readings = [physics.muscle_reading(m) for m in self.muscles]
-        obs["muscle_force"] = np.array([r.force for r in readings])
-        obs["activation"] = np.array([r.activation for r in readings])
-        obs["cc_length"] = np.array([r.cc_length for r in readings])
-        obs["tendon_strain"] = np.array([r.tendon_strain for r in readings])
+        ids = [physics.model.name2id(j, "joint") for j in self.joints]
+        obs["joint_angles"] = physics.data.qpos[physics.model.jnt_qposadr[ids]]
+        obs["joint_velocities"] = physics.data.qvel[physics.model.jnt_dofadr[ids]]
+        readings = physics.muscle_readings(self.muscles)  # every muscle read once
+        obs["muscle_force"] = readings.force
+        obs["activation"] = readings.activation
+        obs["cc_length"] = readings.cc_length
+        obs["tendon_strain"] = readings.tendon_strain
+        self.add_observations(physics, readings, obs)
         return obs
+
+    def add_observations(self, physics, readings, obs) -> None:
+        """A task's own observations, added to ``obs`` after the common ones;
+        ``readings``: every muscle's (:meth:`MusclePhysics.muscle_readings`)."""
 
 
 def environment(physics, task, environment_kwargs, *, time_limit):

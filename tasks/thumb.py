@@ -108,10 +108,8 @@ class Stretch(MuscleTask):
         physics.named.data.ctrl["ip_motor"] = thesis.FPL_OPTIMAL_ANGLE - self.amplitude * s
         super().before_step(action, physics)
 
-    def get_observation(self, physics):
-        obs = super().get_observation(physics)
+    def add_observations(self, physics, readings, obs):
         obs["motor_torque"] = np.array([physics.motor_torque()])
-        return obs
 
     def get_reward(self, physics):
         return rewards.tolerance(

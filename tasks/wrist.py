@@ -136,10 +136,8 @@ class Stimulation(MuscleTask):
         self.reset_delay(physics, 0.0)
         super().initialize_episode(physics)
 
-    def get_observation(self, physics):
-        obs = super().get_observation(physics)
+    def add_observations(self, physics, readings, obs):
         obs["transducer_forces"] = physics.transducer_forces()
-        return obs
 
     def get_reward(self, physics):
         return rewards.tolerance(
@@ -169,14 +167,13 @@ class Posture(MuscleTask):
 
     def error(self, physics) -> float:
         """Angular distance from the target posture, rad."""
-        posture = np.array([physics.flexion_angle(), physics.deviation_angle()])
-        return float(np.linalg.norm(posture - self.target))
+        ids = [physics.model.name2id(j, "joint") for j in self.joints]
+        error = physics.data.qpos[physics.model.jnt_qposadr[ids]] - self.target
+        return math.hypot(error[0], error[1])
 
-    def get_observation(self, physics):
-        obs = super().get_observation(physics)
+    def add_observations(self, physics, readings, obs):
         obs["target"] = self.target.copy()
-        obs["mtu_length"] = np.array([physics.muscle_reading(m).mtu_length for m in self.muscles])
-        return obs
+        obs["mtu_length"] = readings.mtu_length
 
     def get_reward(self, physics):
         return rewards.tolerance(self.error(physics), bounds=(0.0, self.within), margin=self.margin)

@@ -677,19 +677,18 @@ def plugin_problem(model: mujoco.MjModel) -> str | None:
     A model stores the plugin's slot in MuJoCo's table of registered plugins, a number
     of this process: a model pickled (MJB) in a process that registered other plugins
     first would point at another plugin."""
-    for i in range(model.nactuator):
-        instance = int(model.actuator_plugin[i])
-        if instance < 0 or model.actuator_dynprm[i, P_MARK] != MARK:
-            continue
-        slot = int(model.plugin[instance])
-        if slot != PLUGIN_SLOT:
-            return (
-                f"actuator {model.actuator(i).name!r} is an instance of the plugin at slot "
-                f"{slot} of MuJoCo's plugin table, forearm-sim's {PLUGIN_NAME!r} is at slot "
-                f"{PLUGIN_SLOT} in this process (a model pickled or saved as MJB in a process "
-                "that registered other plugins first): load it from XML instead"
-            )
-    return None
+    ours, instances = _REGISTRY.instances(model)
+    slots = model.plugin[instances]
+    if (slots == PLUGIN_SLOT).all():
+        return None
+    bad = int(np.flatnonzero(slots != PLUGIN_SLOT)[0])
+    i, slot = int(ours[bad]), int(slots[bad])
+    return (
+        f"actuator {model.actuator(i).name!r} is an instance of the plugin at slot "
+        f"{slot} of MuJoCo's plugin table, forearm-sim's {PLUGIN_NAME!r} is at slot "
+        f"{PLUGIN_SLOT} in this process (a model pickled or saved as MJB in a process "
+        "that registered other plugins first): load it from XML instead"
+    )
 
 
 def check_plugin(model: mujoco.MjModel) -> None:
@@ -932,6 +931,7 @@ class _Entry:
     ref: weakref.ref
     sizes: tuple
     muscles: list[HillActuator]
+    tables: dict = dataclasses.field(default_factory=dict)  # names -> readings' arrays
 
 
 def _sizes(model):
@@ -972,6 +972,21 @@ class _Registry:
 
         self._entries[addr] = _Entry(weakref.ref(model, forget), _sizes(model), muscles)
         return muscles
+
+    def instances(self, model) -> tuple[np.ndarray, np.ndarray]:
+        """(ids, plugin instances) of the model's actuators that are instances of
+        forearm-sim's plugin (muscles and delay lines), cached with the model's entry."""
+        tables = self.tables(model)
+        if "instances" not in tables:
+            instance = model.actuator_plugin
+            ours = np.flatnonzero((instance >= 0) & (model.actuator_dynprm[:, P_MARK] == MARK))
+            tables["instances"] = (ours, instance[ours].copy())
+        return tables["instances"]
+
+    def tables(self, model) -> dict:
+        """The cache of :func:`readings`' arrays for a model (after :meth:`lookup`)."""
+        self.lookup(model)
+        return self._entries[model._address].tables
 
     def forget(self, model) -> None:
         e = self._entries.get(model._address)
@@ -1218,12 +1233,18 @@ def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
             (:func:`plugin_problem`).
     """
     check_plugin(model)
+    check_codes(model, data)
+    if problem := timestep_problem(float(model.opt.timestep)):
+        raise ValueError(f"model {model_name(model)!r}: opt.{problem}")
+
+
+def check_codes(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """The part of :func:`check` that reads the muscles' codes of the last step (a task
+    checks the plugin and the timestep before it steps)."""
     for h in muscles_of(model):
         code = int(data.ctrl[h.rate_ids[0]])
         if code != ACT_OK:
             raise _error(code, h, model, data)
-    if problem := timestep_problem(float(model.opt.timestep)):
-        raise ValueError(f"model {model_name(model)!r}: opt.{problem}")
 
 
 def _error(code, h, model, data):
@@ -1322,6 +1343,44 @@ def read(h: HillActuator, data: mujoco.MjData) -> MuscleReading:
         h, np.array([s.activation]), np.array([s.cc_length]), data.ten_length[[h.tendon_id]]
     )
     return MuscleReading(*(float(getattr(r, f.name)[0]) for f in dataclasses.fields(r)))
+
+
+@njit(cache=True)
+def _read_all(packed, offset, tendon, adr, act, ten_length, out):
+    """Rows of ``out`` (n, 7): each muscle's force, activation, CC length, SECf stretch,
+    tendon length, tendon strain and musculotendon length at the data's state."""
+    el = np.empty((1, N_ELEMENTS))
+    a, l_cc, l_mtu = np.empty(1), np.empty(1), np.empty(1)
+    for i in range(packed.shape[0]):
+        a[0], l_cc[0] = act[adr[i, 0]], act[adr[i, 1]]
+        l_mtu[0] = offset[i] + ten_length[tendon[i]]
+        elements_kernel(packed[i], a, l_cc, l_mtu, el)
+        out[i, 0], out[i, 1], out[i, 2] = el[0, EL_FORCE], a[0], l_cc[0]
+        out[i, 3], out[i, 4] = el[0, EL_SECF_STRETCH], el[0, EL_TENDON_LENGTH]
+        out[i, 5], out[i, 6] = el[0, EL_TENDON_STRAIN], l_mtu[0]
+
+
+def readings(model: mujoco.MjModel, data: mujoco.MjData, names: tuple[str, ...]) -> MuscleReading:
+    """:func:`read` of several muscles at once (one compiled call: what a task observes
+    every step); each field is an array of shape (len(names),) in the order of ``names``.
+
+    Raises:
+        KeyError: a name that is not a muscle of the model (as :func:`muscle`).
+    """
+    tables = _REGISTRY.tables(model)
+    table = tables.get(names)
+    if table is None:
+        hs = [muscle(model, n) for n in names]
+        table = (
+            np.stack([h.packed for h in hs]),
+            np.array([h.length_offset for h in hs]),
+            np.array([h.tendon_id for h in hs], dtype=np.int64),
+            np.array([h.act_adr for h in hs], dtype=np.int64).reshape(len(hs), 2),
+        )
+        tables[names] = table
+    out = np.empty((len(names), 7))
+    _read_all(*table, data.act, data.ten_length, out)
+    return MuscleReading(*out.T)
 
 
 def read_series(h: HillActuator, activation, cc_length, ten_length) -> MuscleReading:

@@ -56,6 +56,8 @@ def activation_step(a, u, dt, tau_rise, tau_fall):
 def check_stimulation(u, name: str = "stimulation") -> np.ndarray:
     """Validates stimulation samples against the rule above; returns a float array."""
     arr = np.asarray(u, dtype=float)
+    if arr.size and arr.min() >= 0.0 and arr.max() <= 1.0:  # NaN fails both: found below
+        return arr
     bad = ~np.isfinite(arr) | (arr < 0.0) | (arr > 1.0)
     if np.any(bad):
         index = int(np.flatnonzero(bad.ravel())[0])
