@@ -353,7 +353,8 @@ def sweep_figures(repeats: int = 50) -> dict:
 def wrist_muscles(seconds: float = 1.0, repeats: int = 5) -> dict:
     """Wall ms per simulated second of the free wrist (0.5 ms steps) with every registered
     wrist muscle stimulated at u = 0.6, against the same wrist with ECRB alone (the others
-    deleted from its spec), and their ratio (issue 13's goal: <= 2.5 for five muscles)."""
+    deleted from its spec), and their ratio (issue 13's goal: <= 2.5 for five muscles);
+    and µs per step of the wrist with no muscle at all (its tendons kept)."""
     import mujoco
 
     from forearm_sim import models as mjcf
@@ -371,7 +372,7 @@ def wrist_muscles(seconds: float = 1.0, repeats: int = 5) -> dict:
 
     out = {}
     every = registry.names(registry.Model.WRIST)
-    for key, keep in (("wrist_all", every), ("wrist_ecrb", ("ecrb",))):
+    for key, keep in (("wrist_all", every), ("wrist_ecrb", ("ecrb",)), ("wrist_bare", ())):
         model = wrist(keep)
         data = mujoco.MjData(model)
         hs = callbacks.muscles_of(model)
@@ -387,6 +388,10 @@ def wrist_muscles(seconds: float = 1.0, repeats: int = 5) -> dict:
         )
         out[f"{key}_muscles"] = len(hs)
     out["wrist_all_over_ecrb"] = out["wrist_all_ms_per_sim_s"] / out["wrist_ecrb_ms_per_sim_s"]
+    # Without any muscle: the geometry (five spatial tendons through the MRI centroid
+    # sites and the wrapping capstans) and the two joints, at rest; µs per 0.5 ms step.
+    out["wrist_bare_us_per_step"] = out.pop("wrist_bare_ms_per_sim_s") / 2.0
+    del out["wrist_bare_muscles"]
     return out
 
 

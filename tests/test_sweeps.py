@@ -287,6 +287,76 @@ def test_a_dead_workers_batch_is_rescheduled(tmp_path):
                 p.wait(timeout=30)
 
 
+def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(tmp_path, capsys, monkeypatch):
+    """A stopped (SIGSTOP) scheduler keeps its connections open and Dask's client waits on
+    them for ever: the sweep hung. With no batch for STALL_PROBE_S the scheduler is
+    probed, and the sweep is refused naming it, its finished batches kept."""
+    monkeypatch.setattr(sweeps, "STALL_PROBE_S", 1.0)
+    monkeypatch.setattr(sweeps, "SCHEDULER_TIMEOUT_S", 1.0)
+    spec = _spec_file(tmp_path, n=256, batch=4)
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = _dask_cli()
+    scheduler = subprocess.Popen(
+        [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
+    )  # fmt: skip
+    worker = subprocess.Popen(
+        [dask, "worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
+        start_new_session=True,
+    )  # fmt: skip
+    out = tmp_path / "part"
+    stopped = []
+
+    def stop_when_started():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not stopped:
+            if len(list((out / "store").glob("b*.parquet"))) >= 3:
+                scheduler.send_signal(signal.SIGSTOP)
+                stopped.append(time.monotonic())
+            time.sleep(0.005)
+
+    import threading
+
+    watcher = threading.Thread(target=stop_when_started, daemon=True)
+    try:
+        watcher.start()
+        rc, err = cli_in_process(capsys, "sweep", spec, "--out", out, "--scheduler", address)
+        assert stopped, "the sweep finished before the scheduler could be stopped"
+        waited = time.monotonic() - stopped[0]
+    finally:
+        scheduler.send_signal(signal.SIGCONT)
+        for p in (worker, scheduler):
+            p.terminate()
+        for p in (worker, scheduler):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=30)
+    assert rc == 2 and f"--scheduler {address}: the Dask scheduler stopped answering" in err
+    assert "no Dask scheduler answered within 1 s" in err
+    assert waited < 40  # s: the probe (1 + 1 s) and the client's close, not for ever
+    assert len(list((out / "store").glob("b*.parquet"))) >= 3  # kept for a resumed run
+    assert not (out / "summary.json").exists()
+
+
+def test_a_store_batch_that_is_not_one_of_the_sweeps_is_refused(tmp_path):
+    """A batch of other boundaries (a hand-made file) was concatenated out of line."""
+    import pyarrow.parquet as pq
+
+    spec = ishigami_spec(n=256, batch=640)
+    sweeps.run(spec, tmp_path, workers=1)
+    store = tmp_path / "store"
+    first = sorted(store.glob("b*.parquet"))[0]
+    table = pq.read_table(first).slice(0, 10)
+    first.unlink()
+    pq.write_table(table, store / "b000000000-000000010.parquet")
+    with pytest.raises(sweeps.SpecError, match=r"samples 0..9 are not a batch of this sweep"):
+        sweeps.run(spec, tmp_path, workers=1)
+
+
 def test_a_backhand_sweep_runs_on_dask_workers(tmp_path):
     # Dask runs tasks in worker threads, so forearm-sim is first imported off the main
     # thread there: the native coupling's struct probing once read past mjData's end and

@@ -483,8 +483,9 @@ class Store:
         for leftover in self.dir.glob("*.tmp"):
             leftover.unlink()  # a batch being written when the last run was killed
 
-    def done(self) -> dict[int, np.ndarray]:
-        """Finished batches: start -> Y."""
+    def done(self, n: int) -> dict[int, np.ndarray]:
+        """Finished batches of a sweep of ``n`` samples: start -> Y. A batch must be one
+        the sweep makes (a start at a multiple of the spec's batch, its length)."""
         import pyarrow.parquet as pq
 
         out = {}
@@ -507,6 +508,11 @@ class Store:
             index = table.column("index").to_numpy()
             if not np.array_equal(index, np.arange(start, stop)):
                 raise bad(f"rows are not samples {start}..{stop - 1}")
+            if start % self.spec.batch or stop - start != min(self.spec.batch, n - start):
+                raise bad(
+                    f"samples {start}..{stop - 1} are not a batch of this sweep (batches of "
+                    f"{self.spec.batch} of {n} samples)"
+                )
             y = np.column_stack([table.column(o).to_numpy() for o in self.spec.outcomes])
             if not np.all(np.isfinite(y)):
                 raise bad("holds outcomes that are not finite numbers")
@@ -703,10 +709,52 @@ def run(
         store.close()
 
 
+STALL_PROBE_S = 30.0  # no batch for this long: is the scheduler still there?
+
+
+def _watched(completed, scheduler):
+    """The futures of ``completed`` (a dask ``as_completed``) as they finish; while none
+    has for :data:`STALL_PROBE_S` the scheduler at ``scheduler`` (None: our own local
+    cluster) is probed with :func:`check_scheduler`, so that one which stops answering
+    mid-sweep (a stopped or wedged process keeps its connections open, and Dask waits on
+    them for ever) is refused naming its address instead of hanging the sweep."""
+    import queue
+    import threading
+
+    if scheduler is None:
+        yield from completed
+        return
+    finished: queue.Queue = queue.Queue()
+
+    def pump():
+        try:
+            for future in completed:
+                finished.put(future)
+        finally:
+            finished.put(None)
+
+    threading.Thread(target=pump, daemon=True).start()
+    while True:
+        try:
+            future = finished.get(timeout=STALL_PROBE_S)
+        except queue.Empty:
+            try:
+                check_scheduler(scheduler)
+            except ValueError as exc:
+                raise ConnectionError(
+                    f"--scheduler {scheduler}: the Dask scheduler stopped answering mid-sweep "
+                    f"(no batch finished for {STALL_PROBE_S:g} s): {exc}"
+                ) from None
+            continue
+        if future is None:
+            return
+        yield future
+
+
 def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResult:
     from dask.distributed import Client, LocalCluster, as_completed
 
-    done = store.done()
+    done = store.done(len(x))
     starts = range(0, len(x), spec.batch)
     todo = [s for s in starts if s not in done]
     total, finished = len(x), sum(len(y) for y in done.values())
@@ -729,7 +777,9 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
             try:
                 client.wait_for_workers(1, timeout=60)
             except TimeoutError:
-                raise RuntimeError(f"no Dask worker joined {scheduler} within 60 s") from None
+                raise TimeoutError(
+                    f"--scheduler {scheduler}: no Dask worker joined within 60 s"
+                ) from None
             futures = [
                 client.submit(
                     evaluate_batch,
@@ -741,7 +791,7 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
                 )
                 for s in todo
             ]
-            for future in as_completed(futures):
+            for future in _watched(as_completed(futures), scheduler):
                 s, y = future.result()
                 _check_finite(spec, s, x[s : s + len(y)], y, where=f"sweep {spec.name}")
                 store.write(s, y)
