@@ -154,6 +154,33 @@ def test_a_killed_sweep_resumes_to_the_same_indices(tmp_path):
     assert (part / "samples.csv").read_bytes() == (whole / "samples.csv").read_bytes()
 
 
+@pytest.mark.parametrize("after", [0, 2, 6])
+def test_a_sweep_stopped_by_sigterm_exits_143_quietly(tmp_path, after):
+    """SIGTERM of the CLI (as `kill` sends it) while its local cluster works, at several
+    moments: exit 143, no traceback (a CommClosedError was printed in 1 of 2 runs), and a
+    store a rerun resumes."""
+    spec = _spec_file(tmp_path)
+    part = tmp_path / "part"
+    cmd = [sys.executable, "-m", "forearm_sim.cli", "sweep", str(spec), "--out", str(part),
+           "--workers", "2"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)  # fmt: skip
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        store = part / "store"
+        if store.exists() and len(list(store.glob("b*.parquet"))) >= after:
+            break
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and "CommClosedError" not in err, err
+    assert not (part / "summary.json").exists()
+    if after == 2:
+        res = run_cli("sweep", str(spec), "--out", str(part), "--workers", "1")
+        assert res.returncode == 0, res.stderr
+
+
 @pytest.mark.parametrize(
     ("fields", "message"),
     [
