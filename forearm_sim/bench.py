@@ -175,9 +175,10 @@ def run_over_bare_loop(seconds: float = 1.0, repeats: int = 7) -> dict:
 def env_over_physics(steps: int = 200, repeats: int = 7) -> dict:
     """The ``wrist_posture`` task's env step (action check, delay lines, 10 physics steps
     with the muscle checks, observation, reward) against a raw loop of the same physics
-    steps: a copy of the physics stepped with plain ``mj_step`` under the same
-    stimulations. The two interleaved in one process; the figure is the median of the
-    per-pair ratios. Also the wall µs of one env step and of its raw physics.
+    steps: the same physics, reset, stepped with plain ``mj_step`` with the same
+    stimulations written straight into ``ctrl`` (no delay line). The two interleaved in
+    one process; the figure is the median of the per-pair ratios. Also the wall µs of one
+    env step and of its raw physics.
     """
     import mujoco
 

@@ -102,12 +102,16 @@ class MusclePhysics(mujoco.Physics):
         """The stimulations in flight for a muscle, oldest first (a view into ``act``).
 
         Empty if the task has no delay."""
+        adr, num = self.delay_span(name)
+        return self.data.act[adr : adr + num]
+
+    def delay_span(self, name) -> tuple[int, int]:
+        """(address, length) of a muscle's delay line in ``act``; (0, 0) without one."""
         try:
             i = self.model.actuator(f"{name}_delay").id
         except KeyError:
-            return np.zeros(0)
-        adr, num = self.model.actuator_actadr[i], self.model.actuator_actnum[i]
-        return self.data.act[adr : adr + num]
+            return 0, 0
+        return int(self.model.actuator_actadr[i]), int(self.model.actuator_actnum[i])
 
 
 def add_delay_lines(spec, muscles: Mapping[str, Musculotendon]) -> None:
@@ -184,15 +188,27 @@ class MuscleTask(base.Task):
         physics.data.ctrl[stimulation] = [DelayLine.push(q, u) for q, u in zip(lines, action)]
 
     def _inputs(self, physics):
-        """The muscles' stimulation ids and delay lines (views into this data's act),
-        found once per data."""
-        data = physics.data.ptr
+        """The muscles' stimulation ids and delay lines (views into this step's ``act``).
+
+        The ids and ``act`` addresses are found, and each line's size checked against its
+        muscle's delay, once per attached set of muscles (``attach`` makes a new one); the
+        views are taken afresh every step, so a copy or pickle of the task never writes to
+        another physics' arrays."""
+        muscles = callbacks.muscles_of(physics.model.ptr)
         cached = getattr(self, "_inputs_of", None)
-        if cached is None or cached[0] is not data:
+        if cached is None or cached[0] is not muscles:
             ids = [callbacks.muscle(physics.model.ptr, m).stimulation_id for m in self.muscles]
-            lines = [self._line(physics, m) for m in self.muscles]
-            cached = self._inputs_of = (data, np.array(ids), lines)
-        return cached[1], cached[2]
+            for m in self.muscles:
+                self._line(physics, m)  # checks its size against the muscle's delay
+            spans = [physics.delay_span(m) for m in self.muscles]
+            cached = self._inputs_of = (muscles, np.array(ids), spans)
+        act = physics.data.act
+        return cached[1], [act[a : a + n] for a, n in cached[2]]
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state.pop("_inputs_of", None)  # found again from the physics it steps
+        return state
 
     def get_observation(self, physics):
         obs = collections.OrderedDict()

@@ -107,12 +107,23 @@ class TaskEnv(gymnasium.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         if seed is not None:
-            self._env.task.random.seed(seed)
+            # A seed below 2**32 seeds the task as tasks.load(..., task_kwargs={"random":
+            # seed}) does; a larger one (Gymnasium allows any) through a SeedSequence.
+            self._env.task.random.seed(
+                seed if seed < 2**32 else np.random.SeedSequence(seed).generate_state(4)
+            )
         ts = self._env.reset()
+        self._ended = False
         return self._observation(ts), {}
 
     def step(self, action):
+        if getattr(self, "_ended", True):
+            raise RuntimeError(
+                f"{self.task_name}: call reset() before step() "
+                + ("(the episode ended)" if hasattr(self, "_ended") else "(no episode yet)")
+            )
         ts = self._env.step(action)
+        self._ended = ts.last()
         truncated = ts.last() and ts.discount != 0.0
         terminated = ts.last() and ts.discount == 0.0
         return self._observation(ts), float(ts.reward), terminated, truncated, {}
@@ -145,7 +156,10 @@ def render(physics, **kwargs) -> np.ndarray:
 
     try:
         return physics.render(**kwargs)
-    except mujoco.FatalError as exc:
+    except Exception as exc:
+        # MuJoCo's own (no context) or PyOpenGL's (a backend whose library is missing).
+        if not (isinstance(exc, mujoco.FatalError) or type(exc).__module__.startswith("OpenGL")):
+            raise
         gl = os.environ.get("MUJOCO_GL", "<unset>")
         raise RuntimeError(
             f"rendering needs an OpenGL backend: MUJOCO_GL={gl} gave {exc}. Without a "

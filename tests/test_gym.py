@@ -144,3 +144,19 @@ except RuntimeError as exc:
     assert out.returncode == 0, out.stderr  # a Python error, not an abort
     assert "refused: rendering needs an OpenGL backend: MUJOCO_GL=glfw" in out.stdout
     assert "MUJOCO_GL=egl" in out.stdout
+
+
+def test_seeds_beyond_32_bits_and_steps_out_of_an_episode():
+    env = gymnasium.make("forearm_sim/WristPosture-v0").unwrapped
+    with pytest.raises(RuntimeError, match=r"wrist_posture: call reset\(\) before step\(\)"):
+        env.step(np.zeros(5))
+    big = env.reset(seed=2**40)[0]["target"]  # Gymnasium allows any non-negative seed
+    assert np.array_equal(env.reset(seed=2**40)[0]["target"], big)
+    env.reset(seed=0)
+    truncated = False
+    while not truncated:
+        truncated = env.step(np.zeros(5))[3]
+    with pytest.raises(RuntimeError, match=r"\(the episode ended\)"):
+        env.step(np.zeros(5))  # dm_env would start a new episode with reward None
+    env.reset(seed=0)
+    env.step(np.zeros(5))

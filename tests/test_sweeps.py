@@ -348,6 +348,15 @@ def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(tmp_path, capsys,
 
     watcher = threading.Thread(target=stop_when_started, daemon=True)
     try:
+        deadline = time.monotonic() + 60
+        while True:  # the scheduler up before the sweep's first probe
+            try:
+                sweeps.check_scheduler(address)
+                break
+            except ValueError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
         watcher.start()
         rc, err = cli_in_process(capsys, "sweep", spec, "--out", out, "--scheduler", address)
         assert stopped, "the sweep finished before the scheduler could be stopped"

@@ -297,3 +297,38 @@ def test_a_timestep_the_muscles_cannot_follow_is_refused_at_the_next_step(dt):
             run(rig, 0.1, stimulation={"fpl": lambda t: 0.5})
     finally:
         rig.close()
+
+
+def test_a_deep_copy_of_a_task_steps_its_own_delay_lines():
+    """The task cached views of the delay lines into its physics' act: a deep copy (or
+    pickle) of the environment pushed stimulations into detached arrays, its physics'
+    delay line frozen."""
+    import copy
+
+    env = tasks.load("wrist_posture", task_kwargs={"random": 1})
+    env.reset()
+    actions = np.random.default_rng(2).uniform(0, 1, size=(8, 5))
+    for a in actions[:3]:
+        env.step(a)
+    clone = copy.deepcopy(env)
+    for a in actions[3:]:
+        ts, tc = env.step(a), clone.step(a)
+    for key in ts.observation:
+        np.testing.assert_array_equal(ts.observation[key], tc.observation[key])
+    for m in env.task.muscles:
+        np.testing.assert_array_equal(clone.physics.delay_line(m), env.physics.delay_line(m))
+        assert clone.physics.delay_line(m)[-1] == actions[-1][env.task.muscles.index(m)]
+
+
+def test_a_muscle_of_another_delay_attached_mid_episode_is_refused_at_the_next_step():
+    from forearm_sim import registry
+    from forearm_sim.coupling import callbacks
+    from forearm_sim.muscle.variation import with_changes
+
+    env = tasks.load("thumb_inertia_medium")
+    env.reset()
+    env.step([0.5])
+    faster = with_changes(registry.muscle("fpl").musculotendon(), {"delay": 0.03})
+    callbacks.attach(env.physics.model.ptr, {"fpl": faster}, reference_qpos={"ip": 0.0})
+    with pytest.raises(ValueError, match="holds 10 delayed stimulations of fpl"):
+        env.step([0.5])

@@ -713,11 +713,12 @@ STALL_PROBE_S = 30.0  # no batch for this long: is the scheduler still there?
 
 
 def _watched(completed, scheduler):
-    """The futures of ``completed`` (a dask ``as_completed``) as they finish; while none
-    has for :data:`STALL_PROBE_S` the scheduler at ``scheduler`` (None: our own local
-    cluster) is probed with :func:`check_scheduler`, so that one which stops answering
-    mid-sweep (a stopped or wedged process keeps its connections open, and Dask waits on
-    them for ever) is refused naming its address instead of hanging the sweep."""
+    """The futures of ``completed`` (a dask ``as_completed``) as they finish. While none
+    has for :data:`STALL_PROBE_S`, the scheduler at ``scheduler`` (None: our own local
+    cluster) is probed with :func:`check_scheduler`; two probes in a row unanswered end
+    the sweep, naming it. A scheduler that stops answering mid-sweep (a stopped or wedged
+    process keeps its connections open, and Dask waits on them for ever) is refused
+    instead of hanging the sweep."""
     import queue
     import threading
 
@@ -734,18 +735,26 @@ def _watched(completed, scheduler):
             finished.put(None)
 
     threading.Thread(target=pump, daemon=True).start()
+    failed = 0
     while True:
         try:
             future = finished.get(timeout=STALL_PROBE_S)
         except queue.Empty:
             try:
                 check_scheduler(scheduler)
+                failed = 0
             except ValueError as exc:
+                failed += 1  # two in a row: not an event loop blocked for a moment
+                if failed < 2:
+                    continue
+                completed.clear()  # the pump thread's as_completed ends
                 raise ConnectionError(
                     f"--scheduler {scheduler}: the Dask scheduler stopped answering mid-sweep "
-                    f"(no batch finished for {STALL_PROBE_S:g} s): {exc}"
+                    f"(no batch finished for {2 * STALL_PROBE_S:g} s, two probes unanswered): "
+                    f"{exc}"
                 ) from None
             continue
+        failed = 0
         if future is None:
             return
         yield future
