@@ -75,7 +75,9 @@ def _dask_cli():
     return exe
 
 
-def test_sweep_through_a_running_scheduler_and_worker(tmp_path):
+def _scheduler_and_worker(tmp_path):
+    """A ``dask scheduler`` on a free local port and one ``dask worker`` on it:
+    (address, scheduler process, worker process)."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     dask = _dask_cli()
@@ -86,7 +88,24 @@ def test_sweep_through_a_running_scheduler_and_worker(tmp_path):
     worker = subprocess.Popen(
         [dask, "worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
+        start_new_session=True,
     )  # fmt: skip
+    return address, scheduler, worker
+
+
+def _stop(*procs):
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=30)
+        except subprocess.TimeoutExpired:  # a worker still retrying the gone scheduler
+            p.kill()
+            p.wait(timeout=30)
+
+
+def test_sweep_through_a_running_scheduler_and_worker(tmp_path):
+    address, scheduler, worker = _scheduler_and_worker(tmp_path)
     try:
         spec = tmp_path / "small.toml"
         spec.write_text(
@@ -104,14 +123,7 @@ def test_sweep_through_a_running_scheduler_and_worker(tmp_path):
         assert len(lines) == 3
         assert "sweep: 12/12 samples" in proc.stderr  # plain progress lines off a terminal
     finally:
-        for p in (worker, scheduler):
-            p.terminate()
-        for p in (worker, scheduler):
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:  # a worker still retrying the gone scheduler
-                p.kill()
-                p.wait(timeout=30)
+        _stop(worker, scheduler)
 
 
 def _spec_file(tmp_path, **fields):
@@ -304,14 +316,7 @@ def test_a_dead_workers_batch_is_rescheduled(tmp_path):
         assert sweep.returncode == 0, stderr
         assert (out / "indices.csv").read_bytes() == (whole / "indices.csv").read_bytes()
     finally:
-        for p in procs[2:] + procs[:1]:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:  # a worker still retrying the gone scheduler
-                p.kill()
-                p.wait(timeout=30)
+        _stop(*procs[2:], *procs[:2])  # the killed worker (procs[1]) is only reaped
 
 
 def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(tmp_path, capsys, monkeypatch):
@@ -321,18 +326,7 @@ def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(tmp_path, capsys,
     monkeypatch.setattr(sweeps, "STALL_PROBE_S", 1.0)
     monkeypatch.setattr(sweeps, "SCHEDULER_TIMEOUT_S", 1.0)
     spec = _spec_file(tmp_path, n=256, batch=4)
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    dask = _dask_cli()
-    scheduler = subprocess.Popen(
-        [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
-    )  # fmt: skip
-    worker = subprocess.Popen(
-        [dask, "worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
-        start_new_session=True,
-    )  # fmt: skip
+    address, scheduler, worker = _scheduler_and_worker(tmp_path)
     out = tmp_path / "part"
     stopped = []
 
@@ -363,14 +357,7 @@ def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(tmp_path, capsys,
         waited = time.monotonic() - stopped[0]
     finally:
         scheduler.send_signal(signal.SIGCONT)
-        for p in (worker, scheduler):
-            p.terminate()
-        for p in (worker, scheduler):
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=30)
+        _stop(worker, scheduler)
     assert rc == 2 and f"--scheduler {address}: the Dask scheduler stopped answering" in err
     assert "no Dask scheduler answered within 1 s" in err
     assert waited < 40  # s: the probe (1 + 1 s) and the client's close, not for ever
