@@ -319,10 +319,14 @@ def test_a_dead_workers_batch_is_rescheduled(tmp_path):
         _stop(*procs[2:], *procs[:2])  # the killed worker (procs[1]) is only reaped
 
 
-def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("after", [1, 3, 8])
+def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(
+    tmp_path, capsys, monkeypatch, after
+):
     """A stopped (SIGSTOP) scheduler keeps its connections open and Dask's client waits on
-    them for ever: the sweep hung. With no batch for STALL_PROBE_S the scheduler is
-    probed, and the sweep is refused naming it, its finished batches kept."""
+    them for ever, also while a finished batch's result is being fetched: the sweep hung.
+    With no batch for STALL_PROBE_S the scheduler is probed, and the sweep is refused
+    naming it, its finished batches kept. Stopped at several moments."""
     monkeypatch.setattr(sweeps, "STALL_PROBE_S", 1.0)
     monkeypatch.setattr(sweeps, "SCHEDULER_TIMEOUT_S", 1.0)
     spec = _spec_file(tmp_path, n=256, batch=4)
@@ -333,7 +337,7 @@ def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(tmp_path, capsys,
     def stop_when_started():
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not stopped:
-            if len(list((out / "store").glob("b*.parquet"))) >= 3:
+            if len(list((out / "store").glob("b*.parquet"))) >= after:
                 scheduler.send_signal(signal.SIGSTOP)
                 stopped.append(time.monotonic())
             time.sleep(0.005)
@@ -361,7 +365,7 @@ def test_a_scheduler_that_stops_answering_mid_sweep_is_refused(tmp_path, capsys,
     assert rc == 2 and f"--scheduler {address}: the Dask scheduler stopped answering" in err
     assert "no Dask scheduler answered within 1 s" in err
     assert waited < 40  # s: the probe (1 + 1 s) and the client's close, not for ever
-    assert len(list((out / "store").glob("b*.parquet"))) >= 3  # kept for a resumed run
+    assert len(list((out / "store").glob("b*.parquet"))) >= after  # kept for a rerun
     assert not (out / "summary.json").exists()
 
 

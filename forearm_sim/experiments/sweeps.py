@@ -713,51 +713,69 @@ STALL_PROBE_S = 30.0  # no batch for this long: is the scheduler still there?
 
 
 def _watched(completed, scheduler):
-    """The futures of ``completed`` (a dask ``as_completed``) as they finish. While none
-    has for :data:`STALL_PROBE_S`, the scheduler at ``scheduler`` (None: our own local
-    cluster) is probed with :func:`check_scheduler`; two probes in a row unanswered end
-    the sweep, naming it. A scheduler that stops answering mid-sweep (a stopped or wedged
-    process keeps its connections open, and Dask waits on them for ever) is refused
-    instead of hanging the sweep."""
+    """The results of the futures of ``completed`` (a dask ``as_completed``) as they
+    finish. While none has come for :data:`STALL_PROBE_S` (finished and fetched: a
+    result lives on a worker and comes through the scheduler), the scheduler at
+    ``scheduler`` (None: our own local cluster) is probed with :func:`check_scheduler`;
+    two probes in a row unanswered end the sweep, naming it. A scheduler that stops
+    answering mid-sweep (a stopped or wedged process keeps its connections open, and
+    Dask waits on them for ever) is refused instead of hanging the sweep."""
     import queue
     import threading
 
     if scheduler is None:
-        yield from completed
+        for future in completed:
+            yield future.result()
         return
     finished: queue.Queue = queue.Queue()
+    stop = threading.Event()
 
     def pump():
         try:
             for future in completed:
-                finished.put(future)
+                while True:
+                    try:
+                        finished.put((future.result(timeout=1.0), None))
+                        break
+                    except TimeoutError:
+                        if stop.is_set():
+                            return
+                    except Exception as exc:  # the batch's own failure, raised below
+                        finished.put((None, exc))
+                        return
         finally:
             finished.put(None)
 
     threading.Thread(target=pump, daemon=True).start()
     failed = 0
-    while True:
-        try:
-            future = finished.get(timeout=STALL_PROBE_S)
-        except queue.Empty:
+    try:
+        while True:
             try:
-                check_scheduler(scheduler)
-                failed = 0
-            except ValueError as exc:
-                failed += 1  # two in a row: not an event loop blocked for a moment
-                if failed < 2:
-                    continue
-                completed.clear()  # the pump thread's as_completed ends
-                raise ConnectionError(
-                    f"--scheduler {scheduler}: the Dask scheduler stopped answering mid-sweep "
-                    f"(no batch finished for {2 * STALL_PROBE_S:g} s, two probes unanswered): "
-                    f"{exc}"
-                ) from None
-            continue
-        failed = 0
-        if future is None:
-            return
-        yield future
+                item = finished.get(timeout=STALL_PROBE_S)
+            except queue.Empty:
+                try:
+                    check_scheduler(scheduler)
+                    failed = 0
+                except ValueError as exc:
+                    failed += 1  # two in a row: not an event loop blocked for a moment
+                    if failed < 2:
+                        continue
+                    raise ConnectionError(
+                        f"--scheduler {scheduler}: the Dask scheduler stopped answering "
+                        f"mid-sweep (no batch came for {2 * STALL_PROBE_S:g} s, two probes "
+                        f"unanswered): {exc}"
+                    ) from None
+                continue
+            failed = 0
+            if item is None:
+                return
+            result, error = item
+            if error is not None:
+                raise error
+            yield result
+    finally:
+        stop.set()  # the pump thread ends within a second
+        completed.clear()
 
 
 def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResult:
@@ -800,8 +818,7 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
                 )
                 for s in todo
             ]
-            for future in _watched(as_completed(futures), scheduler):
-                s, y = future.result()
+            for s, y in _watched(as_completed(futures), scheduler):
                 _check_finite(spec, s, x[s : s + len(y)], y, where=f"sweep {spec.name}")
                 store.write(s, y)
                 done[s] = y
