@@ -38,14 +38,17 @@ def load(
     """Returns a dm_control Environment for a registered task.
 
     Args:
-        changes: Muscle parameter name -> value (SI), applied to the task's muscle by
-            :func:`forearm_sim.muscle.variation.with_changes`.
+        changes: Muscle parameter name -> value (SI), applied to the task's muscle (the
+            thumb's FPL, the wrist's ECRB) by
+            :func:`forearm_sim.muscle.variation.with_changes`; or muscle name -> such a
+            mapping, for each muscle named (e.g. ``{"ecu": {"delay": 0.0}}``).
         muscle_file: A muscle file (:mod:`forearm_sim.io.muscle_file`, e.g. a subject's
             estimated muscle) whose muscle replaces the task model's muscle of its name,
             geometry kept; ``changes`` apply on top.
 
     Raises:
-        ValueError: unknown task name, or an unknown or impossible parameter change;
+        ValueError: unknown task name, or an unknown or impossible parameter change
+            or muscle name;
             a malformed ``muscle_file`` (InputFileError) or one whose muscle is not in
             the task's model (ParameterError).
     """

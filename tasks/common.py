@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import collections
+import math
 from collections.abc import Mapping
+from typing import NamedTuple
 
 import mujoco as mj
 import numpy as np
@@ -13,12 +15,28 @@ from dm_control.suite import base
 from dm_env import specs
 
 from forearm_sim.coupling import callbacks
+from forearm_sim.coupling.simulation import raise_new_warnings
 from forearm_sim.errors import MujocoWarningError
-from forearm_sim.muscle.activation import DelayLine, check_stimulation
+from forearm_sim.muscle.activation import DelayLine, Pusher, check_stimulation
 from forearm_sim.muscle.musculotendon import Musculotendon
 
 SUITE: dict = {}
 CONTROL_TIMESTEP = 0.005  # s: 10 physics steps of 0.5 ms
+
+
+_GAUSSIAN_SCALE = math.sqrt(-2.0 * math.log(0.1))
+
+
+def tolerance(x: float, *, bounds: tuple[float, float], margin: float) -> float:
+    """``dm_control.utils.rewards.tolerance(x, bounds, margin)`` with its defaults (a
+    Gaussian falling to 0.1 at ``margin`` beyond the bounds), for one float: 1 within the
+    bounds. The same numbers (``tests/test_tasks.py``) at a fifth of the cost: dm_control's
+    array version cost 8 us a step, 4 % of the wrist's physics."""
+    lower, upper = bounds
+    if lower <= x <= upper:
+        return 1.0
+    d = (lower - x if x < lower else x - upper) / margin
+    return math.exp(-0.5 * (d * _GAUSSIAN_SCALE) ** 2)
 
 
 def register(name):
@@ -59,19 +77,39 @@ class MusclePhysics(mujoco.Physics):
         self.legacy_step = state["legacy_step"]
 
     def step(self, nstep=1):
-        callbacks.check_plugin(self.model.ptr)
-        if problem := callbacks.timestep_problem(float(self.model.opt.timestep)):
-            raise ValueError(f"model {callbacks.model_name(self.model.ptr)!r}: opt.{problem}")
-        t0 = float(self.data.time)
-        try:
-            super().step(nstep)
-        except control.PhysicsError as exc:
-            callbacks.check_codes(self.model.ptr, self.data.ptr)  # a muscle's own failure first
-            raise MujocoWarningError(
-                f"model {callbacks.model_name(self.model.ptr)!r}, step from t={t0!r} s "
-                f"(dt={self.model.opt.timestep!r} s): {exc}"
-            ) from exc
-        callbacks.check_codes(self.model.ptr, self.data.ptr)
+        model, data = self.model.ptr, self.data.ptr
+        guard = getattr(self, "_guard", None)
+        muscles = callbacks.muscles_of(model)
+        if guard is None or guard.key[0] is not muscles or guard.key[1] is not data:
+            guard = self._guard = callbacks.StepGuard(model, data)
+        before = guard.before()
+        if before < 0:  # the plugin slots or the timestep: raised with their reasons
+            callbacks.check_plugin(model)
+            raise ValueError(
+                f"model {callbacks.model_name(model)!r}: "
+                f"opt.{callbacks.timestep_problem(float(model.opt.timestep))}"
+            )
+        counts, t0 = guard.counts.copy(), float(data.time)
+        # dm_control's step is the reference path (its legacy_step; its warnings, logged
+        # only inside suppress_physics_errors); otherwise mj_step itself, the warnings
+        # raised as a run loop raises them.
+        if self.legacy_step or not getattr(self, "_warnings_cause_exception", True):
+            try:
+                super().step(nstep)
+            except control.PhysicsError as exc:
+                callbacks.check_codes(model, data)  # a muscle's own failure first
+                raise MujocoWarningError(
+                    f"model {callbacks.model_name(model)!r}, step from t={t0!r} s "
+                    f"(dt={model.opt.timestep!r} s): {exc}"
+                ) from exc
+            callbacks.check_codes(model, data)
+            return
+        mj.mj_step(model, data, nstep)
+        after = guard.after()
+        if after == callbacks.STEP_CODE:
+            callbacks.check_codes(model, data)
+        if after != before:
+            raise_new_warnings(model, data, counts, time=t0)
 
     def muscles(self):
         return callbacks.muscles_of(self.model.ptr)
@@ -140,6 +178,15 @@ def add_delay_lines(spec, muscles: Mapping[str, Musculotendon]) -> None:
         callbacks.make_plugin_instance(spec, a)
 
 
+class _Plan(NamedTuple):
+    muscles: list  # the registry's list of the attached muscles: the plan's key
+    stimulation: np.ndarray  # ctrl index of each muscle's stimulation, action order
+    push: Pusher  # their delay lines in act
+    read: callbacks.Reader  # their readings
+    qpos: np.ndarray  # qpos and dof address of each of the task's joints
+    dof: np.ndarray
+
+
 class MuscleTask(base.Task):
     """Actions are stimulations, delayed here by each muscle's delay line (the physics
     holds it: :func:`add_delay_lines`); observations include muscle states."""
@@ -184,44 +231,54 @@ class MuscleTask(base.Task):
                 f"({', '.join(self.muscles)}), got shape {action.shape}"
             )
         action = check_stimulation(action, name="action")
-        stimulation, lines = self._inputs(physics)
-        physics.data.ctrl[stimulation] = [DelayLine.push(q, u) for q, u in zip(lines, action)]
+        plan = self._plan(physics)
+        physics.data.ctrl[plan.stimulation] = plan.push(physics.data.act, action)
 
-    def _inputs(self, physics):
-        """The muscles' stimulation ids and delay lines (views into this step's ``act``).
-
-        The ids and ``act`` addresses are found, and each line's size checked against its
-        muscle's delay, once per attached set of muscles (``attach`` makes a new one); the
-        views are taken afresh every step, so a copy or pickle of the task never writes to
+    def _plan(self, physics) -> _Plan:
+        """What a step reads and writes, by index: found once per attached set of muscles
+        (``attach`` makes a new one), each delay line's size checked against its muscle's
+        delay then. Indices only, no views: a copy or pickle of the task never writes to
         another physics' arrays."""
         muscles = callbacks.muscles_of(physics.model.ptr)
-        cached = getattr(self, "_inputs_of", None)
-        if cached is None or cached[0] is not muscles:
-            ids = [callbacks.muscle(physics.model.ptr, m).stimulation_id for m in self.muscles]
+        plan = getattr(self, "_plan_of", None)
+        if plan is None or plan.muscles is not muscles:
             for m in self.muscles:
                 self._line(physics, m)  # checks its size against the muscle's delay
-            spans = [physics.delay_span(m) for m in self.muscles]
-            cached = self._inputs_of = (muscles, np.array(ids), spans)
-        act = physics.data.act
-        return cached[1], [act[a : a + n] for a, n in cached[2]]
+            model = physics.model
+            hs = [callbacks.muscle(model.ptr, m) for m in self.muscles]
+            joints = [model.name2id(j, "joint") for j in self.joints]
+            plan = self._plan_of = _Plan(
+                muscles=muscles,
+                stimulation=np.array([h.stimulation_id for h in hs]),
+                push=DelayLine.pusher([physics.delay_span(m) for m in self.muscles]),
+                read=callbacks.Reader(hs),
+                qpos=model.jnt_qposadr[joints].copy(),
+                dof=model.jnt_dofadr[joints].copy(),
+            )
+        return plan
 
     def __getstate__(self):
         state = self.__dict__.copy()
-        state.pop("_inputs_of", None)  # found again from the physics it steps
+        state.pop("_plan_of", None)  # found again from the physics it steps
         return state
 
     def get_observation(self, physics):
-        obs = collections.OrderedDict()
-        ids = [physics.model.name2id(j, "joint") for j in self.joints]
-        obs["joint_angles"] = physics.data.qpos[physics.model.jnt_qposadr[ids]]
-        obs["joint_velocities"] = physics.data.qvel[physics.model.jnt_dofadr[ids]]
-        readings = physics.muscle_readings(self.muscles)  # every muscle read once
-        obs["muscle_force"] = readings.force
-        obs["activation"] = readings.activation
-        obs["cc_length"] = readings.cc_length
-        obs["tendon_strain"] = readings.tendon_strain
+        plan = self._plan(physics)
+        readings = plan.read(physics.data.ptr)  # every muscle read once, one compiled call
+        obs = collections.OrderedDict(
+            joint_angles=physics.data.qpos[plan.qpos],
+            joint_velocities=physics.data.qvel[plan.dof],
+            muscle_force=readings.force,
+            activation=readings.activation,
+            cc_length=readings.cc_length,
+            tendon_strain=readings.tendon_strain,
+        )
         self.add_observations(physics, readings, obs)
         return obs
+
+    def joint_angles(self, physics) -> np.ndarray:
+        """The task's joint angles, rad (``joints`` order)."""
+        return physics.data.qpos[self._plan(physics).qpos]
 
     def add_observations(self, physics, readings, obs) -> None:
         """A task's own observations, added to ``obs`` after the common ones;

@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from dm_control.utils import rewards
 
 from forearm_sim import models as mjcf
 from forearm_sim import registry, thesis
@@ -24,6 +23,7 @@ from forearm_sim.tasks.common import (
     add_delay_lines,
     environment,
     register,
+    tolerance,
 )
 
 TARGET = math.radians(60.0)
@@ -76,11 +76,10 @@ class Inertia(MuscleTask):
         super().initialize_episode(physics)
 
     def get_reward(self, physics):
-        return rewards.tolerance(
+        return tolerance(
             physics.ip_angle(),
             bounds=(TARGET - math.radians(5), TARGET + math.radians(5)),
             margin=TARGET,
-            sigmoid="gaussian",
         )
 
 
@@ -112,7 +111,7 @@ class Stretch(MuscleTask):
         obs["motor_torque"] = np.array([physics.motor_torque()])
 
     def get_reward(self, physics):
-        return rewards.tolerance(
+        return tolerance(
             physics.fpl_torque(),
             bounds=(self.hold_torque - 0.05, self.hold_torque + 0.05),
             margin=0.5,

@@ -8,10 +8,10 @@ stimulation protocol. The action is one stimulation per wrist muscle of the regi
   extension torque at the dorsal transducer within 0.1 N m of 1.0 N m (margin 1 N m).
 * ``wrist_posture``: the free wrist, every muscle relaxed at neutral; each episode draws
   a target posture uniformly within flexion ±40 deg and deviation -15 (radial) to 25
-  (ulnar) deg, to reach and hold. Reward: ``rewards.tolerance`` of the angular distance to
-  the target (the norm of the flexion and deviation errors), 1 within 5 deg, falling
-  with a Gaussian to 0.1 at 30 deg beyond. Observations add the target and every muscle's
-  musculotendon length.
+  (ulnar) deg, to reach and hold. Reward: dm_control's ``rewards.tolerance`` of the
+  angular distance to the target (the norm of the flexion and deviation errors), 1 within
+  5 deg, falling with a Gaussian to 0.1 at 30 deg beyond. Observations add the target
+  and every muscle's musculotendon length.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from dm_control.utils import rewards
 
 from forearm_sim import models as mjcf
 from forearm_sim import registry, thesis
@@ -31,6 +30,7 @@ from forearm_sim.tasks.common import (
     add_delay_lines,
     environment,
     register,
+    tolerance,
 )
 
 
@@ -74,7 +74,8 @@ MUSCLES = registry.names(registry.Model.WRIST)
 
 def make_physics(*, changes=None, muscle_file=None) -> Physics:
     """The wrist physics with its muscles' delay lines; ``changes``: parameter name ->
-    value (:func:`forearm_sim.muscle.variation.with_changes`) for ECRB; ``muscle_file``:
+    value (:func:`forearm_sim.muscle.variation.with_changes`) for ECRB, or muscle name ->
+    such a mapping (:func:`~forearm_sim.coupling.simulation.model_muscles`); ``muscle_file``:
     a muscle file whose muscle replaces the wrist muscle of its name, geometry kept
     (:func:`forearm_sim.coupling.simulation.model_muscles`)."""
     import mujoco
@@ -117,7 +118,7 @@ class Stretch(MuscleTask):
         super().before_step(action, physics)
 
     def get_reward(self, physics):
-        return rewards.tolerance(
+        return tolerance(
             physics.muscle_extension_torque("ecrb"),
             bounds=(self.hold_torque - 0.03, self.hold_torque + 0.03),
             margin=0.3,
@@ -140,7 +141,7 @@ class Stimulation(MuscleTask):
         obs["transducer_forces"] = physics.transducer_forces()
 
     def get_reward(self, physics):
-        return rewards.tolerance(
+        return tolerance(
             physics.extension_torque(), bounds=(self.target - 0.1, self.target + 0.1), margin=1.0
         )
 
@@ -167,16 +168,15 @@ class Posture(MuscleTask):
 
     def error(self, physics) -> float:
         """Angular distance from the target posture, rad."""
-        ids = [physics.model.name2id(j, "joint") for j in self.joints]
-        error = physics.data.qpos[physics.model.jnt_qposadr[ids]] - self.target
-        return math.hypot(error[0], error[1])
+        flexion, deviation = self.joint_angles(physics) - self.target
+        return math.hypot(flexion, deviation)
 
     def add_observations(self, physics, readings, obs):
         obs["target"] = self.target.copy()
         obs["mtu_length"] = readings.mtu_length
 
     def get_reward(self, physics):
-        return rewards.tolerance(self.error(physics), bounds=(0.0, self.within), margin=self.margin)
+        return tolerance(self.error(physics), bounds=(0.0, self.within), margin=self.margin)
 
 
 @register("wrist_posture")

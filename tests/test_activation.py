@@ -68,11 +68,19 @@ def test_the_delay_line_gives_u_t_minus_delay_for_traces_and_for_held_inputs():
     times = np.linspace(0.0, 0.25, 101)
     np.testing.assert_array_equal(s(times), [s(float(x)) for x in times])
     # Inputs held over control steps of 5 ms: the line returns each one 4 steps later.
-    fifo = np.zeros(line.entries(0.005))
-    out = [DelayLine.push(fifo, x) for x in u]
-    np.testing.assert_array_equal(out[4:], u[:-4])
-    assert out[:4] == [0.0] * 4
-    assert DelayLine.push(np.zeros(0), 0.3) == 0.3
+    # Three lines of 4, 0 and 2 entries in one array (as a physics' act holds them), with
+    # other values around them that must stay.
+    lines = DelayLine.pusher([(3, line.entries(0.005)), (0, 0), (8, 2)])
+    act = np.full(11, 7.0)
+    act[3:7] = act[8:10] = 0.0
+    inputs = np.stack([u, u[::-1], 1 - u], axis=1)
+    out = np.array([lines(act, x) for x in inputs])
+    np.testing.assert_array_equal(out[4:, 0], u[:-4])
+    np.testing.assert_array_equal(out[:4, 0], 0.0)
+    np.testing.assert_array_equal(out[:, 1], u[::-1])  # no delay: the input itself
+    np.testing.assert_array_equal(out[2:, 2], 1 - u[:-2])
+    np.testing.assert_array_equal(act[[0, 1, 2, 7, 10]], 7.0)
+    np.testing.assert_array_equal(act[3:7], u[-4:])  # oldest first
 
 
 def test_the_delay_line_refuses_delays_it_cannot_hold():

@@ -1,5 +1,6 @@
 """Suite-wide checks over every registered dm-control task."""
 
+import math
 import os
 import re
 import subprocess
@@ -9,7 +10,9 @@ import tempfile
 import numpy as np
 import pytest
 
+import forearm_sim as fs
 from forearm_sim import tasks
+from forearm_sim.tasks import wrist
 
 
 @pytest.mark.parametrize("name", tasks.ALL_TASKS)
@@ -196,6 +199,48 @@ def test_tasks_take_muscle_parameter_changes():
         tasks.load("thumb_stretch", changes={"po": 1.0})
 
 
+def test_the_tasks_reward_is_dm_controls_tolerance():
+    from dm_control.utils import rewards
+
+    from forearm_sim.tasks.common import tolerance
+
+    # Every task's bounds and margin (rad or N m), over and beyond them.
+    for bounds, margin in [((0.96, 1.13), 1.05), ((0.7, 0.8), 0.5), ((0.0, 0.087), 0.52),
+                           ((0.27, 0.33), 0.3), ((0.9, 1.1), 1.0)]:  # fmt: skip
+        for x in np.linspace(bounds[0] - 3 * margin, bounds[1] + 3 * margin, 997):
+            expected = rewards.tolerance(x, bounds=bounds, margin=margin)
+            assert tolerance(x, bounds=bounds, margin=margin) == pytest.approx(expected, rel=1e-13)
+
+
+def test_tasks_take_changes_for_each_muscle_named():
+    # The RL baseline's variant: every wrist muscle's tendon 100x stiffer, no delay.
+    stiff = {
+        m: {"tendon_line_modulus": 100 * fs.muscle(m).params.tendon_line_modulus, "delay": 0.0}
+        for m in wrist.MUSCLES
+    }
+    # Locked at neutral (wrist_stimulation): isometric, so only the tendon differs.
+    env = tasks.load("wrist_stimulation", changes=stiff)
+    base = tasks.load("wrist_stimulation")
+    for h in env.physics.muscles():
+        assert h.muscle.params.tendon_line_modulus == stiff[h.name]["tendon_line_modulus"]
+        assert h.muscle.activation.delay == 0.0 and env.physics.delay_line(h.name).size == 0
+    env.reset(), base.reset()
+    u = np.full(len(wrist.MUSCLES), 0.5)
+    for _ in range(200):  # 1 s at half stimulation: steady
+        ts, ts_base = env.step(u), base.step(u)
+    # Same forces within 1 %, each tendon stretched 1/100 as far (F = k strain, k x100).
+    force, force_base = ts.observation["muscle_force"], ts_base.observation["muscle_force"]
+    assert force_base.min() > 5.0
+    np.testing.assert_allclose(force, force_base, rtol=0.01)
+    np.testing.assert_allclose(
+        ts.observation["tendon_strain"] * 100, ts_base.observation["tendon_strain"], rtol=0.05
+    )
+    with pytest.raises(ValueError, match=r"changes: 'fpl' is not a muscle of the wrist model"):
+        tasks.load("wrist_posture", changes={"fpl": {"delay": 0.0}})
+    with pytest.raises(ValueError, match="not both"):
+        tasks.load("wrist_posture", changes={"ecu": {"delay": 0.0}, "hill_a": 1.0})
+
+
 def test_wrist_posture_rewards_the_target_and_the_muscles_move_the_wrist_their_way():
     """The posture task: reward 1 at the target (within 5 deg), ~0.1 at 35 deg off;
     flexors alone flex the wrist to its stop and extensors extend it, without a MuJoCo
@@ -332,3 +377,41 @@ def test_a_muscle_of_another_delay_attached_mid_episode_is_refused_at_the_next_s
     callbacks.attach(env.physics.model.ptr, {"fpl": faster}, reference_qpos={"ip": 0.0})
     with pytest.raises(ValueError, match="holds 10 delayed stimulations of fpl"):
         env.step([0.5])
+
+
+@pytest.mark.parametrize("legacy_step", [False, True])
+def test_a_task_step_raises_what_cannot_be_trusted(legacy_step):
+    """The physics' step checks by address around mj_step (legacy_step False, as the
+    tasks run) or around dm_control's step; both raise the same failures."""
+    from forearm_sim.coupling import callbacks
+    from forearm_sim.errors import MujocoWarningError
+
+    env = tasks.load("wrist_posture", task_kwargs={"random": 0})
+    env.reset()
+    physics = env.physics
+    physics.legacy_step = legacy_step
+    for _ in range(3):
+        env.step(np.full(5, 0.5))
+    # A MuJoCo warning mid-step.
+    physics.data.qvel[0] = math.inf
+    with pytest.raises(MujocoWarningError, match=r"mjWARN_BADQ(VEL|POS)") as raised:
+        physics.step(10)
+    assert "model 'wrist'" in str(raised.value)
+    # A muscle's own failure, named (a NaN written past the task's action check).
+    env.reset()
+    physics.data.ctrl[physics.model.actuator("fcu_stimulation").id] = math.nan
+    with pytest.raises(ValueError, match=r"stimulation of fcu must be finite"):
+        physics.step()
+    # A model pointing at another plugin slot: refused before it steps.
+    env.reset()
+    t = physics.data.time
+    instance = physics.model.actuator_plugin[physics.model.actuator("ecu_activation").id]
+    physics.model.plugin[instance] = callbacks.PLUGIN_SLOT - 1
+    try:
+        with pytest.raises(RuntimeError, match=r"'ecu_activation' is an instance of the plugin"):
+            env.step(np.full(5, 0.5))
+    finally:
+        physics.model.plugin[instance] = callbacks.PLUGIN_SLOT
+    assert physics.data.time == t
+    env.step(np.full(5, 0.5))
+    assert physics.data.time > t

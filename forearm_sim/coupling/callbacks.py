@@ -1221,6 +1221,70 @@ def timestep_problem(dt: float) -> str | None:
     )
 
 
+STEP_PLUGIN, STEP_TIMESTEP, STEP_CODE = -3, -2, -1  # step_status's refusals
+
+
+@njit(cache=True)
+def step_status(slots, slot, timestep, codes, warnings, counts):
+    """:func:`check`'s questions by address, in one compiled call (a task asks them
+    around each of its steps; see :class:`StepGuard`).
+
+    Returns:
+        STEP_PLUGIN if an int32 at an address of ``slots`` (the model's plugin instances
+        of forearm-sim's actuators) is not ``slot``; STEP_TIMESTEP if the float64 at
+        ``timestep`` is not in (0, MAX_TIMESTEP]; STEP_CODE if a float64 at an address of
+        ``codes`` (the muscles' ACT_* codes) is not ACT_OK; else the sum of the warning
+        counters at ``warnings``, each also written to ``counts`` (mjNWARNING,).
+    """
+    for j in range(slots.shape[0]):
+        if _i32p(slots[j])[0] != slot:
+            return STEP_PLUGIN
+    dt = _f64p(timestep)[0]
+    if not (dt > 0.0 and dt <= MAX_TIMESTEP):  # NaN fails too
+        return STEP_TIMESTEP
+    for j in range(codes.shape[0]):
+        if _f64p(codes[j])[0] != ACT_OK:
+            return STEP_CODE
+    w = _i32p(warnings)
+    total = 0
+    for j in range(counts.shape[0]):
+        counts[j] = w[2 * j + 1]
+        total += counts[j]
+    return total
+
+
+class StepGuard:
+    """The checks around a step of one model and data, by address (a task's physics
+    steps through one): before the step the plugin slots and the timestep
+    (:meth:`before`), after it also the muscles' codes (:meth:`after`); each also
+    returns the sum of the warning counters, left in :attr:`counts`.
+
+    Holds addresses into ``model`` and ``data``: made again for another model or data,
+    or after an :func:`attach` (the owner keys it on :func:`muscles_of`).
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
+        def at(array, i):
+            return array.ctypes.data + array.itemsize * np.asarray(i, dtype=np.int64)
+
+        _, instances = _REGISTRY.instances(model)
+        self.key = (muscles_of(model), data)
+        self._slots = at(model.plugin, instances).astype(np.int64)
+        self._timestep = model._address + _M_TIMESTEP
+        self._codes = at(data.ctrl, [h.rate_ids[0] for h in muscles_of(model)]).astype(np.int64)
+        self._none = np.zeros(0, np.int64)
+        self._warnings = data._address + WARNING_OFFSET
+        self.counts = np.zeros(len(data.warning.number), np.int64)
+
+    def before(self) -> int:
+        return step_status(self._slots, PLUGIN_SLOT, self._timestep, self._none,
+                           self._warnings, self.counts)  # fmt: skip
+
+    def after(self) -> int:
+        return step_status(self._slots, PLUGIN_SLOT, self._timestep, self._codes,
+                           self._warnings, self.counts)  # fmt: skip
+
+
 def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     """Raises if a muscle failed in the last step (the native callback left a code), or
     if the model's timestep is one the muscles cannot follow.
@@ -1361,26 +1425,35 @@ def _read_all(packed, offset, tendon, adr, act, ten_length, out):
 
 
 def readings(model: mujoco.MjModel, data: mujoco.MjData, names: tuple[str, ...]) -> MuscleReading:
-    """:func:`read` of several muscles at once (one compiled call: what a task observes
-    every step); each field is an array of shape (len(names),) in the order of ``names``.
+    """:func:`read` of several muscles at once (one compiled call); each field is an
+    array of shape (len(names),) in the order of ``names``.
 
     Raises:
         KeyError: a name that is not a muscle of the model (as :func:`muscle`).
     """
     tables = _REGISTRY.tables(model)
-    table = tables.get(names)
-    if table is None:
-        hs = [muscle(model, n) for n in names]
-        table = (
+    reader = tables.get(names)
+    if reader is None:
+        reader = tables[names] = Reader([muscle(model, n) for n in names])
+    return reader(data)
+
+
+class Reader:
+    """:func:`readings` of the muscles ``hs`` of one model, found once (what a task
+    observes every step: it keeps one for each attached set of muscles)."""
+
+    def __init__(self, hs: list[HillActuator]):
+        self._table = (
             np.stack([h.packed for h in hs]),
             np.array([h.length_offset for h in hs]),
             np.array([h.tendon_id for h in hs], dtype=np.int64),
             np.array([h.act_adr for h in hs], dtype=np.int64).reshape(len(hs), 2),
         )
-        tables[names] = table
-    out = np.empty((len(names), 7))
-    _read_all(*table, data.act, data.ten_length, out)
-    return MuscleReading(*out.T)
+
+    def __call__(self, data: mujoco.MjData) -> MuscleReading:
+        out = np.empty((self._table[1].size, 7))
+        _read_all(*self._table, data.act, data.ten_length, out)
+        return MuscleReading(*out.T)
 
 
 def read_series(h: HillActuator, activation, cc_length, ten_length) -> MuscleReading:

@@ -103,9 +103,10 @@ class DelayLine:
       same for a run loop at any time (linear between the delayed samples — exactly
       u(t - delay) where the delay is a whole number of sample intervals);
     * inputs held over control steps of a fixed length (the dm-control tasks): a line of
-      :meth:`entries` stimulations in flight, oldest first, that :meth:`push` advances
-      by one control step. The caller owns the line's array: the tasks keep it in the
-      physics state (``act`` of an actuator), so checkpoints and copies carry it.
+      :meth:`entries` stimulations in flight, oldest first, that a :class:`Pusher`
+      (:meth:`pusher`) advances by one control step, every muscle's line at once. The
+      caller owns the lines' array: the tasks keep it in the physics state (``act``), so
+      checkpoints and copies carry it.
 
     For an input held over control steps both forms give u(t - delay).
 
@@ -154,15 +155,37 @@ class DelayLine:
         return n
 
     @staticmethod
-    def push(line: np.ndarray, u: float) -> float:
-        """Advances a line (shape (entries,), oldest first) by one control step: ``u``
-        goes in, the stimulation that has waited out the delay comes out (``u`` itself
-        for a line without entries)."""
-        if line.size == 0:
-            return float(u)
-        out = float(line[0])
-        line[:-1] = line[1:].copy()
-        line[-1] = u
+    def pusher(spans) -> Pusher:
+        """A :class:`Pusher` of several lines kept in one array: ``spans`` the (address,
+        entries) of each, in the order of the inputs it will push."""
+        return Pusher(spans)
+
+
+class Pusher:
+    """Advances several delay lines, kept in one array (a physics' ``act``), by one
+    control step: each line's input goes in at its end, the input that has waited out its
+    delay comes out of its head (the input itself for a line without entries).
+
+    Args:
+        spans: (address, entries) of each line in the array, in input order.
+    """
+
+    def __init__(self, spans):
+        self.spans = tuple((int(a), int(n)) for a, n in spans)
+        lined = [(a, n) for a, n in self.spans if n > 0]
+        self._lined = np.array([i for i, (_, n) in enumerate(self.spans) if n > 0], np.intp)
+        self._heads = np.array([a for a, _ in lined], np.intp)
+        self._tails = np.array([a + n - 1 for a, n in lined], np.intp)
+        self._dst = np.array([i for a, n in lined for i in range(a, a + n - 1)], np.intp)
+        self._src = self._dst + 1
+
+    def __call__(self, array: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Pushes ``u`` (one input per line) into ``array``; returns the inputs that come
+        out, shape (lines,)."""
+        out = np.array(u, dtype=float)
+        out[self._lined] = array[self._heads]
+        array[self._dst] = array[self._src]  # the fancy read copies before the write
+        array[self._tails] = u[self._lined]
         return out
 
 
