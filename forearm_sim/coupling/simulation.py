@@ -134,7 +134,7 @@ def model_muscles(
     model: registry.Model | registry.ModelName,
     *,
     activation: str | None = None,
-    changes: Mapping[str, float] | None = None,
+    changes: Mapping[str, float] | Mapping[str, Mapping[str, float]] | None = None,
     changed: str | None = None,
     muscle_file: str | Path | None = None,
 ) -> dict[str, Musculotendon]:
@@ -144,20 +144,23 @@ def model_muscles(
     Args:
         activation: Activation preset of all of them (default each entry's own).
         changes: Parameter name -> value, SI
-            (:func:`forearm_sim.muscle.variation.with_changes`), for muscle ``changed``.
-        changed: The muscle ``changes`` apply to (default the model's first).
+            (:func:`forearm_sim.muscle.variation.with_changes`), for muscle ``changed``;
+            or muscle name -> such a mapping, for each muscle named (e.g. every wrist
+            muscle's tendon stiffer: ``{m: {"tendon_line_modulus": ...} for m in ...}``).
+        changed: The muscle a flat ``changes`` applies to (default the model's first).
         muscle_file: A muscle file (:mod:`forearm_sim.io.muscle_file`) whose muscle
             replaces the model's muscle of that name, geometry kept
             (:meth:`forearm_sim.registry.MuscleEntry.musculotendon`); ``changes`` apply
             on top.
 
     Raises:
-        ParameterError: the ``muscle_file``'s muscle is not one of the model's.
+        ParameterError: the ``muscle_file``'s muscle, or a muscle named in ``changes``,
+            is not one of the model's; ``changes`` mixes both forms.
         InputFileError: ``muscle_file`` cannot be read or is malformed.
     """
     model = registry.Model(model)
     names = registry.names(model)
-    changed = changed or names[0]
+    by_muscle = _changes_by_muscle(model, names, changes, changed or names[0])
     own = {}
     if muscle_file is not None:
         params = read_muscle_file(muscle_file)
@@ -169,11 +172,32 @@ def model_muscles(
             )
         own[params.name] = params
     return {
-        e.name: e.musculotendon(
-            activation, changes=changes if e.name == changed else None, params=own.get(e.name)
-        )
+        e.name: e.musculotendon(activation, changes=by_muscle.get(e.name), params=own.get(e.name))
         for e in registry.of_model(model)
     }
+
+
+def _changes_by_muscle(model, names, changes, changed) -> dict[str, Mapping[str, float]]:
+    """``changes`` of either form of :func:`model_muscles` as muscle name -> changes."""
+    if not changes:
+        return {}
+    nested = [isinstance(v, Mapping) for v in changes.values()]
+    if not any(nested):
+        return {changed: changes}
+    if not all(nested):
+        raise ParameterError(
+            "changes: either parameter name -> value (for one muscle) or muscle name -> "
+            f"{{parameter: value}}, not both; got {dict(changes)!r}",
+            "changes",
+        )
+    unknown = [m for m in changes if m not in names]
+    if unknown:
+        raise ParameterError(
+            f"changes: {', '.join(map(repr, unknown))} is not a muscle of the {model.value} "
+            f"model (its muscles: {', '.join(names)})",
+            "changes",
+        )
+    return dict(changes)
 
 
 def attach_muscles(
