@@ -29,8 +29,8 @@ _GAUSSIAN_SCALE = math.sqrt(-2.0 * math.log(0.1))
 
 def tolerance(x: float, *, bounds: tuple[float, float], margin: float) -> float:
     """``dm_control.utils.rewards.tolerance(x, bounds, margin)`` with its defaults (a
-    Gaussian falling to 0.1 at ``margin`` beyond the bounds), for one float: 1 within the
-    bounds. The same numbers (``tests/test_tasks.py``) at a fifth of the cost: dm_control's
+    Gaussian falling to 0.1 at ``margin`` > 0 beyond the bounds), for one float: 1 within
+    the bounds. The same numbers (``tests/test_tasks.py``) at a fifth of the cost: dm_control's
     array version cost 8 us a step, 4 % of the wrist's physics."""
     lower, upper = bounds
     if lower <= x <= upper:
@@ -52,7 +52,9 @@ class MusclePhysics(mujoco.Physics):
 
     The model describes its muscles, so copies (``copy()``, with or without
     ``share_model``), pickles and reloads step them too. :meth:`step` raises on a muscle
-    failure or any MuJoCo warning, naming the model and time.
+    failure, any MuJoCo warning or a reset of the data inside the step, naming the model
+    and time, inside dm_control's ``suppress_physics_errors`` too (a state that cannot be
+    trusted never carries on).
     """
 
     def attach_muscles(self, muscles, reference_qpos):
@@ -82,34 +84,41 @@ class MusclePhysics(mujoco.Physics):
         muscles = callbacks.muscles_of(model)
         if guard is None or guard.key[0] is not muscles or guard.key[1] is not data:
             guard = self._guard = callbacks.StepGuard(model, data)
-        before = guard.before()
-        if before < 0:  # the plugin slots or the timestep: raised with their reasons
-            callbacks.check_plugin(model)
-            raise ValueError(
-                f"model {callbacks.model_name(model)!r}: "
-                f"opt.{callbacks.timestep_problem(float(model.opt.timestep))}"
-            )
-        counts, t0 = guard.counts.copy(), float(data.time)
-        # dm_control's step is the reference path (its legacy_step; its warnings, logged
-        # only inside suppress_physics_errors); otherwise mj_step itself, the warnings
-        # raised as a run loop raises them.
-        if self.legacy_step or not getattr(self, "_warnings_cause_exception", True):
+        if (status := guard.before()) != callbacks.STEP_OK:
+            self._refuse(status)
+        if self.legacy_step:  # dm_control's stepping order, and its warnings first
             try:
                 super().step(nstep)
             except control.PhysicsError as exc:
                 callbacks.check_codes(model, data)  # a muscle's own failure first
                 raise MujocoWarningError(
-                    f"model {callbacks.model_name(model)!r}, step from t={t0!r} s "
+                    f"model {callbacks.model_name(model)!r}, step from t={guard.time!r} s "
                     f"(dt={model.opt.timestep!r} s): {exc}"
                 ) from exc
+        else:
+            mj.mj_step(model, data, nstep)
+        if (status := guard.after(nstep)) != callbacks.STEP_OK:
+            self._refuse(status)
+
+    def _refuse(self, status):
+        """Raises for a StepGuard status other than STEP_OK."""
+        model, data, guard = self.model.ptr, self.data.ptr, self._guard
+        name = callbacks.model_name(model)
+        if status == callbacks.STEP_PLUGIN:
+            callbacks.check_plugin(model)
+        if status == callbacks.STEP_TIMESTEP:
+            problem = callbacks.timestep_problem(float(model.opt.timestep))
+            raise ValueError(f"model {name!r}: opt.{problem}")
+        if status == callbacks.STEP_CODE:
             callbacks.check_codes(model, data)
-            return
-        mj.mj_step(model, data, nstep)
-        after = guard.after()
-        if after == callbacks.STEP_CODE:
-            callbacks.check_codes(model, data)
-        if after != before:
-            raise_new_warnings(model, data, counts, time=t0)
+        raise_new_warnings(model, data, guard.counts, time=guard.time)
+        # A reset inside the step (a bad state) sets the time back; its warning counters
+        # may even come out as they went in.
+        raise MujocoWarningError(
+            f"model {name!r}: the step from t={guard.time!r} s cannot be trusted: MuJoCo "
+            f"reset the data or changed its warning counters (now t={data.time!r} s; "
+            f"counters {guard.counts.tolist()} before, {data.warning.number.tolist()} after)"
+        )
 
     def muscles(self):
         return callbacks.muscles_of(self.model.ptr)

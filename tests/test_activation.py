@@ -55,6 +55,15 @@ def test_stimulation_rule(bad, shown):
         rf"{shown} at index 2",
     ):
         check_stimulation([0.0, 0.5, bad])
+    # Short arrays (a task's action) and long ones (a trace) are checked two ways: a bad
+    # value is found at every position of either (Python's min and max would pass
+    # [0.1, nan]).
+    for n in (1, 2, 5, 16, 17, 40):
+        for k in range(n):
+            u = np.full(n, 0.4)
+            u[k] = bad
+            with pytest.raises(ValueError, match=rf"got {shown} at index {k}$"):
+                check_stimulation(u)
 
 
 def test_the_delay_line_gives_u_t_minus_delay_for_traces_and_for_held_inputs():

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import tempfile
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -207,9 +208,11 @@ def test_the_tasks_reward_is_dm_controls_tolerance():
     # Every task's bounds and margin (rad or N m), over and beyond them.
     for bounds, margin in [((0.96, 1.13), 1.05), ((0.7, 0.8), 0.5), ((0.0, 0.087), 0.52),
                            ((0.27, 0.33), 0.3), ((0.9, 1.1), 1.0)]:  # fmt: skip
-        for x in np.linspace(bounds[0] - 3 * margin, bounds[1] + 3 * margin, 997):
+        xs = np.linspace(bounds[0] - 3 * margin, bounds[1] + 3 * margin, 997)
+        for x in [*xs, *bounds, np.nextafter(bounds[0], -1), np.nextafter(bounds[1], 2)]:
             expected = rewards.tolerance(x, bounds=bounds, margin=margin)
-            assert tolerance(x, bounds=bounds, margin=margin) == pytest.approx(expected, rel=1e-13)
+            got = tolerance(x, bounds=bounds, margin=margin)
+            assert got == pytest.approx(expected, rel=1e-13, abs=0)
 
 
 def test_tasks_take_changes_for_each_muscle_named():
@@ -285,6 +288,7 @@ def _stepped(physics, muscles, steps=50):
 
 STEP_PICKLED = """
 import pickle, sys
+import mujoco
 import numpy as np
 sys.path.insert(0, sys.argv[2])
 from test_tasks import _stepped
@@ -397,6 +401,22 @@ def test_a_task_step_raises_what_cannot_be_trusted(legacy_step):
     with pytest.raises(MujocoWarningError, match=r"mjWARN_BADQ(VEL|POS)") as raised:
         physics.step(10)
     assert "model 'wrist'" in str(raised.value)
+    # The same warning again after one already counted: MuJoCo's reset leaves the counter
+    # at 1 as it went in (the sum and dm_control's counter-by-counter test saw nothing).
+    env.reset()
+    for _ in range(3):
+        env.step(np.full(5, 0.5))
+    physics.data.warning.number[:] = 0
+    fired = "mjWARN_BADQPOS" if legacy_step else "mjWARN_BADQVEL"  # (dm_control's order)
+    physics.data.warning.number[mujoco.mjtWarning.__members__[fired]] = 1
+    physics.data.qvel[0] = math.inf
+    with pytest.raises(MujocoWarningError, match="cannot be trusted: MuJoCo reset the data"):
+        physics.step(10)
+    # Inside dm_control's suppress_physics_errors too.
+    env.reset()
+    physics.data.qvel[0] = math.inf
+    with physics.suppress_physics_errors(), pytest.raises(MujocoWarningError):
+        physics.step(10)
     # A muscle's own failure, named (a NaN written past the task's action check).
     env.reset()
     physics.data.ctrl[physics.model.actuator("fcu_stimulation").id] = math.nan

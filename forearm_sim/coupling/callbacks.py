@@ -929,20 +929,16 @@ def muscle_names(model: mujoco.MjModel) -> list[str]:
 @dataclasses.dataclass
 class _Entry:
     ref: weakref.ref
-    sizes: tuple
     muscles: list[HillActuator]
     tables: dict = dataclasses.field(default_factory=dict)  # names -> readings' arrays
-
-
-def _sizes(model):
-    return (model.nu, model.na, model.ntendon, model.nnumeric, model.nnumericdata)
 
 
 class _Registry:
     """Python views of models' muscles, keyed by address; models held by weak reference.
 
-    A lookup checks that the address still belongs to the same live model with the same
-    sizes; a collected model is forgotten. Stepping never needs this registry.
+    A lookup checks that the address still belongs to the same live model (a model's
+    sizes never change; :func:`attach` forgets the entry it changes); a collected model
+    is forgotten. Stepping never needs this registry.
     """
 
     def __init__(self):
@@ -954,7 +950,7 @@ class _Registry:
     def lookup(self, model) -> list[HillActuator]:
         addr = model._address
         e = self._entries.get(addr)
-        if e is not None and e.ref() is model and e.sizes == _sizes(model):
+        if e is not None and e.ref() is model:
             return e.muscles
         muscles = []
         for name in muscle_names(model):
@@ -970,7 +966,7 @@ class _Registry:
             if current is not None and current.ref is ref:
                 del self._entries[addr]
 
-        self._entries[addr] = _Entry(weakref.ref(model, forget), _sizes(model), muscles)
+        self._entries[addr] = _Entry(weakref.ref(model, forget), muscles)
         return muscles
 
     def instances(self, model) -> tuple[np.ndarray, np.ndarray]:
@@ -1221,20 +1217,26 @@ def timestep_problem(dt: float) -> str | None:
     )
 
 
-STEP_PLUGIN, STEP_TIMESTEP, STEP_CODE = -3, -2, -1  # step_status's refusals
+STEP_OK, STEP_CODE, STEP_TIMESTEP, STEP_PLUGIN, STEP_WARNING, STEP_RESET = 0, -1, -2, -3, -4, -5
 
 
 @njit(cache=True)
-def step_status(slots, slot, timestep, codes, warnings, counts):
+def step_status(slots, slot, timestep, codes, warnings, counts, time, kept, nstep):
     """:func:`check`'s questions by address, in one compiled call (a task asks them
-    around each of its steps; see :class:`StepGuard`).
+    before and after each of its steps; see :class:`StepGuard`).
+
+    Before a step (``nstep`` 0): the warning counters at ``warnings`` are written to
+    ``counts`` (mjNWARNING,) and the float64 at ``time`` to ``kept``. After ``nstep``
+    steps: they are compared with those.
 
     Returns:
         STEP_PLUGIN if an int32 at an address of ``slots`` (the model's plugin instances
         of forearm-sim's actuators) is not ``slot``; STEP_TIMESTEP if the float64 at
         ``timestep`` is not in (0, MAX_TIMESTEP]; STEP_CODE if a float64 at an address of
-        ``codes`` (the muscles' ACT_* codes) is not ACT_OK; else the sum of the warning
-        counters at ``warnings``, each also written to ``counts`` (mjNWARNING,).
+        ``codes`` (the muscles' ACT_* codes) is not ACT_OK; after a step, STEP_WARNING if
+        a warning counter changed (up, or down: MuJoCo reset the data) and STEP_RESET if
+        the time is not ``nstep`` steps on (a reset may leave the counters as they were);
+        else STEP_OK.
     """
     for j in range(slots.shape[0]):
         if _i32p(slots[j])[0] != slot:
@@ -1246,18 +1248,26 @@ def step_status(slots, slot, timestep, codes, warnings, counts):
         if _f64p(codes[j])[0] != ACT_OK:
             return STEP_CODE
     w = _i32p(warnings)
-    total = 0
+    t = _f64p(time)[0]
+    if nstep == 0:
+        for j in range(counts.shape[0]):
+            counts[j] = w[2 * j + 1]
+        kept[0] = t
+        return STEP_OK
     for j in range(counts.shape[0]):
-        counts[j] = w[2 * j + 1]
-        total += counts[j]
-    return total
+        if w[2 * j + 1] != counts[j]:
+            return STEP_WARNING
+    if not abs(t - kept[0] - nstep * dt) <= 0.5 * dt:
+        return STEP_RESET
+    return STEP_OK
 
 
 class StepGuard:
     """The checks around a step of one model and data, by address (a task's physics
-    steps through one): before the step the plugin slots and the timestep
-    (:meth:`before`), after it also the muscles' codes (:meth:`after`); each also
-    returns the sum of the warning counters, left in :attr:`counts`.
+    steps through one): before the step the plugin slots and the timestep, the warning
+    counters and the time then kept in :attr:`counts` and :attr:`time`
+    (:meth:`before`); after it also the muscles' codes, and the counters and time
+    against those kept (:meth:`after`). Each returns a STEP_* status.
 
     Holds addresses into ``model`` and ``data``: made again for another model or data,
     or after an :func:`attach` (the owner keys it on :func:`muscles_of`).
@@ -1274,15 +1284,22 @@ class StepGuard:
         self._codes = at(data.ctrl, [h.rate_ids[0] for h in muscles_of(model)]).astype(np.int64)
         self._none = np.zeros(0, np.int64)
         self._warnings = data._address + WARNING_OFFSET
+        self._time = data._address + TIME_OFFSET
         self.counts = np.zeros(len(data.warning.number), np.int64)
+        self._kept = np.zeros(1)
+
+    @property
+    def time(self) -> float:
+        """The time before the step, s."""
+        return float(self._kept[0])
 
     def before(self) -> int:
         return step_status(self._slots, PLUGIN_SLOT, self._timestep, self._none,
-                           self._warnings, self.counts)  # fmt: skip
+                           self._warnings, self.counts, self._time, self._kept, 0)  # fmt: skip
 
-    def after(self) -> int:
+    def after(self, nstep: int) -> int:
         return step_status(self._slots, PLUGIN_SLOT, self._timestep, self._codes,
-                           self._warnings, self.counts)  # fmt: skip
+                           self._warnings, self.counts, self._time, self._kept, nstep)  # fmt: skip
 
 
 def check(model: mujoco.MjModel, data: mujoco.MjData) -> None:

@@ -56,7 +56,14 @@ def activation_step(a, u, dt, tau_rise, tau_fall):
 def check_stimulation(u, name: str = "stimulation") -> np.ndarray:
     """Validates stimulation samples against the rule above; returns a float array."""
     arr = np.asarray(u, dtype=float)
-    if arr.size and arr.min() >= 0.0 and arr.max() <= 1.0:  # NaN fails both: found below
+    # A NaN fails every comparison, so it is found below. A task's few stimulations a
+    # step are checked value by value (half the cost of numpy's min and max on five;
+    # not Python's min and max, whose result with a NaN depends on where it is).
+    if arr.size <= 16:
+        ok = arr.size and all(0.0 <= v <= 1.0 for v in arr.ravel().tolist())
+    else:
+        ok = arr.min() >= 0.0 and arr.max() <= 1.0
+    if ok:
         return arr
     bad = ~np.isfinite(arr) | (arr < 0.0) | (arr > 1.0)
     if np.any(bad):
