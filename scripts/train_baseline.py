@@ -49,6 +49,7 @@ import numpy as np
 SUCCESS_DEG = 10.0
 HOLD_S = 0.5
 REPEAT = 4  # task control steps (5 ms) per policy decision
+ROLLOUTS = 128  # decisions per environment between PPO updates
 SELECTION_SEED, REPORT_SEED = 1_000_000, 2_000_000
 EXTENSORS, FLEXORS = ("ecrb", "ecrl", "ecu"), ("fcr", "fcu")
 
@@ -119,9 +120,8 @@ def make_agent(observation_space, action_space, num_envs: int, seed: int):
     )  # fmt: skip
     policy.init_state_dict(role="policy")
     value.init_state_dict(role="value")
-    rollouts = 128
     cfg = PPO_CFG()
-    cfg.rollouts = rollouts
+    cfg.rollouts = ROLLOUTS
     cfg.learning_epochs = 8
     cfg.mini_batches = 4
     cfg.discount_factor = 0.98
@@ -133,7 +133,7 @@ def make_agent(observation_space, action_space, num_envs: int, seed: int):
     cfg.observation_preprocessor_kwargs = {"size": observation_space}
     cfg.experiment.write_interval = 0
     cfg.experiment.checkpoint_interval = 0
-    memory = RandomMemory(memory_size=rollouts, num_envs=num_envs)
+    memory = RandomMemory(memory_size=ROLLOUTS, num_envs=num_envs)
     agent = PPO(
         models={"policy": policy, "value": value}, memory=memory,
         observation_space=observation_space, action_space=action_space, cfg=cfg,
@@ -150,47 +150,64 @@ def policy_action(agent, obs):
     return np.asarray(outputs["mean_actions"], dtype=float)
 
 
+def episode_metrics(errors, activations, muscles) -> dict:
+    """One evaluation episode's figures over its hold window (module docstring).
+
+    Args:
+        errors: The angular error after each control step of the episode, rad (n,).
+        activations: Each muscle's activation after each control step (n, muscles).
+        muscles: The muscles' names, in the columns' order.
+    """
+    from forearm_sim.tasks.common import CONTROL_TIMESTEP
+
+    hold = int(round(HOLD_S / CONTROL_TIMESTEP)) + 1  # control steps from 1.5 s to 2 s
+    if len(errors) < hold or len(activations) != len(errors):
+        raise ValueError(f"an episode of {len(errors)} control steps has no hold window")
+    err = np.degrees(np.asarray(errors)[-hold:])
+    act = np.asarray(activations)[-hold:]
+    extensors = act[:, [muscles.index(m) for m in EXTENSORS]].mean(axis=1)
+    flexors = act[:, [muscles.index(m) for m in FLEXORS]].mean(axis=1)
+    return {
+        "hold_error_deg": float(err.max()),  # the worst over the window
+        "success": bool(err.max() <= SUCCESS_DEG),
+        "effort": float(act.mean()),
+        "cocontraction": float(np.minimum(extensors, flexors).mean()),
+    }
+
+
 def evaluate(agent, changes, episodes: int, seed: int, batch: int = 10) -> dict:
     """``episodes`` evaluation episodes (module docstring) from seeds ``seed + k``,
     ``batch`` at a time."""
-    from forearm_sim.tasks.common import CONTROL_TIMESTEP
-
     agent.enable_training_mode(False)
-    hold = int(round(HOLD_S / CONTROL_TIMESTEP)) + 1  # control steps from 1.5 s to 2 s
     envs = [make_env(changes) for _ in range(min(batch, episodes))]
-    final_deg, success, effort, cocontraction = [], [], [], []
+    muscles = list(envs[0].unwrapped.dm_env.task.muscles)
+    per_episode = []
     for start in range(0, episodes, len(envs)):
         group = envs[: min(len(envs), episodes - start)]
         obs = np.array([e.reset(seed=seed + start + k)[0] for k, e in enumerate(group)])
         errors = [[] for _ in group]
         acts = [[] for _ in group]
-        done = False
-        while not done:
+        ended = [False] * len(group)
+        while not all(ended):
             actions = policy_action(agent, obs)
             for k, (e, a) in enumerate(zip(group, actions)):
                 obs[k], _, terminated, truncated, info = e.step(a)
                 errors[k].extend(info["error"])
                 acts[k].extend(info["activation"])
-                done = terminated or truncated  # every episode lasts 2 s
-        for err, act in zip(errors, acts):
-            assert len(err) >= hold, "an evaluation episode shorter than its hold window"
-            err, act = np.degrees(err[-hold:]), np.array(act[-hold:])
-            names = envs[0].unwrapped.dm_env.task.muscles
-            ext = act[:, [names.index(m) for m in EXTENSORS]].mean(axis=1)
-            flex = act[:, [names.index(m) for m in FLEXORS]].mean(axis=1)
-            final_deg.append(float(err.max()))
-            success.append(bool(err.max() <= SUCCESS_DEG))
-            effort.append(float(act.mean()))
-            cocontraction.append(float(np.minimum(ext, flex).mean()))
+                ended[k] = terminated or truncated
+            if any(ended) and not all(ended):
+                raise RuntimeError("evaluation episodes of different lengths")
+        per_episode += [episode_metrics(e, a, muscles) for e, a in zip(errors, acts)]
     for e in envs:
         e.close()
+    worst = [m["hold_error_deg"] for m in per_episode]
     return {
         "episodes": episodes,
-        "success_fraction": float(np.mean(success)),
-        "hold_error_deg_median": float(np.median(final_deg)),
-        "hold_error_deg_p90": float(np.percentile(final_deg, 90)),
-        "effort_mean_activation": float(np.mean(effort)),
-        "cocontraction_mean": float(np.mean(cocontraction)),
+        "success_fraction": float(np.mean([m["success"] for m in per_episode])),
+        "hold_error_deg_median": float(np.median(worst)),
+        "hold_error_deg_p90": float(np.percentile(worst, 90)),
+        "effort_mean_activation": float(np.mean([m["effort"] for m in per_episode])),
+        "cocontraction_mean": float(np.mean([m["cocontraction"] for m in per_episode])),
     }
 
 
@@ -329,21 +346,31 @@ def main(argv=None) -> int:
             parser.error(f"--{name.replace('_', '-')} must be > 0")
     if not 0 < args.goal <= 1:
         parser.error("--goal must be in (0, 1]")
-    if args.smoke:
+    if args.smoke:  # overrides the budget options
         args.envs, args.max_steps, args.eval_every, args.eval_episodes = 2, 4096, 4096, 2
+    if args.max_steps < args.envs * REPEAT * ROLLOUTS:
+        parser.error(f"--max-steps: at least one update, {args.envs * REPEAT * ROLLOUTS}")
+    if not args.out.resolve().name:
+        parser.error(f"--out {args.out}: name a new folder")
+    args.out = args.out.resolve()
     args.partial = args.out.with_name(args.out.name + ".partial")
-    for folder in (args.out, args.partial):
-        if folder.exists():
-            parser.error(f"--out {args.out}: {folder} exists; choose a new folder")
+    if args.out.exists():
+        parser.error(f"--out {args.out}: exists; choose a new folder")
+    if args.partial.exists():
+        parser.error(f"--out {args.out}: {args.partial} (an unfinished run) exists; remove it")
     args.max_decisions = args.max_steps // (args.envs * REPEAT)
     args.partial.mkdir(parents=True)
     load_before = os.getloadavg()
     t0 = time.perf_counter()
     try:
-        trained = train(args)
+        return _train_and_write(args, t0, load_before)
     except KeyboardInterrupt:
         print(f"interrupted: no results; what was written is in {args.partial}", file=sys.stderr)
         return 130
+
+
+def _train_and_write(args, t0, load_before) -> int:
+    trained = train(args)
     rows = trained.pop("rows")
     with open(args.partial / "learning_curve.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -52,9 +52,10 @@ class MusclePhysics(mujoco.Physics):
 
     The model describes its muscles, so copies (``copy()``, with or without
     ``share_model``), pickles and reloads step them too. :meth:`step` raises on a muscle
-    failure, any MuJoCo warning or a reset of the data inside the step, naming the model
-    and time, inside dm_control's ``suppress_physics_errors`` too (a state that cannot be
-    trusted never carries on).
+    failure, any MuJoCo warning or a reset of the data inside the step (seen as a warning
+    counter that changed or a time that did not advance by ``nstep`` steps), naming the
+    model and time, inside dm_control's ``suppress_physics_errors`` too (a state that
+    cannot be trusted never carries on).
     """
 
     def attach_muscles(self, muscles, reference_qpos):
@@ -79,6 +80,9 @@ class MusclePhysics(mujoco.Physics):
         self.legacy_step = state["legacy_step"]
 
     def step(self, nstep=1):
+        if isinstance(nstep, bool) or not isinstance(nstep, (int, np.integer)) or nstep < 1:
+            raise ValueError(f"nstep must be a whole number >= 1, got {nstep!r}")
+        nstep = int(nstep)
         model, data = self.model.ptr, self.data.ptr
         guard = getattr(self, "_guard", None)
         muscles = callbacks.muscles_of(model)
@@ -111,6 +115,9 @@ class MusclePhysics(mujoco.Physics):
             raise ValueError(f"model {name!r}: opt.{problem}")
         if status == callbacks.STEP_CODE:
             callbacks.check_codes(model, data)
+            raise RuntimeError(f"model {name!r}: a muscle left a failure code (status {status})")
+        if status not in (callbacks.STEP_WARNING, callbacks.STEP_RESET):  # checked again above
+            raise RuntimeError(f"model {name!r}: the step guard refused it (status {status})")
         raise_new_warnings(model, data, guard.counts, time=guard.time)
         # A reset inside the step (a bad state) sets the time back; its warning counters
         # may even come out as they went in.

@@ -59,6 +59,9 @@ def test_the_baseline_trains_evaluates_and_writes_its_results(tmp_path, variant)
 def test_an_existing_folder_is_refused_and_bad_budgets_are_named(tmp_path):
     done = _train("--out", str(tmp_path), "--smoke")
     assert done.returncode == 2 and "exists; choose a new folder" in done.stderr
+    (tmp_path / "y.partial").mkdir()
+    done = _train("--out", str(tmp_path / "y"), "--smoke")
+    assert done.returncode == 2 and "(an unfinished run) exists; remove it" in done.stderr
     done = _train("--out", str(tmp_path / "x"), "--minutes", "0")
     assert done.returncode == 2 and "--minutes must be > 0" in done.stderr
     assert not (tmp_path / "x").exists()
@@ -81,14 +84,41 @@ def test_an_interrupted_run_leaves_no_results(tmp_path):
     assert not out.exists() and (tmp_path / "run.partial").is_dir()
 
 
-def test_the_stiff_variant_is_every_tendon_100x_stiffer_without_delay():
+def _script():
     import importlib.util
-
-    import forearm_sim as fs
 
     spec = importlib.util.spec_from_file_location("train_baseline", SCRIPT)
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
+    return script
+
+
+def test_an_episode_succeeds_only_if_every_step_of_its_last_half_second_is_within_10_deg():
+    script = _script()
+    muscles = ["ecrb", "ecrl", "ecu", "fcr", "fcu"]
+    errors = np.full(400, np.radians(3.0))  # 2 s of 5 ms control steps
+    act = np.tile([0.6, 0.6, 0.6, 0.2, 0.4], (400, 1))
+    m = script.episode_metrics(errors, act, muscles)
+    assert m["success"] and m["hold_error_deg"] == pytest.approx(3.0)
+    assert m["effort"] == pytest.approx(0.48)
+    assert m["cocontraction"] == pytest.approx(0.3)  # min(0.6, mean(0.2, 0.4))
+    late = errors.copy()
+    late[-101] = np.radians(10.5)  # t = 1.5 s: inside the window
+    assert not script.episode_metrics(late, act, muscles)["success"]
+    early = errors.copy()
+    early[-102] = np.radians(40.0)  # t = 1.495 s: before it
+    assert script.episode_metrics(early, act, muscles)["success"]
+    act_late = act.copy()
+    act_late[-101:, 3:] = 0.0  # the flexors off over the window: no co-contraction
+    assert script.episode_metrics(errors, act_late, muscles)["cocontraction"] == 0.0
+    with pytest.raises(ValueError, match="no hold window"):
+        script.episode_metrics(errors[:100], act[:100], muscles)
+
+
+def test_the_stiff_variant_is_every_tendon_100x_stiffer_without_delay():
+    import forearm_sim as fs
+
+    script = _script()
     for variant in ("compliant", "stiff"):
         env = script.make_env(script.variant_changes(variant))
         physics = env.unwrapped.dm_env.physics
@@ -98,8 +128,13 @@ def test_the_stiff_variant_is_every_tendon_100x_stiffer_without_delay():
             assert h.muscle.params.tendon_line_modulus == k * base.params.tendon_line_modulus
             entries = 0 if variant == "stiff" else 10  # 50 ms in 5 ms control steps
             assert physics.delay_line(h.name).size == entries
-        # The policy's action in [-1, 1] is the stimulation in [0, 1], held 4 steps.
+        # The policy's action in [-1, 1] is the stimulation in [0, 1], held 4 steps
+        # (clipped beyond); without a delay it reaches ctrl at once.
         env.reset(seed=0)
-        env.step(np.full(5, 1.0))
-        assert physics.data.time == pytest.approx(4 * 0.005)
+        stimulation = [physics.model.actuator(f"{m}_stimulation").id for m in script.EXTENSORS]
+        for action, u in ((1.0, 1.0), (-1.0, 0.0), (0.0, 0.5), (3.0, 1.0)):
+            env.step(np.full(5, action))
+            if variant == "stiff":
+                np.testing.assert_array_equal(physics.data.ctrl[stimulation], u)
+        assert physics.data.time == pytest.approx(4 * 4 * 0.005)
         env.close()

@@ -435,3 +435,31 @@ def test_a_task_step_raises_what_cannot_be_trusted(legacy_step):
     assert physics.data.time == t
     env.step(np.full(5, 0.5))
     assert physics.data.time > t
+
+
+def test_a_step_count_below_one_is_refused():
+    # dm_control's legacy step takes a real step for nstep 0 (mj_step2 then mj_step1).
+    env = tasks.load("wrist_posture", task_kwargs={"random": 0})
+    env.reset()
+    for legacy in (False, True):
+        env.physics.legacy_step = legacy
+        for nstep in (0, -1, 1.5, True):
+            with pytest.raises(ValueError, match="nstep must be a whole number >= 1"):
+                env.physics.step(nstep)
+    assert env.physics.data.time == 0.0
+    env.physics.step(np.int64(2))
+    assert env.physics.data.time == pytest.approx(0.001)
+
+
+def test_a_failed_attach_leaves_no_stale_muscle_view():
+    """The muscles written before a failing one are the model's now: the registry's view
+    of them follows (it kept the old parameters)."""
+    from forearm_sim.coupling import callbacks
+
+    env = tasks.load("wrist_posture", task_kwargs={"random": 0})
+    model = env.physics.model.ptr
+    assert callbacks.muscle(model, "ecrb").muscle.params.max_isometric_force != 250.0
+    stronger = fs.with_changes(fs.muscle("ecrb"), {"max_isometric_force": 250.0})
+    with pytest.raises(ValueError):
+        callbacks.attach(model, {"ecrb": stronger, "no_such_tendon": stronger})
+    assert callbacks.muscle(model, "ecrb").muscle.params.max_isometric_force == 250.0

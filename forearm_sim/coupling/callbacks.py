@@ -1063,21 +1063,25 @@ def attach(
     """
     if model.opt.integrator == _RK4:
         raise ValueError(RK4_MESSAGE)
-    for name, muscle in muscles.items():
-        layout = _Layout.of(model, name)
-        gear = model.actuator_gear[layout.force_id]
-        if gear[0] != 1.0 or np.any(gear[1:] != 0.0):
-            raise ValueError(
-                f"actuator {name!r}: gear must be 1 (the force is the muscle's, in N, along "
-                f"its tendon), got {gear[0]:g}; a gear would scale the joint torque unchecked"
+    try:
+        for name, muscle in muscles.items():
+            layout = _Layout.of(model, name)
+            gear = model.actuator_gear[layout.force_id]
+            if gear[0] != 1.0 or np.any(gear[1:] != 0.0):
+                raise ValueError(
+                    f"actuator {name!r}: gear must be 1 (the force is the muscle's, in N, "
+                    f"along its tendon), got {gear[0]:g}; a gear would scale the joint "
+                    "torque unchecked"
+                )
+            posture = (postures or {}).get(name, reference_qpos or {})
+            adr = layout.numeric_adr
+            model.numeric_data[adr : adr + NUMERIC_SIZE] = muscle_numeric(
+                model, name, muscle, reference_qpos=posture
             )
-        posture = (postures or {}).get(name, reference_qpos or {})
-        model.numeric_data[layout.numeric_adr : layout.numeric_adr + NUMERIC_SIZE] = muscle_numeric(
-            model, name, muscle, reference_qpos=posture
-        )
-        layout.write_ids(model)
-        _KNOWN_MUSCLES[muscle.packed.tobytes()] = muscle
-    _REGISTRY.forget(model)
+            layout.write_ids(model)
+            _KNOWN_MUSCLES[muscle.packed.tobytes()] = muscle
+    finally:  # the muscles written before a failure are new too
+        _REGISTRY.forget(model)
     return [h for h in muscles_of(model) if h.name in muscles]
 
 
@@ -1226,8 +1230,8 @@ def step_status(slots, slot, timestep, codes, warnings, counts, time, kept, nste
     before and after each of its steps; see :class:`StepGuard`).
 
     Before a step (``nstep`` 0): the warning counters at ``warnings`` are written to
-    ``counts`` (mjNWARNING,) and the float64 at ``time`` to ``kept``. After ``nstep``
-    steps: they are compared with those.
+    ``counts`` (mjNWARNING,), the float64 at ``time`` and the timestep to ``kept`` (2,).
+    After ``nstep`` >= 1 steps: they are compared with those.
 
     Returns:
         STEP_PLUGIN if an int32 at an address of ``slots`` (the model's plugin instances
@@ -1235,8 +1239,8 @@ def step_status(slots, slot, timestep, codes, warnings, counts, time, kept, nste
         ``timestep`` is not in (0, MAX_TIMESTEP]; STEP_CODE if a float64 at an address of
         ``codes`` (the muscles' ACT_* codes) is not ACT_OK; after a step, STEP_WARNING if
         a warning counter changed (up, or down: MuJoCo reset the data) and STEP_RESET if
-        the time is not ``nstep`` steps on (a reset may leave the counters as they were);
-        else STEP_OK.
+        the time is not ``nstep`` steps of the kept timestep on (a reset may leave the
+        counters as they were); else STEP_OK.
     """
     for j in range(slots.shape[0]):
         if _i32p(slots[j])[0] != slot:
@@ -1252,12 +1256,12 @@ def step_status(slots, slot, timestep, codes, warnings, counts, time, kept, nste
     if nstep == 0:
         for j in range(counts.shape[0]):
             counts[j] = w[2 * j + 1]
-        kept[0] = t
+        kept[0], kept[1] = t, dt
         return STEP_OK
     for j in range(counts.shape[0]):
         if w[2 * j + 1] != counts[j]:
             return STEP_WARNING
-    if not abs(t - kept[0] - nstep * dt) <= 0.5 * dt:
+    if not abs(t - kept[0] - nstep * kept[1]) <= 0.5 * kept[1]:
         return STEP_RESET
     return STEP_OK
 
@@ -1286,7 +1290,7 @@ class StepGuard:
         self._warnings = data._address + WARNING_OFFSET
         self._time = data._address + TIME_OFFSET
         self.counts = np.zeros(len(data.warning.number), np.int64)
-        self._kept = np.zeros(1)
+        self._kept = np.zeros(2)  # time and timestep before the step
 
     @property
     def time(self) -> float:
@@ -1298,6 +1302,7 @@ class StepGuard:
                            self._warnings, self.counts, self._time, self._kept, 0)  # fmt: skip
 
     def after(self, nstep: int) -> int:
+        """The checks after ``nstep`` >= 1 steps (0 would be :meth:`before`)."""
         return step_status(self._slots, PLUGIN_SLOT, self._timestep, self._codes,
                            self._warnings, self.counts, self._time, self._kept, nstep)  # fmt: skip
 
