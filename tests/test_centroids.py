@@ -147,7 +147,7 @@ def test_bad_files_are_rejected_with_file_line_column(tmp_path, body, message):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(InputFileError, match=r"nope.csv: cannot read"):
+    with pytest.raises(InputFileError, match=r"nope.csv: does not exist"):
         c.read_centroids(tmp_path / "nope.csv")
 
 

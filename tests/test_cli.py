@@ -296,7 +296,7 @@ def test_stiffness_protocol_command(tmp_path):
 @pytest.mark.parametrize(
     "content, message",
     [
-        (None, r"stim.csv: cannot read"),
+        (None, r"stim.csv: does not exist"),
         (
             "time_s,stimulation\n0,0\n0.001,nan\n",
             r"stim.csv, line 3, column 'stimulation': not a "

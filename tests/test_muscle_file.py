@@ -273,7 +273,7 @@ def test_a_bad_muscle_file_leaves_no_results(tmp_path, capsys):
     rc, err = cli_in_process(capsys, "info", "--muscle-file", tmp_path / "absent.toml")
     assert (rc, err) == (
         2,
-        f"forearm-sim: error: {tmp_path / 'absent.toml'}: cannot read: No such file or directory\n",
+        f"forearm-sim: error: {tmp_path / 'absent.toml'}: does not exist\n",
     )
 
 

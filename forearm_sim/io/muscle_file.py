@@ -38,6 +38,7 @@ from pathlib import Path
 
 from forearm_sim import registry
 from forearm_sim.errors import InputFileError
+from forearm_sim.io import files
 from forearm_sim.muscle.parameters import (
     ForceLengthAxis,
     MuscleParameters,
@@ -138,12 +139,10 @@ def read_muscle_file(path) -> MuscleParameters:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib
+    # A regular file of at most MAX_SMALL_BYTES, UTF-8 with or without a byte-order mark.
+    text = files.read_text(path, limit=files.MAX_SMALL_BYTES, what="a muscle file")
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise InputFileError(path, "not UTF-8 text") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputFileError(path, f"not TOML: {exc}") from None
 

@@ -39,12 +39,13 @@ import csv
 import dataclasses
 import enum
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
 from forearm_sim.errors import InputFileError
-from forearm_sim.io import tables
+from forearm_sim.io import files, tables
 
 INDEX = "trials.csv"
 MAX_INDEX_ROWS = 10_000
@@ -193,26 +194,26 @@ def read_session(folder) -> Session:
     index = folder / INDEX
     if not folder.is_dir():
         raise InputFileError(folder, "is not a session folder (no such folder)")
-    if not index.is_file():
+    if not os.path.lexists(index):
         raise InputFileError(index, "missing: a session folder needs an index of its trials")
     rows = _read_index(index)
     trials = []
-    names, files = set(), {}
+    names, by_file = set(), {}
     for line, row in rows:  # names and files first: a duplicate is the index's error
         if row["trial"] in names:
             raise InputFileError(
                 index, f"trial name {row['trial']!r} is used twice", line=line, column="trial"
             )
-        if row["file"] in files:
+        if row["file"] in by_file:
             raise InputFileError(
                 index,
-                f"trial file {row['file']!r} is also trial {files[row['file']]!r}'s: one file "
+                f"trial file {row['file']!r} is also trial {by_file[row['file']]!r}'s: one file "
                 "per trial",
                 line=line,
                 column="file",
             )
         names.add(row["trial"])
-        files[row["file"]] = row["trial"]
+        by_file[row["file"]] = row["trial"]
     for line, row in rows:
         trials.append(_read_trial(folder, index, line, row))
     if not trials:
@@ -221,10 +222,7 @@ def read_session(folder) -> Session:
 
 
 def _read_index(index: Path) -> list[tuple[int, dict]]:
-    try:
-        text = index.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(index, f"cannot read: {exc}") from None
+    text = files.read_text(index, limit=files.MAX_INDEX_BYTES, what="a session's trials.csv")
     lines = [
         (i + 1, s) for i, s in enumerate(text.splitlines()) if s.strip() and not s.startswith("#")
     ]
@@ -356,10 +354,13 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
             line=line,
             column="file",
         )
-    if not path.is_file():
+    try:
+        files.check_file(path)
+    except InputFileError as exc:  # said from the index, where the name was written
+        why = str(exc).removeprefix(f"{path}: ")
         raise InputFileError(
-            index, f"trial file {row['file']!r} does not exist", line=line, column="file"
-        )
+            index, f"trial file {row['file']!r} {why}", line=line, column="file"
+        ) from None
     tcol = tables.time_column(path)
     table = tables.read_table(
         path,

@@ -16,7 +16,9 @@ Limits, stated so a run's work and memory are bounded before anything is allocat
   (at most ``_CHUNK_ROWS`` lines and about ``_CHUNK_CHARS`` characters), so its memory is
   about twice the parsed columns (8 bytes per value), not the text;
 * a line has at most :data:`MAX_LINE_CHARS` characters, refused as soon as the reader
-  gets past them (an endless line is never read whole).
+  gets past them (an endless line is never read whole);
+* a file is a regular file of at most :data:`forearm_sim.io.files.MAX_TABLE_BYTES`
+  bytes (a FIFO, a device or a folder is refused before it is opened).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 
 from forearm_sim import thesis
 from forearm_sim.errors import InputFileError
+from forearm_sim.io import files
 
 MAX_DURATION_S = 60.0
 MAX_ROWS = 20_000_000
@@ -116,11 +119,8 @@ class Table:
 
 
 def _open_text(path: Path):
-    try:
-        # utf-8-sig drops a byte-order mark; newline="" keeps CRLF for strip() to remove.
-        return open(path, encoding="utf-8-sig", newline="")
-    except OSError as exc:
-        raise InputFileError(path, f"cannot read: {exc.strerror}") from None
+    # A regular file only, read within MAX_TABLE_BYTES (forearm_sim.io.files).
+    return files.open_text(path, limit=files.MAX_TABLE_BYTES, what="a table")
 
 
 def read_table(
