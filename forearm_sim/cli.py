@@ -6,6 +6,7 @@ Exit codes: 0 success, 1 the simulation failed (MuscleStateError), 2 bad input o
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -15,7 +16,12 @@ import threading
 import time
 from pathlib import Path
 
-from forearm_sim.errors import MuscleStateError, OutputFolderError, ParameterError
+from forearm_sim.errors import (
+    MujocoWarningError,
+    MuscleStateError,
+    OutputFolderError,
+    ParameterError,
+)
 
 
 def _cmd_info(args) -> int:
@@ -648,6 +654,16 @@ def _muscle_file_option(parser, which: str = "") -> None:
         f"{which} replaces the registered one of its name, in that muscle's body (path and "
         "reference length kept); default: the built-in parameters",
     )
+    _implausible_option(parser)
+
+
+def _implausible_option(parser) -> None:
+    parser.add_argument(
+        "--allow-implausible",
+        action="store_true",
+        help="read a muscle file whose values lie outside the plausible ranges of a human "
+        "forearm muscle (docs/muscle-files.md; default: refused, naming each value)",
+    )
 
 
 def _emg_max(args):
@@ -687,6 +703,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="muscle file (TOML): print its muscle instead (default: the built-in muscles)",
     )
+    _implausible_option(p)
     p.add_argument("--json", action="store_true", help="machine-readable output (default text)")
     p.set_defaults(func=_cmd_info)
     p = sub.add_parser("reproduce", help="run the thesis experiments on built-in data")
@@ -930,6 +947,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a muscle file of the base muscle to start from instead (default: the "
         "registered muscle)",
     )
+    _implausible_option(p)
     p.add_argument(
         "--bootstrap",
         type=int,
@@ -981,6 +999,67 @@ def _flags(parser: argparse.ArgumentParser) -> dict[str, str]:
     }
 
 
+# The arguments that name files or folders a command reads, with their flags: --out may
+# neither hold one nor lie inside one (checked before any work, in main).
+_INPUTS = {
+    "session": "SESSION",
+    "spec": "SPEC",
+    "input": "--input",
+    "emg": "--emg",
+    "stim": "--stim",
+    "mvc_emg": "--mvc-emg",
+    "muscle_file": "--muscle-file",
+}
+
+
+def _check_out(args) -> None:
+    """Refuses, before any work, an --out that cannot take the results: one that holds a
+    file the command reads or lies inside a folder it reads (the results would replace
+    them), a mount point, a path under a file (:func:`forearm_sim.io.output.check_folder`)."""
+    if getattr(args, "out", None) is None:
+        return
+    from forearm_sim.io.output import check_folder
+
+    inputs = [
+        getattr(args, a)
+        for a in _INPUTS
+        # a sweep's SPEC may be a built-in's name, not a path
+        if getattr(args, a, None) is not None and os.path.lexists(getattr(args, a))
+    ]
+    check_folder(args.out, inputs)
+
+
+def _allowing_implausible(args):
+    """The command's context: with --allow-implausible, every reader of its muscle file
+    takes values outside the plausible ranges (:mod:`forearm_sim.muscle.plausibility`)."""
+    if not getattr(args, "allow_implausible", False):
+        return contextlib.nullcontext()
+    from forearm_sim.io.muscle_file import implausible_allowed
+
+    return implausible_allowed()
+
+
+@contextlib.contextmanager
+def _mujoco_warnings_to_stderr():
+    """MuJoCo's warnings on stderr, with the command's other messages, instead of stdout
+    and a MUJOCO_LOG.TXT left in the user's working folder, unless the host process routes
+    them already (a warning during a run still ends it: MujocoWarningError)."""
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is not None:
+        yield
+        return
+
+    def warn(message: str) -> None:
+        print(f"forearm-sim: MuJoCo warning: {message}", file=sys.stderr, flush=True)
+
+    mujoco.set_mju_user_warning(warn)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(None)
+
+
 def _terminate(signum, frame):
     # SIGTERM unwinds like an exception, so the output scratch is removed on the way out.
     raise SystemExit(128 + signum)
@@ -998,8 +1077,10 @@ def main(argv=None) -> int:
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
-        return args.func(args)
-    except MuscleStateError as exc:
+        _check_out(args)
+        with _allowing_implausible(args), _mujoco_warnings_to_stderr():
+            return args.func(args)
+    except (MuscleStateError, MujocoWarningError) as exc:
         print(f"forearm-sim: simulation failed: {exc}", file=sys.stderr)
         return 1
     except ParameterError as exc:

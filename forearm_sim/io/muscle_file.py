@@ -31,6 +31,8 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import functools
 import math
@@ -39,6 +41,7 @@ from pathlib import Path
 from forearm_sim import registry
 from forearm_sim.errors import InputFileError
 from forearm_sim.io import files
+from forearm_sim.muscle import plausibility
 from forearm_sim.muscle.parameters import (
     ForceLengthAxis,
     MuscleParameters,
@@ -118,11 +121,35 @@ def write_muscle_file(path, params: MuscleParameters, *, comment: str | None = N
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-def read_muscle_file(path) -> MuscleParameters:
+_allow_implausible: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "allow_implausible", default=False
+)
+
+
+@contextlib.contextmanager
+def implausible_allowed():
+    """Within the block, :func:`read_muscle_file` reads values outside the plausible
+    ranges (``--allow-implausible``: every reader of the command's muscle file, however
+    deep in the library, takes the deliberate choice)."""
+    token = _allow_implausible.set(True)
+    try:
+        yield
+    finally:
+        _allow_implausible.reset(token)
+
+
+def read_muscle_file(path, *, allow_implausible: bool | None = None) -> MuscleParameters:
     """Reads and validates a muscle file.
+
+    Besides the format, every value is checked against the plausible ranges of a human
+    forearm muscle (:mod:`forearm_sim.muscle.plausibility`), and the muscle must
+    contract: 0.5 s of full activation at its body's reference length, integrated as every
+    run integrates it, must neither fail nor leave it far from its isometric force.
 
     Args:
         path: The file (see the module docstring for the format).
+        allow_implausible: Read values outside the plausible ranges (the contraction is
+            still checked). None: as the enclosing :func:`implausible_allowed`, else no.
 
     Returns:
         The muscle's parameters (SI units); ``notes`` carry each value's unit,
@@ -199,9 +226,58 @@ def read_muscle_file(path) -> MuscleParameters:
             fail(f"{where}: source must be a string, got {source!r}")
         notes[field] = Note(unit, provenance, source)
     try:
-        return MuscleParameters(name=name, notes=notes, **values)
+        params = MuscleParameters(name=name, notes=notes, **values)
     except ValueError as exc:
         raise InputFileError(path, str(exc)) from None
+    implausible = plausibility.problems(params)
+    if allow_implausible is None:
+        allow_implausible = _allow_implausible.get()
+    if implausible and not allow_implausible:
+        fail(
+            "implausible for a human forearm muscle (a unit or typing error?): "
+            + "; ".join(implausible)
+            + ". The ranges are in docs/muscle-files.md; --allow-implausible reads the file "
+            "as it is"
+        )
+    _check_contracts(path, params, implausible)
+    return params
+
+
+# The contraction every muscle file must survive: a 0.1 s ramp to full stimulation, held.
+_CHECK_DT_S = 5e-4
+_CHECK_DURATION_S = 0.5
+_CHECK_RAMP_S = 0.1
+_CHECK_FORCE_FRACTION = 0.5  # of the isometric equilibrium force at full activation
+
+
+def _check_contracts(path, params: MuscleParameters, implausible: list[str]) -> None:
+    """Refuses a muscle that fails, or exerts too little force, in a full contraction at
+    its body's reference length: such a muscle would fail (or silently exert nothing)
+    in the first run that uses it."""
+    import numpy as np
+
+    from forearm_sim.errors import MuscleStateError
+
+    muscle = registry.muscle(params.name).musculotendon(params=params)
+    length = muscle.reference_mtu_length()
+    t = np.arange(0.0, _CHECK_DURATION_S, _CHECK_DT_S)
+    u = np.clip(t / _CHECK_RAMP_S, 0.0, 1.0)
+    cause = f" (likely cause: {'; '.join(implausible)})" if implausible else ""
+    where = (
+        f"cannot be simulated: in {_CHECK_DURATION_S:g} s of full stimulation at its body's "
+        "reference length, "
+    )
+    try:
+        force = float(muscle.simulate(t, u, length, relaxed_start=True).force[-1])
+        steady = muscle.steady_force(length, 1.0)
+    except (MuscleStateError, ValueError) as exc:
+        raise InputFileError(path, f"{where}{exc}{cause}") from None
+    if not (math.isfinite(force) and force >= _CHECK_FORCE_FRACTION * steady):
+        raise InputFileError(
+            path,
+            f"{where}its force reaches {force:.4g} N of the {steady:.4g} N of its isometric "
+            f"equilibrium{cause}",
+        )
 
 
 def _value(field: str, value):

@@ -14,6 +14,9 @@ An output folder OUT is whole or untouched (:func:`run_output`):
 * a failed or interrupted run leaves OUT as it was; what a killed run left (its scratch,
   a half-swapped old folder) is removed or put back by the next run on OUT, which finds
   them in the killed run's journal (the lock file), never by their names alone;
+* a run never replaces what it reads: OUT may neither hold one of the run's inputs nor
+  lie inside one (a session folder), nor hold or lie inside the package itself
+  (:func:`check_folder`, which every command runs before any work);
 * only folders the tool wrote are replaced: OUT must be absent, empty, or hold a
   complete manifest listing every file in it with its SHA-256 unchanged; a folder with
   other files, or with a file changed since, is refused naming the file unless
@@ -34,6 +37,7 @@ import importlib.metadata
 import json
 import math
 import os
+import re
 import shutil
 import uuid
 from pathlib import Path
@@ -260,6 +264,82 @@ def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
+def _mount_points() -> set[Path]:
+    """Every mount point of this process's view (``/proc/self/mountinfo``), bind mounts
+    too, which ``os.path.ismount`` misses (same device as their parent)."""
+    try:
+        with open("/proc/self/mountinfo", encoding="utf-8", errors="replace") as f:
+            lines = f.read(1 << 22).splitlines()
+    except OSError:
+        return set()
+    points = set()
+    for line in lines:
+        fields = line.split(" ")
+        if len(fields) > 4:  # the 5th field, with spaces and such written as octal escapes
+            points.add(Path(re.sub(r"\\([0-7]{3})", lambda m: chr(int(m[1], 8)), fields[4])))
+    return points
+
+
+def _package_folders() -> list[Path]:
+    """The installed package's folders (its data, models and tasks): inputs of every run."""
+    package = Path(__file__).resolve().parents[1]
+    return [package, *(Path(os.path.realpath(package / n)) for n in ("models", "tasks"))]
+
+
+def check_folder(out, inputs=()) -> Path:
+    """``out``'s real path, if it can take a run's results; what a run checks before any
+    work (:func:`run_output` checks again, holding the lock).
+
+    Args:
+        out: The output folder.
+        inputs: Paths (files or folders) the run reads: ``out`` may neither hold one nor
+            lie inside one, since the results replace the folder's contents.
+
+    Raises:
+        OutputFolderError: ``out`` is empty text, a loop of links, a filesystem root, a
+            mount point (a bind mount too), under a file, holds an input or lies inside
+            one (or inside forearm-sim's own package), naming it.
+    """
+    if not str(out):
+        raise OutputFolderError("the output folder is empty text ('')")
+    try:
+        os.stat(out)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OutputFolderError(f"{out}: is a loop of symbolic links") from None
+    given, out = Path(out), Path(os.path.realpath(out))  # a link: its target is swapped
+    if out.parent == out:
+        raise OutputFolderError(f"{out}: refusing to write results into a filesystem root")
+    for p in [*inputs, *_package_folders()]:
+        # Both the path as named and the file it is (a link inside OUT to a file
+        # elsewhere is still the user's link).
+        for q in {Path(os.path.abspath(p)), Path(os.path.realpath(p))}:
+            if q == out or out in q.parents:
+                raise OutputFolderError(
+                    f"{given}: {'is' if q == out else 'holds'} {p}, which this run reads; "
+                    "the results replace the folder's contents: choose an output folder "
+                    "apart from the inputs"
+                )
+            if q in out.parents:
+                raise OutputFolderError(
+                    f"{given}: is inside {p}, which this run reads; choose an output folder "
+                    "apart from the inputs"
+                )
+    if any(s == out or s in out.parents for s in _active):
+        return out  # inside an enclosing run's scratch: that run swaps it in
+    if os.path.ismount(out) or out in _mount_points():
+        raise OutputFolderError(
+            f"{out}: is a mount point, which cannot be swapped for the results; write into "
+            "a folder inside it"
+        )
+    blocked = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocked is not None:
+        raise OutputFolderError(f"{out}: cannot be made, {blocked} is a file, not a folder")
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"{out}: exists and is not a folder")
+    return out
+
+
 @contextlib.contextmanager
 def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
     """Yields a scratch folder whose contents become ``out`` when the block completes
@@ -274,31 +354,15 @@ def run_output(out: Path, *, command=None, inputs=(), force: bool = False):
         force: Add the results to a folder holding files the tool did not write.
 
     Raises:
-        OutputFolderError: ``out`` is in use, not a folder, or foreign (without force).
+        OutputFolderError: ``out`` is in use, not a folder, foreign (without force), or
+            holds one of ``inputs`` or lies inside one (:func:`check_folder`).
     """
-    if not str(out):
-        raise OutputFolderError("the output folder is empty text ('')")
-    try:
-        os.stat(out)
-    except OSError as exc:
-        if exc.errno == errno.ELOOP:
-            raise OutputFolderError(f"{out}: is a loop of symbolic links") from None
-    out = Path(os.path.realpath(out))  # a symlinked --out: swap its target, keep the link
+    out = check_folder(out, inputs)
     if any(s == out or s in out.parents for s in _active):
         out.mkdir(parents=True, exist_ok=True)
         yield out
         return
-    if out.parent == out:
-        raise OutputFolderError(f"{out}: refusing to write results into a filesystem root")
-    if os.path.ismount(out):
-        raise OutputFolderError(
-            f"{out}: is a mount point, which cannot be swapped for the results; write into "
-            "a folder inside it"
-        )
     parent, name = out.parent, out.name
-    blocked = next((p for p in (parent, *parent.parents) if p.exists() and not p.is_dir()), None)
-    if blocked is not None:
-        raise OutputFolderError(f"{out}: cannot be made, {blocked} is a file, not a folder")
     made = [p for p in (parent, *parent.parents) if not p.exists()]
     parent.mkdir(parents=True, exist_ok=True)
     try:
