@@ -251,9 +251,16 @@ def test_a_long_line_is_refused_before_it_is_read_whole(tmp_path):
     assert int(grew_mb) < 50, grew_mb  # MB of peak RSS above the imports
 
 
-def test_an_endless_line_is_refused():
-    with pytest.raises(InputFileError, match=r"/dev/zero, line 1: line longer than"):
+def test_an_endless_line_is_refused(tmp_path):
+    """A device never ends: refused before it is read. A (sparse) file of 100 MB of NUL
+    bytes is one line, refused once the reader is past the line limit."""
+    with pytest.raises(InputFileError, match=r"/dev/zero: is a device, not a file"):
         tables.read_stimulation("/dev/zero")
+    path = tmp_path / "zeros.csv"
+    with open(path, "wb") as f:
+        f.truncate(100 << 20)
+    with pytest.raises(InputFileError, match=r"zeros.csv, line 1: line longer than"):
+        tables.read_stimulation(path)
 
 
 def test_line_numbers_hold_after_a_crlf_line_at_the_limit(tmp_path):
