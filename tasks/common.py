@@ -240,7 +240,15 @@ class MuscleTask(base.Task):
         return line
 
     def before_step(self, action, physics):
-        action = np.asarray(action, dtype=float)
+        action = np.asarray(action)
+        # float() would drop a complex action's imaginary part and parse a string; a
+        # bool or object array is no stimulation either.
+        if action.dtype.kind not in "fiu":
+            raise TypeError(
+                "action: stimulations must be real numbers (float or int), got dtype "
+                f"{action.dtype}: {action!r}"
+            )
+        action = action.astype(float, copy=False)
         if action.shape != (len(self.muscles),):  # zip() would drop or keep stimulations
             raise ValueError(
                 f"action: expected shape ({len(self.muscles)},), one stimulation per muscle "

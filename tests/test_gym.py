@@ -1,6 +1,7 @@
 """The tasks as Gymnasium environments: ids, checker, vector envs, seeding, rendering."""
 
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -160,3 +161,25 @@ def test_seeds_beyond_32_bits_and_steps_out_of_an_episode():
         env.step(np.zeros(5))  # dm_env would start a new episode with reward None
     env.reset(seed=0)
     env.step(np.zeros(5))
+
+
+@pytest.mark.parametrize(
+    ("action", "dtype"),
+    [
+        (np.array([0.5 + 0.5j]), "complex128"),  # float() would drop the imaginary part
+        (np.array(["0.5"]), "<U3"),  # float() would parse it
+        (np.array([True]), "bool"),
+        (np.array([0.5], dtype=object), "object"),
+    ],
+)
+def test_an_action_of_no_real_numbers_is_refused_naming_its_dtype(action, dtype):
+    env = gymnasium.make("forearm_sim/ThumbInertiaMedium-v0")
+    env.reset(seed=0)
+    message = f"action: stimulations must be real numbers (float or int), got dtype {dtype}"
+    with pytest.raises(TypeError, match=re.escape(message)):
+        env.step(action)
+    dm = tasks.load("thumb_inertia_medium")
+    dm.reset()
+    with pytest.raises(TypeError, match=re.escape(message)):  # the dm_control task too
+        dm.step(action)
+    env.step(np.array([1]))  # whole numbers are real numbers
