@@ -47,6 +47,7 @@ def load(
             geometry kept; ``changes`` apply on top.
 
     Raises:
+        TypeError: ``changes`` (or a muscle's changes) is no mapping.
         ValueError: unknown task name, or an unknown or impossible parameter change
             or muscle name;
             a malformed ``muscle_file`` (InputFileError) or one whose muscle is not in

@@ -244,6 +244,45 @@ def test_tasks_take_changes_for_each_muscle_named():
         tasks.load("wrist_posture", changes={"ecu": {"delay": 0.0}, "hill_a": 1.0})
 
 
+
+FORMS = (
+    "a mapping, parameter name -> value (e.g. {'delay': 0.0}) for ecrb, "
+    "or muscle name -> such a mapping (e.g. {'ecrb': {'delay': 0.0}})"
+)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ("delay=0", f"changes: expected {FORMS}, got str 'delay=0'"),
+        ([("delay", 0.0)], f"changes: expected {FORMS}, got list [('delay', 0.0)]"),
+        (0.0, f"changes: expected {FORMS}, got float 0.0"),
+        ("", f"changes: expected {FORMS}, got str ''"),  # was taken as no change
+        ({"ecu": "delay=0"}, "changes['ecu']: expected a mapping parameter name -> value "
+                             "(e.g. {'delay': 0.0}), got str 'delay=0'"),
+        ({"ecu": [("delay", 0.0)]}, "changes['ecu']: expected a mapping parameter name"),
+    ],
+)  # fmt: skip
+def test_changes_that_are_no_mapping_are_refused_naming_the_forms(changes, message):
+    from forearm_sim.tasks import gym as fgym  # the test extra has gymnasium
+
+    with pytest.raises(TypeError, match=re.escape(message)):
+        tasks.load("wrist_posture", changes=changes)
+    with pytest.raises(TypeError, match=re.escape(message)):  # what gymnasium.make passes on
+        fgym.TaskEnv("wrist_posture", changes=changes)
+
+
+@pytest.mark.parametrize("value", [True, np.bool_(False)])
+def test_a_change_to_a_bool_or_by_no_mapping_is_refused(value):
+    # True was a delay of 1 s; numpy's whole numbers are numbers, though.
+    with pytest.raises(ValueError, match=rf"parameter delay: .*finite number, got {value!r}"):
+        tasks.load("wrist_posture", changes={"ecu": {"delay": value}})
+    with pytest.raises(TypeError, match=r"changes: expected a mapping parameter name -> value"):
+        fs.muscle("fpl", changes="delay=0")  # AttributeError: 'str' has no 'items'
+    env = tasks.load("wrist_posture", changes={"ecu": {"delay": np.int64(0)}})
+    assert env.physics.delay_line("ecu").size == 0
+
+
 def test_wrist_posture_rewards_the_target_and_the_muscles_move_the_wrist_their_way():
     """The posture task: reward 1 at the target (within 5 deg), ~0.1 at 35 deg off;
     flexors alone flex the wrist to its stop and extensors extend it, without a MuJoCo

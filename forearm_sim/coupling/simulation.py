@@ -156,6 +156,7 @@ def model_muscles(
     Raises:
         ParameterError: the ``muscle_file``'s muscle, or a muscle named in ``changes``,
             is not one of the model's; ``changes`` mixes both forms.
+        TypeError: ``changes``, or a muscle's changes in it, is no mapping.
         InputFileError: ``muscle_file`` cannot be read or is malformed.
     """
     model = registry.Model(model)
@@ -179,11 +180,23 @@ def model_muscles(
 
 def _changes_by_muscle(model, names, changes, changed) -> dict[str, Mapping[str, float]]:
     """``changes`` of either form of :func:`model_muscles` as muscle name -> changes."""
-    if not changes:
+    if changes is None:
         return {}
+    if not isinstance(changes, Mapping):  # e.g. "delay=0" (an empty one was no change)
+        raise TypeError(
+            "changes: expected a mapping, parameter name -> value (e.g. {'delay': 0.0}) for "
+            f"{changed}, or muscle name -> such a mapping (e.g. {{{names[0]!r}: "
+            f"{{'delay': 0.0}}}}), got {type(changes).__name__} {changes!r}"
+        )
     nested = [isinstance(v, Mapping) for v in changes.values()]
     if not any(nested):
-        return {changed: changes}
+        # A muscle's changes that are no mapping would be refused as an unknown parameter.
+        for m in (m for m in changes if m in names):
+            raise TypeError(
+                f"changes[{m!r}]: expected a mapping parameter name -> value (e.g. "
+                f"{{'delay': 0.0}}), got {type(changes[m]).__name__} {changes[m]!r}"
+            )
+        return {changed: changes} if changes else {}
     if not all(nested):
         raise ParameterError(
             "changes: either parameter name -> value (for one muscle) or muscle name -> "

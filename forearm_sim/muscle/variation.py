@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Mapping
 
 from forearm_sim.muscle.musculotendon import Musculotendon
@@ -79,9 +80,10 @@ def with_changes(
         A new musculotendon; ``muscle`` is unchanged.
 
     Raises:
-        TypeError: ``muscle`` is not a :class:`Musculotendon` (e.g. bare parameters).
-        ValueError: An unknown name, a non-finite value or an impossible result (the
-            message names the parameter).
+        TypeError: ``muscle`` is not a :class:`Musculotendon` (e.g. bare parameters), or
+            ``changes`` is no mapping.
+        ValueError: An unknown name, a value that is no finite number (a bool neither),
+            or an impossible result (the message names the parameter).
     """
     if not isinstance(muscle, Musculotendon):
         raise TypeError(
@@ -89,11 +91,19 @@ def with_changes(
             "Musculotendon(params) around MuscleParameters), got "
             f"{type(muscle).__name__}"
         )
+    if not isinstance(changes, Mapping):
+        raise TypeError(
+            "changes: expected a mapping parameter name -> value (e.g. {'delay': 0.0}), got "
+            f"{type(changes).__name__} {changes!r}"
+        )
     muscle_changes, activation_changes = {}, {}
     k_scale = 1.0
     for name, value in changes.items():
         _check_name(name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value)):
+        # A bool is an int to Python (True was a delay of 1 s); numpy's numbers are Real.
+        if isinstance(value, bool) or not (
+            isinstance(value, numbers.Real) and math.isfinite(value)
+        ):
             raise ValueError(f"parameter {name}: the change must be a finite number, got {value!r}")
         new = base_value(muscle, name) * (1.0 + value) if relative else float(value)
         if name == K_SECF:
