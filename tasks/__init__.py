@@ -12,13 +12,63 @@ The environments step with ``legacy_step=False`` (the muscle step is taken insid
 ``mj_fwdActuation`` in any case, so a new stimulation reaches the first substep either
 way; see :mod:`forearm_sim.coupling.callbacks`). The stimulations in flight (the delay line) are
 part of the physics state (``act`` of ``<muscle>_delay``), so ``get_state``/``set_state``
-and copies restore them. Importing the tasks leaves ``MUJOCO_GL`` alone.
+and copies restore them. On Linux without a display and without ``MUJOCO_GL``, importing
+the tasks (before dm_control) sets ``MUJOCO_GL`` to ``egl``, else ``osmesa``, else
+``disable`` (see :func:`_choose_gl_backend`); a ``MUJOCO_GL`` of the user's is kept.
 """
 
 from __future__ import annotations
 
-from forearm_sim.tasks import thumb, wrist
-from forearm_sim.tasks.common import SUITE
+import os
+import sys
+
+
+def _choose_gl_backend() -> str:
+    """Sets ``MUJOCO_GL`` where it is unset and no display can be had, before dm_control
+    reads it (at the import of its render module); returns a note on the choice for the
+    render error's message ("" where nothing was chosen).
+
+    Without it dm_control picks GLFW, which prints a GLFWError at import and cannot make
+    a context, and MuJoCo aborts the process at the second failed try. EGL comes first:
+    Mesa's runs on the CPU, no GPU needed; its display is made at the import, so one that
+    fails is seen here. OSMesa's import succeeds without its library, hence the look-up.
+    """
+    env = os.environ
+    if (
+        "MUJOCO_GL" in env
+        or "dm_control._render" in sys.modules  # chosen already
+        or not sys.platform.startswith("linux")
+        or env.get("DISPLAY")
+        or env.get("WAYLAND_DISPLAY")
+    ):
+        return ""
+    from ctypes.util import find_library
+
+    platform = env.get("PYOPENGL_PLATFORM")  # EGL's and OSMesa's imports set it
+    failed = []
+    for gl in ("egl", "osmesa", "disable"):
+        # PyOpenGL keeps the platform of its first import: OSMesa only where EGL failed
+        # before it imported PyOpenGL.
+        if gl == "osmesa" and ("OpenGL" in sys.modules or not find_library("OSMesa")):
+            continue
+        env["MUJOCO_GL"] = gl
+        try:
+            import dm_control._render  # noqa: F401
+        except Exception as exc:  # a missing library, no EGL device, ...
+            failed.append(f"{gl} failed: {str(exc).rstrip('.')}")
+            if platform is None:
+                env.pop("PYOPENGL_PLATFORM", None)
+            else:
+                env["PYOPENGL_PLATFORM"] = platform
+            continue
+        return "; ".join(["chosen by forearm_sim.tasks without a display", *failed])
+    raise AssertionError("dm_control's render module failed to import with MUJOCO_GL=disable")
+
+
+_GL_CHOICE = _choose_gl_backend()
+
+from forearm_sim.tasks import thumb, wrist  # noqa: E402 (after the GL backend's choice)
+from forearm_sim.tasks.common import SUITE  # noqa: E402
 
 ALL_TASKS = tuple(sorted(SUITE))
 

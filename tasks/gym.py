@@ -18,8 +18,8 @@ own ordered dict of float64 arrays (a :class:`gymnasium.spaces.Dict`; wrap it in
 stimulation in [0, 1] per muscle, and the episode ends by the task's time limit
 (``truncated``; no task terminates). ``reset(seed=...)`` seeds the task's own random
 state (the target posture of ``wrist_posture``). ``render_mode="rgb_array"`` renders the
-model's named cameras (``camera=``; MuJoCo needs a GL backend: ``MUJOCO_GL=egl`` or
-``osmesa`` on a machine without a display).
+model's named cameras (``camera=``; MuJoCo needs a GL backend: without a display and
+without ``MUJOCO_GL`` the import of :mod:`forearm_sim.tasks` chooses ``egl`` or ``osmesa``).
 """
 
 from __future__ import annotations
@@ -142,30 +142,48 @@ class TaskEnv(gymnasium.Env):
         return {key: np.asarray(value) for key, value in ts.observation.items()}
 
 
+_GL_FAILURE: list[str] = []  # the first failed GL context's message, for every later try
+
+
 def render(physics, **kwargs) -> np.ndarray:
     """``physics.render(**kwargs)``, with a missing GL backend raised as a RuntimeError
-    that says how to choose one.
+    that says how to choose one, at every try: MuJoCo aborts the process
+    (``__cxa_guard_acquire detected recursive initialization``) when it is asked for a
+    context again after one failed, so a failure is not tried again.
 
     Raises:
-        RuntimeError: MuJoCo could not make a GL context (no display and no
+        RuntimeError: MuJoCo could not make a GL context (no display and no working
             ``MUJOCO_GL=egl``/``osmesa``).
     """
     import os
 
     import mujoco
 
+    from forearm_sim import tasks
+
+    if _GL_FAILURE:
+        raise RuntimeError(_GL_FAILURE[0])
     try:
         return physics.render(**kwargs)
     except Exception as exc:
-        # MuJoCo's own (no context) or PyOpenGL's (a backend whose library is missing).
-        if not (isinstance(exc, mujoco.FatalError) or type(exc).__module__.startswith("OpenGL")):
+        # MuJoCo's own (no context), PyOpenGL's (a backend whose library is missing) or
+        # dm_control's with MUJOCO_GL=disable.
+        if not (
+            isinstance(exc, mujoco.FatalError)
+            or type(exc).__module__.startswith("OpenGL")
+            or str(exc).startswith("No OpenGL rendering backend")
+        ):
             raise
         gl = os.environ.get("MUJOCO_GL", "<unset>")
-        raise RuntimeError(
-            f"rendering needs an OpenGL backend: MUJOCO_GL={gl} gave {exc}. Without a "
-            "display set MUJOCO_GL=egl (GPU) or MUJOCO_GL=osmesa (software) before "
-            "importing dm_control or forearm_sim.tasks"
-        ) from exc
+        choice = f" ({tasks._GL_CHOICE})" if tasks._GL_CHOICE else ""
+        _GL_FAILURE.append(
+            f"rendering needs an OpenGL backend: MUJOCO_GL={gl}{choice} gave "
+            f"{str(exc).rstrip('.')}. Without "
+            "a display set MUJOCO_GL=egl (a GPU's EGL, or Mesa's on the CPU) or "
+            "MUJOCO_GL=osmesa (software) before importing dm_control or forearm_sim.tasks; "
+            "this process cannot render (MuJoCo aborts at a second try)"
+        )
+        raise RuntimeError(_GL_FAILURE[0]) from exc
 
 
 def register() -> None:

@@ -147,6 +147,85 @@ except RuntimeError as exc:
     assert "MUJOCO_GL=egl" in out.stdout
 
 
+def _headless(**extra):
+    """The environment of a machine without a display or MUJOCO_GL, with ``extra``."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    return {**env, **extra}
+
+
+def _python(code, env):
+    return subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True,
+        cwd=tempfile.gettempdir(), timeout=300,
+    )  # fmt: skip
+
+
+def test_importing_the_tasks_without_a_display_is_quiet():
+    # dm_control chose GLFW, which printed "GLFWError: (65550) b'X11: The DISPLAY
+    # environment variable is missing'" at every import.
+    out = _python("import forearm_sim.tasks", _headless())
+    assert out.returncode == 0, out.stderr
+    assert "GLFW" not in out.stderr and out.stderr == "", out.stderr
+
+
+CHECK_AND_RENDER = """
+import os, warnings
+import gymnasium, forearm_sim.tasks
+from gymnasium.utils.env_checker import check_env
+warnings.simplefilter("ignore")
+env = gymnasium.make("forearm_sim/WristPosture-v0", render_mode="rgb_array", width=64, height=48)
+check_env(env.unwrapped)  # renders, twice
+env.reset(seed=0)
+print(os.environ["MUJOCO_GL"], env.render().shape, env.render().shape)
+"""
+
+
+def test_without_mujoco_gl_or_a_display_a_working_backend_is_chosen(gl_backend):
+    """check_env renders twice: without MUJOCO_GL MuJoCo aborted the process (exit 134,
+    ``__cxa_guard_acquire detected recursive initialization``) at the second."""
+    out = _python(CHECK_AND_RENDER, _headless())
+    assert out.returncode == 0, out.stderr  # EGL or OSMesa works here (gl_backend)
+    assert out.stdout.split()[0] in ("egl", "osmesa")
+    assert out.stdout.strip().endswith("(48, 64, 3) (48, 64, 3)"), out.stdout
+
+
+RENDER_TWICE = """
+import gymnasium, forearm_sim.tasks
+from gymnasium.utils.env_checker import check_env
+env = gymnasium.make("forearm_sim/ThumbInertiaMedium-v0", render_mode="rgb_array")
+env.reset(seed=0)
+for _ in range(2):
+    try:
+        env.render()
+    except RuntimeError as exc:
+        print("refused:", exc)
+try:
+    check_env(env.unwrapped)
+except RuntimeError as exc:
+    print("check_env refused:", exc)
+"""
+
+
+@pytest.mark.parametrize(
+    ("env", "gave"),
+    [
+        ({"MUJOCO_GL": "glfw"}, "MUJOCO_GL=glfw gave "),  # the user's choice: no display
+        (
+            {"MUJOCO_EGL_DEVICE_ID": "99"},
+            "MUJOCO_GL=disable (chosen by forearm_sim.tasks "
+            "without a display; egl failed: MUJOCO_EGL_DEVICE_ID must be an integer",
+        ),
+    ],
+)
+def test_a_failed_render_raises_every_time_and_never_aborts(env, gave):
+    out = _python(RENDER_TWICE, _headless(**env))
+    assert out.returncode == 0, out.stderr  # not 134: MuJoCo's abort at the second try
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == 3, out.stdout
+    assert all("rendering needs an OpenGL backend: " + gave in line for line in lines), lines
+    assert lines[0].startswith("refused:") and lines[2].startswith("check_env refused:")
+
+
 def test_seeds_beyond_32_bits_and_steps_out_of_an_episode():
     env = gymnasium.make("forearm_sim/WristPosture-v0").unwrapped
     with pytest.raises(RuntimeError, match=r"wrist_posture: call reset\(\) before step\(\)"):

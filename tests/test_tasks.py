@@ -127,11 +127,12 @@ def test_the_task_delay_is_the_muscles_own():
         tasks.load("thumb_inertia_medium", changes={"delay": 0.032})
 
 
-def test_importing_the_tasks_leaves_mujoco_gl_alone():
+def test_importing_the_tasks_keeps_the_users_mujoco_gl_and_leaves_a_display_to_glfw():
+    # Without either the import chooses one (tests/test_gym.py).
     code = "import os, forearm_sim.tasks; print(os.environ.get('MUJOCO_GL', '<unset>'))"
-    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
-    for gl, expected in ((None, "<unset>"), ("glfw", "glfw")):
-        run_env = env if gl is None else {**env, "MUJOCO_GL": gl}
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    for extra, expected in (({"DISPLAY": ":0"}, "<unset>"), ({"MUJOCO_GL": "glfw"}, "glfw")):
+        run_env = {**env, **extra}
         out = subprocess.run(
             [sys.executable, "-c", code], env=run_env, capture_output=True, text=True,
             cwd=tempfile.gettempdir(),  # the installed package, not the source tree
@@ -242,7 +243,6 @@ def test_tasks_take_changes_for_each_muscle_named():
         tasks.load("wrist_posture", changes={"fpl": {"delay": 0.0}})
     with pytest.raises(ValueError, match="not both"):
         tasks.load("wrist_posture", changes={"ecu": {"delay": 0.0}, "hill_a": 1.0})
-
 
 
 FORMS = (
