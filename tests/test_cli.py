@@ -4,7 +4,6 @@ import io
 import json
 import math
 import re
-import shlex
 import subprocess
 import sys
 import tempfile
@@ -556,14 +555,21 @@ def test_an_impossible_change_names_its_parameter_and_a_zero_stimulation_is_refu
 
 
 def test_a_closed_pipe_ends_quietly_as_sigpipe():
-    proc = subprocess.run(
-        ["/bin/bash", "-c", f"set -o pipefail; {shlex.quote(sys.executable)} -m "
-         "forearm_sim.cli info | head -1; echo \"rc ${PIPESTATUS[0]}\""],
-        capture_output=True, text=True,
-    )  # fmt: skip
-    assert proc.stdout.splitlines()[0].startswith("FPL")
-    assert proc.stdout.splitlines()[-1] == "rc 141"
-    assert proc.stderr == ""
+    """``forearm-sim info | head -1``, made deterministic: all of info fits in a pipe's
+    buffer, so it could finish before head closed its end (exit 0). Here the reader's end
+    is closed before the CLI starts, so its first write finds no reader."""
+    import os
+
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "forearm_sim.cli", "info"],
+            stdout=write, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+    finally:
+        os.close(write)
+    assert (proc.returncode, proc.stderr) == (141, "")  # 128 + SIGPIPE, no message
 
 
 def test_a_run_too_long_for_the_memory_budget_is_refused_before_it_starts(tmp_path, capsys):
