@@ -521,6 +521,29 @@ def test_a_peer_that_is_no_dask_scheduler_is_refused_quickly(
     assert not (tmp_path / "o").exists()  # a refused sweep leaves no folder
 
 
+@pytest.mark.parametrize(
+    ("address", "hint"),
+    [
+        ("http://127.0.0.1:8786", " (a dashboard's; a scheduler listens on tcp://, port 8786)"),
+        ("https://example.org", " (a dashboard's; a scheduler listens on tcp://, port 8786)"),
+        ("ftp://127.0.0.1:8786", ""),
+    ],
+)
+def test_a_scheduler_address_of_another_scheme_is_refused(tmp_path, capsys, address, hint):
+    # Dask answered "unknown address scheme 'http' (known schemes: [...])".
+    rc, err = cli_in_process(
+        capsys, "sweep", ishigami_file(tmp_path), "--out", tmp_path / "o", "--scheduler", address
+    )
+    scheme = address.split(":", 1)[0]
+    assert (rc, err) == (
+        2,
+        f"forearm-sim: error: --scheduler {address}: {scheme}:// is no Dask scheduler's "
+        f"scheme{hint}; give HOST:PORT, tcp://HOST:PORT or tls://HOST:PORT (or ucx://, "
+        "ws://, wss://)\n",
+    )
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_damaged_store_is_refused_naming_its_file(finished, capsys):
     import pyarrow as pa
     import pyarrow.parquet as pq

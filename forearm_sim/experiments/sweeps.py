@@ -613,6 +613,7 @@ def analyse(spec: Spec, x: np.ndarray, y: np.ndarray) -> list[dict]:
 
 
 SCHEDULER_TIMEOUT_S = 10.0  # a Dask scheduler greets a new connection at once
+DASK_SCHEMES = ("tcp", "tls", "ucx", "ws", "wss")  # distributed.comm's, less in-process
 
 
 def check_scheduler(address: str, timeout: float | None = None) -> None:
@@ -633,6 +634,13 @@ def check_scheduler(address: str, timeout: float | None = None) -> None:
     if "://" not in address:
         address = f"tcp://{address}"  # Dask's default protocol
     parts = urlsplit(address)
+    if parts.scheme not in DASK_SCHEMES:  # Dask's own message names none of this
+        hint = " (a dashboard's; a scheduler listens on tcp://, port 8786)"
+        raise ValueError(
+            f"--scheduler {address}: {parts.scheme}:// is no Dask scheduler's scheme"
+            f"{hint if parts.scheme in ('http', 'https') else ''}; give HOST:PORT, "
+            "tcp://HOST:PORT or tls://HOST:PORT (or ucx://, ws://, wss://)"
+        )
     if parts.scheme != "tcp":
         return  # tls://, ucx:// ...: Dask's own client connects, with its timeout
     try:
