@@ -1,5 +1,6 @@
 """Global sensitivity and sweeps: SALib through our machinery, on real Dask clusters."""
 
+import contextlib
 import json
 import os
 import shutil
@@ -164,6 +165,50 @@ def test_a_killed_sweep_resumes_to_the_same_indices(tmp_path):
     assert f"{(batches - done) * 8} evaluated now" in res.stdout
     assert (part / "indices.csv").read_bytes() == (whole / "indices.csv").read_bytes()
     assert (part / "samples.csv").read_bytes() == (whole / "samples.csv").read_bytes()
+
+
+def test_the_local_clusters_processes_end_quietly_after_a_sigkill_of_the_sweep(tmp_path):
+    """SIGKILL of the sweep alone (its workers and multiprocessing's resource tracker
+    orphaned, writing to the sweep's stderr): they end within a few seconds, printing
+    nothing (the tracker warned of 12 leaked semaphores)."""
+    import psutil
+
+    bounds = {"bounds": [-np.pi, np.pi]}
+    spec = _spec_file(tmp_path, experiment="ishigami", outcomes=["y"], n=4096,
+                      parameters={"x1": bounds, "x2": bounds, "x3": bounds})  # fmt: skip
+    part, err = tmp_path / "part", tmp_path / "stderr.txt"
+    cmd = [sys.executable, "-m", "forearm_sim.cli", "sweep", str(spec), "--out", str(part),
+           "--workers", "1"]  # fmt: skip
+    with open(err, "w") as stderr:  # a file: the orphans can still write to it
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=stderr, cwd=tmp_path)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list((part / "store").glob("b*.parquet"))) >= 1:  # the workers compute
+            break
+        time.sleep(0.005)
+    children = psutil.Process(proc.pid).children(recursive=True)
+    assert len(children) >= 1, children  # the worker, at least
+    proc.kill()
+    proc.wait()
+    _, alive = psutil.wait_procs(children, timeout=15)
+    for p in alive:
+        p.kill()
+    assert not alive, f"left running: {alive}"
+    lines = err.read_text().splitlines()
+    assert [line for line in lines if not line.startswith("sweep: ")] == [], lines
+
+
+def test_a_sweep_is_quiet_where_another_cluster_holds_port_8787(tmp_path):
+    # The local scheduler's HTTP server took 8787 with dashboard_address=None too, and
+    # warned "Port 8787 is already in use" where another cluster held it.
+    with socket.socket() as held:
+        with contextlib.suppress(OSError):  # held already, by another cluster
+            held.bind(("0.0.0.0", 8787))
+            held.listen()
+        proc = run_cli("sweep", str(ishigami_file(tmp_path)), "--out", str(tmp_path / "o"),
+                       "--workers", "1")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "already in use" not in proc.stderr, proc.stderr
 
 
 @pytest.mark.parametrize("after", [0, 2, 6])

@@ -786,6 +786,23 @@ def _watched(completed, scheduler):
         completed.clear()
 
 
+def _quiet_resource_tracker() -> None:
+    """Starts multiprocessing's resource tracker (if not yet running) without its warning
+    of leaked semaphores. The local cluster's queues are named semaphores that only this
+    process unlinks; after a SIGKILL of it the tracker, orphaned but writing to our
+    stderr, unlinks them as it should and warned about 12 of them on the terminal. It
+    takes its warning filters from the interpreter flags of its command line."""
+    import sys
+    from multiprocessing import resource_tracker
+
+    option = "ignore::UserWarning:multiprocessing.resource_tracker"
+    sys.warnoptions.append(option)
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        sys.warnoptions.remove(option)
+
+
 def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResult:
     from dask.distributed import Client, LocalCluster, as_completed
 
@@ -800,11 +817,15 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
     if todo:
         cluster = None
         if scheduler is None:
+            _quiet_resource_tracker()
             cluster = LocalCluster(
                 n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                # Its HTTP server (health, metrics) is started even so, on 8787, with a
+                # warning on our stderr where another cluster holds that port.
+                scheduler_kwargs={"dashboard_address": ":0"},
                 silence_logs=40,
             )
         client = Client(cluster if cluster is not None else scheduler, timeout="20s")
