@@ -46,23 +46,26 @@ def _choose_gl_backend() -> str:
 
     platform = env.get("PYOPENGL_PLATFORM")  # EGL's and OSMesa's imports set it
     failed = []
-    for gl in ("egl", "osmesa", "disable"):
+    for gl in ("egl", "osmesa"):
         # PyOpenGL keeps the platform of its first import: OSMesa only where EGL failed
         # before it imported PyOpenGL.
         if gl == "osmesa" and ("OpenGL" in sys.modules or not find_library("OSMesa")):
-            continue
+            break
         env["MUJOCO_GL"] = gl
         try:
             import dm_control._render  # noqa: F401
+
+            return "; ".join(["chosen by forearm_sim.tasks without a display", *failed])
         except Exception as exc:  # a missing library, no EGL device, ...
             failed.append(f"{gl} failed: {str(exc).rstrip('.')}")
             if platform is None:
                 env.pop("PYOPENGL_PLATFORM", None)
             else:
                 env["PYOPENGL_PLATFORM"] = platform
-            continue
-        return "; ".join(["chosen by forearm_sim.tasks without a display", *failed])
-    raise AssertionError("dm_control's render module failed to import with MUJOCO_GL=disable")
+    env["MUJOCO_GL"] = "disable"  # render() raises, saying why
+    import dm_control._render  # noqa: F401, F811
+
+    return "; ".join(["chosen by forearm_sim.tasks without a display", *failed])
 
 
 _GL_CHOICE = _choose_gl_backend()
