@@ -34,15 +34,25 @@ SUBJECTS = {
 }
 
 
+class _Sessions(dict):
+    """Subject name -> session folder, each recorded when first asked for (a test of one
+    subject does not wait for the other four)."""
+
+    def __init__(self, tmp_path_factory):
+        super().__init__()
+        self.factory = tmp_path_factory
+
+    def __missing__(self, name):
+        folder = self.factory.mktemp(name.replace("%", "pct").replace("*", "x"))
+        subject.write_session(folder, changes=SUBJECTS[name], seed=list(SUBJECTS).index(name))
+        self[name] = folder
+        return folder
+
+
 @pytest.fixture(scope="module")
 def sessions(tmp_path_factory):
     """Each subject's session folder (2 kHz, torque noise 2 mN m, angle 0.022 deg)."""
-    out = {}
-    for k, (name, changes) in enumerate(SUBJECTS.items()):
-        folder = tmp_path_factory.mktemp(name.replace("%", "pct").replace("*", "x"))
-        subject.write_session(folder, changes=changes, seed=k)
-        out[name] = folder
-    return out
+    return _Sessions(tmp_path_factory)
 
 
 def _truth(changes):
@@ -401,7 +411,7 @@ def test_trial_files_stay_inside_the_session_and_are_used_once(copy, capsys, tmp
     _set_cell(copy, "mvc_30deg", "file", "../elsewhere.csv")
     _refused(capsys, tmp_path, copy, "column 'file'", "not inside the session folder")
     _set_cell(copy, "mvc_30deg", "file", "mvc_36deg.csv")
-    _refused(capsys, tmp_path, copy, "column 'file'", "is also trial 'mvc_30deg'")
+    _refused(capsys, tmp_path, copy, "column 'file'", "is the file of trial 'mvc_30deg'")
 
 
 @pytest.mark.parametrize(
@@ -471,3 +481,306 @@ def test_sto_trial_files_and_no_tachometer_give_the_same_estimate(sessions, tmp_
     est = {e.name: e.value for e in result.entries}
     assert est["hill_a"] == pytest.approx(truth["hill_a"], rel=0.10)
     assert est["hill_b"] == pytest.approx(truth["hill_b"], rel=0.10)
+
+
+# --- Issue 29: hostile sessions, round three ------------------------------------------------
+
+
+def _index_lines(folder: Path) -> dict[str, int]:
+    """Trial name -> its line in trials.csv."""
+    lines = (folder / "trials.csv").read_text().splitlines()
+    return {s.split(",")[0]: i for i, s in enumerate(lines, 1) if s and not s.startswith("#")}
+
+
+def _estimate_rc(capsys, folder, out, *args):
+    return cli_in_process(capsys, "estimate", folder, "--out", out, "--bootstrap", "0", *args)
+
+
+def test_an_mvc_cut_short_while_its_torque_still_rises_is_refused(copy, capsys, tmp_path):
+    """Half of a 0.7 s MVC ends at 0.35 s, 1.6 % below the plateau and still rising: it was
+    accepted and moved Hill's a and b through the F-L fit."""
+    f = copy / "mvc_30deg.csv"
+    lines = f.read_text().splitlines()
+    f.write_text("\n".join(lines[: len(lines) // 2]) + "\n")
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        "mvc_30deg.csv",
+        "column 'torque_Nm'",
+        "still rising at the end of the recording",
+        "cut short",
+    )
+
+
+def test_a_trial_file_cut_mid_line_is_refused_as_cut_short(copy, capsys, tmp_path):
+    f = copy / "qr_0.75Nm_30deg_0.60.csv"
+    text = f.read_text()
+    n_lines = len(text.splitlines())
+    last = text.rstrip("\n").rfind("\n") + 1  # the last line's first character
+    second_comma = text.index(",", text.index(",", last) + 1)
+    f.write_text(text[: second_comma + 4])  # within the third cell, no line end
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        "qr_0.75Nm_30deg_0.60.csv",
+        f"line {n_lines}",
+        "has 3 cells, expected 4",
+        "ends mid-line",
+        "cut short",
+    )
+
+
+def test_a_trial_file_without_a_final_line_end_reads_whole(copy):
+    """A missing final newline alone is common (editors, some loggers) and legitimate."""
+    f = copy / "qr_0.75Nm_30deg_0.60.csv"
+    text = f.read_text()
+    f.write_text(text.rstrip("\n"))
+    trial = next(t for t in read_session(copy).trials if t.name == "qr_0.75Nm_30deg_0.60")
+    assert trial.time.size == len(text.splitlines()) - 1
+
+
+@pytest.mark.parametrize("how", ["./", "sub/../", "symlink", "hardlink"])
+def test_one_recording_named_by_two_rows_is_refused_naming_both(copy, capsys, tmp_path, how):
+    """A repeat pointed at an earlier repeat's file counted that recording twice."""
+    first, second = "st_0.25Nm_03deg_stretch_1", "st_0.25Nm_03deg_stretch_2"
+    if how.endswith("/"):
+        (copy / "sub").mkdir()
+        _set_cell(copy, second, "file", f"{how}{first}.csv")
+    else:
+        link = copy / "link.csv"
+        if how == "symlink":
+            link.symlink_to(copy / f"{first}.csv")
+        else:
+            link.hardlink_to(copy / f"{first}.csv")
+        _set_cell(copy, second, "file", "link.csv")
+    lines = _index_lines(copy)
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        f"trials.csv, line {lines[second]}, column 'file'",
+        f"is the file of trial {first!r} (line {lines[first]})",
+        "one file per trial",
+    )
+
+
+def test_a_duplicated_column_in_trials_csv_is_refused(copy, capsys, tmp_path):
+    """A second release_s 4 ms later silently replaced the first."""
+
+    def fn(lines):
+        out = []
+        for s in lines:
+            cells = s.split(",")
+            if s.startswith("#"):
+                extra = None
+            elif cells[0] == "trial":
+                extra = "release_s"
+            else:
+                extra = repr(float(cells[6]) + 0.004) if cells[6] else ""
+            out.append(s if extra is None else f"{s},{extra}")
+        return out
+
+    _edit_index(copy, fn)
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        "trials.csv, line 2, column 'release_s'",
+        "appears twice (columns 7 and 13)",
+    )
+
+
+def test_a_duplicated_column_in_a_trial_file_is_refused(copy, capsys, tmp_path):
+    f = copy / "qr_0.75Nm_30deg_0.60.csv"
+    lines = f.read_text().splitlines()
+    lines = [f"{s},{s.split(',')[2]}" for s in lines]
+    f.write_text("\n".join(lines) + "\n")
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        "qr_0.75Nm_30deg_0.60.csv, line 1, column 'torque_Nm'",
+        "appears twice (columns 3 and 5)",
+    )
+
+
+@pytest.mark.parametrize(
+    "trial, column, value, expected",
+    [
+        # The steps and ramps of the virtual session are at 0.05 s.
+        ("qr_0.75Nm_30deg_0.60", "release_s", "0.02", "30.5 ms later"),  # 30 ms early
+        ("qr_0.25Nm_10deg_1.05", "release_s", "0.035", "18.5 ms later"),  # the smallest step
+        ("st_0.75Nm_05deg_stretch_1", "onset_s", "0.03", "20.0 ms later"),  # 20 ms early
+    ],
+)
+def test_a_stated_start_the_movement_contradicts_is_refused(
+    copy, capsys, tmp_path, trial, column, value, expected
+):
+    _set_cell(copy, trial, column, value)
+    err = _refused(
+        capsys,
+        tmp_path,
+        copy,
+        f"trials.csv, line {_index_lines(copy)[trial]}, column '{column}'",
+        f"{column} says {value} s, but the joint starts to move at",
+        f"is {column} the time",
+    )
+    assert f" {expected}" in err, err
+
+
+def test_the_movement_starts_at_the_stated_time_in_every_virtual_trial(sessions, tmp_path):
+    """A correct release or onset must never be refused: every trial of the virtual session
+    reads, its movement found within 5 ms of the stated time (the check allows 11 ms at
+    2 kHz), and so does every trial of a copy with 10x its torque noise and 0.05 deg of
+    angle noise (0-8 ms, within the check's tolerance and the onset's spread)."""
+    from forearm_sim.io import session as session_io
+
+    noisy = tmp_path / "noisy"
+    shutil.copytree(sessions["default"], noisy)
+    rng = np.random.default_rng(29)
+    for f in noisy.glob("[qs][rt]_*.csv"):
+        _rewrite(
+            f,
+            lambda h, rows: [
+                [r[0], r[1] + rng.normal(0, 0.05), r[2] + rng.normal(0, 0.02), r[3]] for r in rows
+            ],
+        )
+    for folder, within in ((sessions["default"], 0.005), (noisy, None)):
+        s = read_session(folder)
+        assert len(s.trials) == 203
+        for tr in s.trials:
+            if tr.protocol is session_io.Protocol.MVC:
+                continue
+            stated = tr.release_time if tr.release_time is not None else tr.onset
+            onset = session_io.movement_onset(tr)
+            allowed = within or session_io.ONSET_TOLERANCE_S + 0.001 + onset.spread
+            assert onset.time == pytest.approx(stated, abs=allowed), tr.name
+
+
+def test_estimate_takes_max_duration_for_a_long_trial(copy, capsys, tmp_path):
+    """The refusal of a trial over 60 s names --max-duration, which estimate takes."""
+    _rewrite(copy / "mvc_30deg.csv", lambda h, rows: [[100 * r[0], *r[1:]] for r in rows])
+    _refused(capsys, tmp_path, copy, "mvc_30deg.csv", "column 'time_s'", "--max-duration")
+    rc, err = _estimate_rc(capsys, copy, tmp_path / "long", "--max-duration", "100")
+    assert rc == 0, err
+
+
+def test_a_session_in_newton_millimetres_is_refused_as_a_unit_error(copy, capsys, tmp_path):
+    """Torques 1000x too big leaked scipy's 'Initial guess is outside of provided bounds'."""
+    for f in copy.glob("*_*.csv"):
+        _rewrite(f, lambda h, rows: [[r[0], r[1], 1e3 * r[2], r[3]] for r in rows])
+
+    def index(lines):
+        out = []
+        for s in lines:
+            cells = s.split(",")
+            if not s.startswith(("#", "trial,")):
+                cells[4:6] = [repr(1e3 * float(c)) if c else "" for c in cells[4:6]]
+            out.append(",".join(cells))
+        return out
+
+    _edit_index(copy, index)
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        "mvc_00deg.csv",
+        "column 'torque_Nm'",
+        "a human FPL's maximal torque at the IP joint is about 1-2 N m",
+        "N mm",
+    )
+
+
+@pytest.mark.parametrize("mm, force", [("0.86", "1612 N"), ("86", "16.1 N")])
+def test_an_implausible_moment_arm_is_refused_by_the_force_it_implies(
+    sessions, capsys, tmp_path, mm, force
+):
+    """0.86 mm was refused as 'a total stiffness above the tendon's', 86 mm as 'the fit
+    ends on its bound'."""
+    out = tmp_path / "out"
+    rc, err = _estimate_rc(capsys, sessions["default"], out, "--moment-arm-mm", mm)
+    assert rc == 2 and not out.exists(), err
+    assert f"over the moment arm {mm} mm implies a maximal force of {force}" in err, err
+    assert "plausible for a human FPL (30-600 N" in err, err
+
+
+@pytest.mark.parametrize("noise", [0.05, 0.2])
+def test_a_session_too_noisy_to_read_is_refused_naming_the_noise(copy, capsys, tmp_path, noise):
+    """25x the virtual torque noise (0.05 N m) was accepted with Hill's a 77 % high; 100x
+    was refused as a hold that disagrees with hold_torque_Nm."""
+    rng = np.random.default_rng(5)
+    for f in copy.glob("qr_*.csv"):
+        _rewrite(f, lambda h, rows: [[r[0], r[1], r[2] + rng.normal(0, noise), r[3]] for r in rows])
+    first = next(n for n in _index_lines(copy) if n.startswith("qr_"))
+    err = _refused(
+        capsys,
+        tmp_path,
+        copy,
+        f"trial {first!r}: the torque's noise in the hold before release_s is",
+        "N m per sample",
+        "of its hold (at most 15 %)",
+    )
+    assert "hold_torque_Nm says" not in err
+
+
+def test_a_refused_protocol_gives_each_trials_reason(copy, capsys, tmp_path):
+    """'10 trials gave no point' said nothing of why."""
+    import re
+
+    _edit_index(copy, lambda ls: [s for s in ls if not s.startswith(("qr_0.25", "qr_1.25"))])
+    err = _refused(capsys, tmp_path, copy, "protocol quick-release", "1 such level")
+    n = int(re.search(r"(\d+) of 24 trials gave no point", err).group(1))
+    named = re.findall(r"'(qr_[^']+)' \(([^)]+)\)", err)
+    assert 0 < n and len(named) == min(n, 5), err
+    assert all(reason for _, reason in named), err
+
+
+@pytest.fixture(scope="module")
+def estimated(sessions, tmp_path_factory):
+    """An estimate of the default subject, by the CLI (no bootstrap)."""
+    from forearm_sim.cli import main
+
+    out = tmp_path_factory.mktemp("estimated") / "out"
+    assert main(["estimate", str(sessions["default"]), "--out", str(out), "--bootstrap", "0"]) == 0
+    return out
+
+
+def test_every_result_lists_each_trials_use_in_diagnostics_csv(estimated, sessions):
+    import csv
+
+    with open(estimated / "diagnostics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["trial"] for r in rows] == [t.name for t in read_session(sessions["default"]).trials]
+    assert {r["used"] for r in rows} == {"yes", "no"}
+    assert all(r["reason"] for r in rows)
+    unused = [r for r in rows if r["used"] == "no"]
+    assert {r["protocol"] for r in unused} == {"quick-release"}
+    notes = json.loads((estimated / "estimate.json").read_text())["notes"]
+    note = next(n for n in notes if "gave no F-V point" in n)
+    assert note.startswith(f"protocol quick-release: {len(unused)} of 72 trials"), note
+
+
+def test_the_docs_name_every_key_of_estimate_json(estimated):
+    data = json.loads((estimated / "estimate.json").read_text())
+    doc = (Path(__file__).parents[1] / "docs" / "estimation.md").read_text()
+    bullet = doc[doc.index("* `estimate.json`") :].split("\n* `fig", 1)[0]
+    assert isinstance(data, dict)
+    for key in data:
+        assert f"`{key}`" in bullet, key
+    assert "a list" not in bullet
+
+
+def test_the_report_names_only_the_figures_written(copy, capsys, tmp_path):
+    """Without stretches, fig2_6 and fig2_9 are not drawn, and report.md listed them."""
+    import re
+
+    _edit_index(copy, lambda ls: [s for s in ls if not s.startswith("st_")])
+    out = tmp_path / "out"
+    rc, err = _estimate_rc(capsys, copy, out)
+    assert rc == 0, err
+    named = set(re.findall(r"`([\w.]+\.(?:png|csv|json|toml))`", (out / "report.md").read_text()))
+    assert "fig2_1_force_length.png" in named and "fig2_6_stiffness_force.png" not in named
+    for name in named:
+        assert (out / name).is_file(), name

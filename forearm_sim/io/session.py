@@ -180,15 +180,20 @@ class Session:
         return [self.index, *(t.path for t in self.trials)]
 
 
-def read_session(folder) -> Session:
+def read_session(folder, *, max_duration: float = tables.MAX_DURATION_S) -> Session:
     """Reads ``folder/trials.csv`` and every trial file it names, checking each.
+
+    Args:
+        max_duration: The longest trial accepted, s (``--max-duration``).
 
     Raises:
         InputFileError: naming the file, line and column of the first problem: a missing
-            index or trial file, an unknown protocol or direction, a missing or
-            non-numeric condition, time that does not increase, torque of the wrong sign
-            (a flexor's hold must read positive), conditions the data contradict (the
-            angle held, a stretch's amplitude).
+            index or trial file, a file named by two rows (by any path or link), a
+            duplicated column, an unknown protocol or direction, a missing or non-numeric
+            condition, time that does not increase, torque of the wrong sign (a flexor's
+            hold must read positive) or of an implausible size (a unit error), a file cut
+            short, conditions the data contradict (the angle held, a stretch's amplitude,
+            when the movement starts), a hold too noisy to read.
     """
     folder = Path(folder)
     index = folder / INDEX
@@ -204,18 +209,30 @@ def read_session(folder) -> Session:
             raise InputFileError(
                 index, f"trial name {row['trial']!r} is used twice", line=line, column="trial"
             )
-        if row["file"] in by_file:
+        names.add(row["trial"])
+        # One recording per trial, compared by what the file is, not by its name: './x.csv',
+        # 'sub/../x.csv', a symbolic or a hard link all name x.csv's bytes (same device and
+        # inode). A file that cannot be looked at is _read_trial's to name.
+        try:
+            st = os.stat(folder / row["file"]) if row["file"] else None
+        except OSError:
+            st = None
+        if st is None:
+            continue
+        key = (st.st_dev, st.st_ino)
+        if key in by_file:
+            trial, name, first = by_file[key]
             raise InputFileError(
                 index,
-                f"trial file {row['file']!r} is also trial {by_file[row['file']]!r}'s: one file "
-                "per trial",
+                f"trial file {row['file']!r} is the file of trial {trial!r} (line {first})"
+                + ("" if name == row["file"] else f", {name!r}, by another path or a link")
+                + ": one file per trial (each repeat is its own recording)",
                 line=line,
                 column="file",
             )
-        names.add(row["trial"])
-        by_file[row["file"]] = row["trial"]
+        by_file[key] = (row["trial"], row["file"], line)
     for line, row in rows:
-        trials.append(_read_trial(folder, index, line, row))
+        trials.append(_read_trial(folder, index, line, row, max_duration))
     if not trials:
         raise InputFileError(index, "lists no trials")
     return Session(folder, tuple(trials))
@@ -237,6 +254,14 @@ def _read_index(index: Path) -> list[tuple[int, dict]]:
         raise InputFileError(index, f"not a CSV table: {exc}") from None
     header = [h.strip() for h in parsed[0]]
     header_line = lines[0][0]
+    for i, name in enumerate(header):  # else the last copy would silently win
+        if name in header[:i]:
+            raise InputFileError(
+                index,
+                f"column appears twice (columns {header.index(name) + 1} and {i + 1}); keep one",
+                line=header_line,
+                column=name,
+            )
     unknown = [h for h in header if h not in COLUMNS]
     if unknown:
         raise InputFileError(
@@ -266,7 +291,7 @@ def _number(index, line, row, column) -> float | None:
     return None if text == "" else tables.cell_number(index, text, line, column)
 
 
-def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
+def _read_trial(folder: Path, index: Path, line: int, row: dict, max_duration: float) -> Trial:
     try:
         protocol = Protocol(row["protocol"])
     except ValueError:
@@ -327,6 +352,14 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
             raise InputFileError(
                 index, f"must be >= 0, got {values[column]:g}", line=line, column=column
             )
+    for column in ("hold_torque_Nm", "step_torque_Nm"):
+        if values[column] is not None and values[column] > MAX_TORQUE_NM:
+            raise InputFileError(
+                index,
+                TORQUE_UNITS.format(what=f"{values[column]:g} N m", limit=MAX_TORQUE_NM),
+                line=line,
+                column=column,
+            )
     for column in ("amplitude_deg", "duration_ms"):
         if protocol is Protocol.QUICK_STRETCH and not values[column] > 0:
             raise InputFileError(
@@ -362,20 +395,29 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
             index, f"trial file {row['file']!r} {why}", line=line, column="file"
         ) from None
     tcol = tables.time_column(path)
-    table = tables.read_table(
-        path,
-        required=(tcol, "angle_deg", "torque_Nm"),
-        optional=("velocity_deg_s",),
-        allowed=frozenset(
-            {tables.time_column(path), "angle_deg", "torque_Nm", "velocity_deg_s", "emg_raw_V"}
-        ),
-    )
-    time = tables.check_time(table, tcol, max_duration=tables.MAX_DURATION_S, uniform=True)
+    try:
+        table = tables.read_table(
+            path,
+            required=(tcol, "angle_deg", "torque_Nm"),
+            optional=("velocity_deg_s",),
+            allowed=frozenset({tcol, "angle_deg", "torque_Nm", "velocity_deg_s", "emg_raw_V"}),
+        )
+    except InputFileError as exc:
+        raise _cut_short(exc) from None
+    time = tables.check_time(table, tcol, max_duration=max_duration, uniform=True)
     for column in ("angle_deg", "torque_Nm", "velocity_deg_s"):
         if column in table.columns:
             bad = np.flatnonzero(~np.isfinite(table.columns[column]))
             if bad.size:
                 raise table.error("must be a finite number", row=int(bad[0]), column=column)
+    torque = table.columns["torque_Nm"]
+    k = int(np.argmax(np.abs(torque)))
+    if abs(torque[k]) > MAX_TORQUE_NM:
+        raise table.error(
+            TORQUE_UNITS.format(what=f"|torque| {abs(torque[k]):g} N m", limit=MAX_TORQUE_NM),
+            row=k,
+            column="torque_Nm",
+        )
     angle_deg = table.columns["angle_deg"]
     out_of_range = np.flatnonzero(
         (angle_deg < lo - ANGLE_SLACK_DEG) | (angle_deg > hi + ANGLE_SLACK_DEG)
@@ -416,6 +458,41 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict) -> Trial:
     return trial
 
 
+# A human FPL's maximal torque at the IP joint is about 1-2 N m (the thesis's subject:
+# 1.39 N m, 161.3 N over 8.6 mm). Ten times the largest of those is no thumb's: a torque
+# beyond it is a unit error (N mm reads 1000 times, N cm 100 times too big).
+MAX_TORQUE_NM = 10.0
+TORQUE_UNITS = (
+    "{what} is beyond {limit:g} N m, and a human FPL's maximal torque at the IP joint is "
+    "about 1-2 N m (the thesis's 1.39 N m): is the torque in N mm (1000 times) or N cm (100 "
+    "times)? Torques are in N m"
+)
+
+
+def _cut_short(exc: InputFileError) -> InputFileError:
+    """``exc`` (a trial file's refusal), with the likely cause added where its line is
+    the file's last and has no line end: a file cut mid-line (a recording stopped, a copy
+    cut short). A missing final line end alone is common and is not refused."""
+    path, line = Path(exc.path), exc.line
+    if line is None:
+        return exc
+    with files.open_binary(path, limit=files.MAX_TABLE_BYTES, what="a table") as f:
+        ends, last = 0, b""
+        while chunk := f.read(1 << 20):
+            ends, last = ends + chunk.count(b"\n"), chunk[-1:]
+    if last in (b"", b"\n") or line != ends + 1:
+        return exc
+    where = f"{path}, line {line}" + ("" if exc.column is None else f", column {exc.column!r}")
+    return InputFileError(
+        path,
+        str(exc).removeprefix(f"{where}: ")
+        + "; the file ends mid-line (its last line has no line end): was it cut short "
+        "while it was written or copied?",
+        line=line,
+        column=exc.column,
+    )
+
+
 # How far the data may stray from the stated conditions before they contradict them.
 ANGLE_TOLERANCE_DEG = 2.0
 AMPLITUDE_TOLERANCE = 0.3  # relative
@@ -425,6 +502,111 @@ STEADY_TOLERANCE = 0.01  # of the hold torque (release) or the amplitude (stretc
 STEP_REACHED = 0.5  # a quick release's torque must go at least half-way to its step
 RELEASE_AFTER_S = 0.05  # s a quick release's file must cover after the step
 STRETCH_AFTER_S = 0.003  # s after a stretch's ramp: the static window's end
+# An MVC's plateau: its last PLATEAU_S may not average more than PLATEAU_RISE above the
+# PLATEAU_S before (a torque still rising at the end is a contraction cut short: half of
+# the virtual subject's 0.7 s MVC ends 1.6 % below its plateau, rising 3 % per 0.1 s).
+PLATEAU_S = 0.1
+PLATEAU_RISE = 0.01
+# A hold's torque noise (per sample, over the samples before the step or ramp) may be at
+# most this fraction of the hold. On the virtual subject's 0.2 N m holds, 10 times its
+# noise reads 6-11 % and Hill's a comes out 8 % high; 15 times, 9-17 % and 11 %; 25 times,
+# 15-28 % and 77 %.
+NOISE_LIMIT = 0.15
+# When the joint starts to move (movement_onset) must agree with release_s / onset_s
+# within ONSET_TOLERANCE_S, plus two sample intervals, plus the onset's spread (the time
+# the movement takes to rise out of the angle's noise). The virtual session's 147 releases
+# and stretches agree within 0-4.5 ms (its 14-bit angle resolves a 0.01 N m step's first
+# movement late), with 0.05-0.2 deg of angle noise added within 15 ms, inside the spread.
+ONSET_TOLERANCE_S = 0.010
+ONSET_SEARCH_S = 0.1  # s after the stated start: the onset fit's longest window
+MOVE_END_DEG = 0.5  # the onset fit's end: the early movement, 23 steps of a 14-bit encoder
+
+
+def _noise(x: np.ndarray) -> float:
+    """The noise of a steady signal per sample: its differences' median absolute value
+    over 0.6745 (a normal's MAD), over sqrt 2. A step or a few moving samples at the end
+    of the window do not raise it, as they would raise a standard deviation."""
+    if x.size < 3:
+        return 0.0
+    return float(np.median(np.abs(np.diff(x)))) / 0.6745 / math.sqrt(2.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Onset:
+    """When a trial's movement starts (:func:`movement_onset`).
+
+    Attributes:
+        time: s.
+        spread: s, how long the fitted movement takes to rise out of the hold's angle
+            noise (three times it): the time's uncertainty beyond a sample's (0 for a
+            noiseless angle).
+    """
+
+    time: float
+    spread: float
+
+
+def movement_onset(trial: Trial) -> Onset | None:
+    """When the joint starts to move in a quick release or stretch, read from the angle
+    alone; None where it never leaves its hold.
+
+    A change point fitted by least squares: the angle is the hold's a0 until t0, then
+    a0 + v (t - t0) + c (t - t0)^2, which holds a released phalanx's start from rest (v = 0),
+    a stretch's isovelocity ramp (c = 0) and a small eccentric step's slow yield between
+    them. The fit spans :data:`HOLD_S` before the stated start to where the angle first
+    leaves the hold by :data:`MOVE_END_DEG` (a stretch: half its amplitude) or five times
+    its noise, whichever is larger; t0 is the sample of least squared error (the noise
+    averages over the window, where a threshold's crossing would move with it). Where that
+    departure comes later than :data:`ONSET_SEARCH_S` after the stated start, its time is
+    returned unfitted: the movement starts well after the stated time.
+    """
+    release = trial.protocol is Protocol.QUICK_RELEASE
+    start = trial.release_time if release else trial.onset
+    t, angle = trial.time, np.degrees(trial.angle)
+    first, begin = np.searchsorted(t, (start - HOLD_S, start))
+    hold = angle[first:begin]
+    if hold.size < 2:
+        return None
+    noise = _noise(hold)
+    end = MOVE_END_DEG if release else min(MOVE_END_DEG, math.degrees(trial.amplitude) / 2)
+    away = np.abs(angle[first:] - np.median(hold)) > max(end, 5.0 * noise)
+    if not away.any():
+        return None
+    stop = first + int(np.argmax(away)) + 1
+    if t[stop - 1] > start + ONSET_SEARCH_S or stop - first < 3:
+        return Onset(float(t[stop - 1]), 0.0)
+    tw, aw = t[first:stop], angle[first:stop]
+    # Every candidate t0 (a sample with the hold before it) at once: designs (k, n, 3).
+    lag = np.maximum(tw[None, :] - tw[1:-1, None], 0.0)
+    designs = np.stack([np.ones_like(lag), lag, lag * lag], axis=-1)
+    coef = np.linalg.pinv(designs) @ aw  # (k, 3); pinv: the last candidates have rank < 3
+    err = np.sum((np.einsum("knj,kj->kn", designs, coef) - aw) ** 2, axis=-1)
+    k = int(np.argmin(err))
+    _, v, c = np.abs(coef[k])  # the rise out of the noise: |v| tau + |c| tau^2 = 3 noise
+    spread = 0.0
+    if noise > 0:
+        spread = 2 * 3 * noise / (v + math.sqrt(v * v + 4 * c * 3 * noise)) if v or c else math.inf
+    return Onset(float(tw[1 + k]), spread)
+
+
+def _check_plateau(trial: Trial, table: tables.Table) -> None:
+    """An MVC's torque must have reached its plateau by the end of the recording."""
+    t, torque = trial.time, trial.torque
+    n = int(round(PLATEAU_S / float(np.median(np.diff(t)))))
+    if n < 1 or torque.size < 2 * n:
+        return  # shorter than the windows: the estimate refuses it as too short
+    last, before = float(torque[-n:].mean()), float(torque[-2 * n : -n].mean())
+    noise = 6.0 * _noise(torque[-2 * n :]) * math.sqrt(2.0 / n)  # of the means' difference
+    if last - before > PLATEAU_RISE * abs(last) + noise:
+        raise table.error(
+            f"the torque is still rising at the end of the recording: its last "
+            f"{PLATEAU_S * 1e3:g} ms average {last:.4g} N m, {100 * (last / before - 1):.1f} % "
+            f"above the {PLATEAU_S * 1e3:g} ms before (a plateau holds within "
+            f"{100 * PLATEAU_RISE:g} %), so the MVC's plateau is not in the file: was the "
+            "recording cut short?",
+            row=torque.size - 1,
+            column="torque_Nm",
+        )
 
 
 def _check_against_data(trial: Trial, index: Path, table: tables.Table) -> None:
@@ -452,6 +634,23 @@ def _check_against_data(trial: Trial, index: Path, table: tables.Table) -> None:
     before = (t >= start - HOLD_S) & (t < start) if start is not None else np.ones(t.size, bool)
     if before.sum() < 2:
         raise trial.error("the file has fewer than 2 samples before the trial's start", index=index)
+    if trial.protocol is Protocol.MVC:
+        _check_plateau(trial, table)
+    if start is not None and trial.hold_torque:
+        # Before the hold is compared with hold_torque_Nm: a hold lost in noise would be
+        # refused as another torque, for the wrong reason.
+        column = "release_s" if trial.protocol is Protocol.QUICK_RELEASE else "onset_s"
+        noise = _noise(trial.torque[t < start])  # the whole hold: a steadier estimate
+        if noise > NOISE_LIMIT * trial.hold_torque:
+            raise trial.error(
+                f"the torque's noise in the hold before {column} is "
+                f"{noise:.3g} N m per sample, {100 * noise / trial.hold_torque:.0f} % of its "
+                f"hold (at most {100 * NOISE_LIMIT:g} %): the data points this trial gives "
+                "would be its noise; is the torque signal this noisy, or its gain or filter "
+                f"wrong? ({trial.path.name})",
+                index=index,
+                column="hold_torque_Nm",
+            )
     held = float(np.degrees(np.median(trial.angle[before])))
     if abs(held - math.degrees(trial.start_angle)) > ANGLE_TOLERANCE_DEG:
         radians = abs(held - trial.start_angle) < 0.05 * max(abs(trial.start_angle), 0.1)
@@ -495,6 +694,21 @@ def _check_against_data(trial: Trial, index: Path, table: tables.Table) -> None:
                 f"the {HOLD_S * 1e3:g} ms before {column} {start:g} s are no steady hold (the "
                 f"{what} changes by {drift:.3g} {unit} between their halves): is {column} the "
                 f"time the trial starts? ({trial.path.name})",
+                index=index,
+                column=column,
+            )
+        onset = movement_onset(trial)
+        moved_at = None if onset is None else onset.time
+        tolerance = (
+            ONSET_TOLERANCE_S + 2.0 * float(np.median(np.diff(t))) + (onset.spread if onset else 0)
+        )
+        if moved_at is not None and abs(moved_at - start) > tolerance:
+            what = "step" if trial.protocol is Protocol.QUICK_RELEASE else "ramp"
+            raise trial.error(
+                f"{column} says {start:g} s, but the joint starts to move at {moved_at:.4g} s, "
+                f"{abs(moved_at - start) * 1e3:.1f} ms {'later' if moved_at > start else 'earlier'}"
+                f" (at most {tolerance * 1e3:.3g} ms apart): is {column} the time the {what} "
+                f"starts in this file? ({trial.path.name})",
                 index=index,
                 column=column,
             )
