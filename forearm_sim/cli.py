@@ -464,7 +464,7 @@ def _cmd_estimate(args) -> int:
     from forearm_sim.reporting import estimation_report
 
     muscle = _file_muscle(args, "fpl")
-    session = read_session(args.session)
+    session = read_session(args.session, max_duration=args.max_duration)
     result = estimation.estimate(
         session,
         moment_arm=args.moment_arm_mm * 1e-3,
@@ -937,6 +937,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="bootstrap resamples for the 95 %% intervals, 0-10000 (default 200; 0: none)",
     )
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed, >= 0 (default 0)")
+    p.add_argument("--max-duration", type=_positive, default=60.0, help="longest trial, s > 0 (60)")
     _out_options(p)
     p.set_defaults(func=_cmd_estimate)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")

@@ -693,7 +693,7 @@ def test_a_session_in_newton_millimetres_is_refused_as_a_unit_error(copy, capsys
     )
 
 
-@pytest.mark.parametrize("mm, force", [("0.86", "1612 N"), ("86", "16.1 N")])
+@pytest.mark.parametrize("mm, force", [("0.86", "1611 N"), ("86", "16.11 N")])
 def test_an_implausible_moment_arm_is_refused_by_the_force_it_implies(
     sessions, capsys, tmp_path, mm, force
 ):
@@ -703,7 +703,7 @@ def test_an_implausible_moment_arm_is_refused_by_the_force_it_implies(
     rc, err = _estimate_rc(capsys, sessions["default"], out, "--moment-arm-mm", mm)
     assert rc == 2 and not out.exists(), err
     assert f"over the moment arm {mm} mm implies a maximal force of {force}" in err, err
-    assert "plausible for a human FPL (30-600 N" in err, err
+    assert "outside the range plausible for a human FPL (30-600 N" in err, err
 
 
 @pytest.mark.parametrize("noise", [0.05, 0.2])

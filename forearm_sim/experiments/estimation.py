@@ -97,6 +97,12 @@ PASSIVE_DETECTION = 0.5e3  # N/m
 FL_EXTRAPOLATION_DEG = 20.0
 MIN_LOAD_FRACTION = 0.1  # of the hold force: below it the tendon may be slack (see release_points)
 MAX_HOLD_ACTIVATION = 1.05  # a hold above the fitted MVC torque by more is refused
+# The maximal force (MVC torque / r) plausible for a human FPL: its PCSA is 2-4 cm^2
+# (the thesis's MRI: 3.14) at a specific tension of 15-60 N/cm^2 (the thesis's: 51.4), so
+# 30-240 N; 600 N leaves room for a strong hand. The thesis's subject: 161.3 N. A moment
+# arm 10 times off (0.86 or 86 mm for 8.6) lands outside (1612 or 16 N).
+PLAUSIBLE_PO_N = (30.0, 600.0)
+REASONS_SHOWN = 5  # a refusal names this many trials' reasons, then counts the rest
 BOOTSTRAP = 200
 CORRECTION_ITERATIONS = 20  # the round trips converge in 5-7
 CORRECTION_TOLERANCE = 1e-3
@@ -135,12 +141,31 @@ class Result:
         points: The data behind each fit, for the figures: ``mvc``, ``stiffness``,
             ``secf``, ``release`` (dicts of arrays).
         notes: What could not be identified and why.
+        diagnostics: One :class:`Diagnosis` per trial of the session, in its order.
     """
 
     params: MuscleParameters
     entries: tuple[Entry, ...]
     points: dict
     notes: tuple[str, ...]
+    diagnostics: tuple[Diagnosis, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Diagnosis:
+    """What one trial gave the estimate (``diagnostics.csv``'s rows).
+
+    Attributes:
+        trial: Its name.
+        protocol: Its protocol.
+        used: Whether it gave a data point.
+        reason: The point it gave, or why it gave none.
+    """
+
+    trial: str
+    protocol: Protocol
+    used: bool
+    reason: str
 
 
 # --- The pieces of the model the fits use (one law each, from curves) -------------------
@@ -284,6 +309,11 @@ def stretch_points(trials: Sequence[Trial], r: float, tendon: Callable[[float], 
                 f"hold ({BEFORE_S * 1e3:g} ms before onset_s) and the static window "
                 f"({STATIC_WINDOW_S[0] * 1e3:g}-{STATIC_WINDOW_S[1] * 1e3:g} ms after the ramp)"
             )
+        if th1 == th0:  # movement_onset agrees with onset_s, so this is a ramp of no size
+            raise EstimationError(
+                f"quick-stretch trial {tr.name!r} ({tr.path.name}): the angle is the same in "
+                "the hold and the static window: the ramp did not move the joint"
+            )
         k_total = abs((tau1 - tau0) / (th1 - th0)) / r**2  # N/m
         force = max(tau0 / r, 0.0)
         kt = tendon(force)
@@ -415,16 +445,31 @@ def release_points(
         concentric = tr.direction == "concentric"
         half = int(round(VERTEX_HALF_WINDOW_S / dt))
         point = None
-        if window.size > 2 * half:
+        trough = "trough" if concentric else "crest"
+        if stop == t.size:
+            ended = "the file ends"
+        elif not angle_range[0] <= tr.angle[stop] <= angle_range[1]:
+            ended = (
+                f"the thumb leaves {math.degrees(angle_range[0]):.0f}-"
+                f"{math.degrees(angle_range[1]):.0f} deg (where F-L is known)"
+            )
+        else:
+            ended = f"the force falls below {MIN_LOAD_FRACTION:.0%} of the hold (a slack tendon)"
+        ended += f" {(t[stop - 1] - tr.release_time) * 1e3:.0f} ms after the step"
+        if window.size <= 2 * half:
+            why = f"{ended}, before {2 * VERTEX_HALF_WINDOW_S * 1e3:g} ms of force to read"
+        else:
             j = int(np.argmin(smooth_force[window] if concentric else -smooth_force[window]))
+            why = f"the force is still {'falling' if concentric else 'rising'} where {ended}"
             if half <= j < window.size - half:  # else the force was still changing at the edge
                 k = window[j - half : j + half + 1]
                 c2, c1, c0 = np.polyfit(t[k] - t[window[j]], force[k], 2)
                 vertex = -c1 / (2 * c2)
+                why = f"the force's {trough} is no parabola's vertex within its 20 ms (noise?)"
                 if (c2 > 0) == concentric and abs(vertex) < VERTEX_HALF_WINDOW_S:
                     point = (t[window[j]] + vertex, c0 - c1**2 / (4 * c2))
         if point is None:
-            skipped.append(tr.name)
+            skipped.append((tr.name, f"no {trough} after the step: {why}"))
             continue
         t_star, f_star = point
         angle = float(np.interp(t_star, t, tr.angle))
@@ -438,7 +483,7 @@ def release_points(
         rows["trial"].append(tr.name)
         rows["time"].append(float(t_star))
     out = {k: np.array(v) for k, v in rows.items()}
-    out["skipped"] = skipped
+    out["skipped"] = skipped  # (trial, why it gave no point)
     return out
 
 
@@ -591,6 +636,16 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file) -> Resu
             f"{where}: protocol mvc: no trials; Po and force-length need MVCs at several IP angles"
         )
     mp = mvc_points(mvc, r)
+    largest = float(mp["force_N"].max())
+    if not PLAUSIBLE_PO_N[0] <= largest <= PLAUSIBLE_PO_N[1]:  # before a fit fails on it
+        raise EstimationError(
+            f"{where}: protocol mvc: the MVCs' largest torque, {largest * r:.3g} N m, over the "
+            f"moment arm {r * 1e3:g} mm implies a maximal force of {largest:.4g} N, outside "
+            f"the range plausible for a human FPL ({PLAUSIBLE_PO_N[0]:g}-"
+            f"{PLAUSIBLE_PO_N[1]:g} N; the thesis's subject: {thesis.FPL_MAX_ISOMETRIC_FORCE:g}"
+            f" N, 1.39 N m over {thesis.FPL_IP_MOMENT_ARM * 1e3:g} mm): is the moment arm "
+            "right (--moment-arm-mm, in mm)?"
+        )
     po, peak, ws, wl = fit_force_length(mp, base, r=r, theta_ref=theta_ref)
     fl_ref = fl_reference_from_peak(peak, r=r, lo=lo, theta_ref=theta_ref)
 
@@ -716,7 +771,7 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file) -> Resu
     law = (kp, base.secf_stiffness_gain, base.secf_activation_exponent)
     if sp is not None and (~sp["relaxed"]).any():
         secf = _secf_law(
-            sp, stretches, kp, base, act_for, muscle_with, hill, r=r, theta_ref=theta_ref
+            sp, stretches, kp, base, act_for, muscle_with, hill, r=r, theta_ref=theta_ref, po=po
         )
         law = (kp, secf["kg"], secf["expo"]) if secf["fitted"] else law
     kp, kg, expo = law
@@ -775,7 +830,35 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file) -> Resu
         "moment_arm_m": r,
         "theta_ref_rad": theta_ref,
     }
-    return Result(params, tuple(entries), points, tuple(notes))
+    return Result(params, tuple(entries), points, tuple(notes), _diagnoses(session, mp, rp, sp, r))
+
+
+def _diagnoses(session: Session, mp, rp, sp, r: float) -> tuple[Diagnosis, ...]:
+    """Each trial's use, in the session's order (see :class:`Diagnosis`)."""
+    said = {}
+    for k, tr in enumerate(session.of(Protocol.MVC)):
+        said[tr.name] = (
+            True,
+            f"MVC plateau {mp['torque_Nm'][k]:.4g} N m at {math.degrees(mp['angle_rad'][k]):.1f} "
+            f"deg (the {MVC_WINDOW_S:g} s of highest mean torque)",
+        )
+    if rp is not None:
+        for k, name in enumerate(rp["trial"]):
+            said[name] = (
+                True,
+                f"F-V point {rp['force'][k]:.4g} N at {rp['velocity'][k]:.4g} m/s, "
+                f"{math.degrees(rp['angle'][k]):.1f} deg, activation {rp['activation'][k]:.3f}",
+            )
+        for name, why in rp["skipped"]:
+            said[name] = (False, why)
+    for k, tr in enumerate(session.of(Protocol.QUICK_STRETCH)):
+        kind = "relaxed (the passive test)" if tr.relaxed else f"hold {tr.hold_torque:g} N m"
+        said[tr.name] = (
+            True,
+            f"static stiffness {sp['kT'][k] * r**2:.4g} N m/rad, {sp['kT'][k] / 1e3:.4g} N/mm at "
+            f"the muscle; {kind}",
+        )
+    return tuple(Diagnosis(tr.name, tr.protocol, *said[tr.name]) for tr in session.trials)
 
 
 def _passive(sp, tendon_k, base, rng, bootstrap, notes):
@@ -826,7 +909,7 @@ def _passive(sp, tendon_k, base, rng, bootstrap, notes):
     return fibre(mean), entry
 
 
-def _secf_law(sp, stretches, kp, base, act_for, muscle_with, hill, *, r, theta_ref) -> dict:
+def _secf_law(sp, stretches, kp, base, act_for, muscle_with, hill, *, r, theta_ref, po) -> dict:
     """Each hold's mean fibre stiffness, raw and corrected by simulation with the F-V
     constants ``hill`` = (a, b, Ps/Po), and the law kp + kg act^e fitted to them."""
     notes = []
@@ -836,7 +919,8 @@ def _secf_law(sp, stretches, kp, base, act_for, muscle_with, hill, *, r, theta_r
         raise EstimationError(
             f"protocol quick-stretch: trial {stretches[bad].name!r} measured a total stiffness "
             "above the tendon's: the fibre's cannot be recovered (kt - kT <= 0; kT scales "
-            "with 1 / r^2: is the moment arm right?)"
+            f"with 1 / r^2: is the moment arm right? r = {r * 1e3:g} mm, with which the MVCs "
+            f"imply Po = {po:.4g} N)"
         )
     # Grouped by the stated hold; each group's activation from its measured hold torque.
     hold_of = np.round(sp["hold"][active], 6)
@@ -1028,7 +1112,7 @@ def _force_velocity(releases, mp, base, po, act_for, fl_at, *, where) -> dict:
             f"{where}: protocol quick-release: Hill's a and b need concentric steps at "
             f"{MIN_LEVELS_FOR_HILL} activation levels or more with {MIN_CONCENTRIC_PER_LEVEL} "
             f"usable steps each; the session has {len(good)} such level(s) (usable concentric "
-            f"steps by activation: {per_level}; {len(rp['skipped'])} trials gave no point)"
+            f"steps by activation: {per_level}; {_no_points(rp['skipped'], len(releases))})"
         )
     n_ecc = int((~conc).sum())
     fit_sat = n_ecc >= MIN_ECCENTRIC
@@ -1052,7 +1136,8 @@ def _force_velocity(releases, mp, base, po, act_for, fl_at, *, where) -> dict:
             "F-V point: the force had no trough (crest) after the step, with the muscle "
             f"loaded, within {math.degrees(angle_range[0]):.0f}-"
             f"{math.degrees(angle_range[1]):.0f} deg (the MVCs' angles and "
-            f"{FL_EXTRAPOLATION_DEG:g} deg beyond, where force-length is known)"
+            f"{FL_EXTRAPOLATION_DEG:g} deg beyond, where force-length is known); "
+            "each trial's reason: diagnostics.csv"
         )
     return {
         "a": a,
@@ -1063,6 +1148,17 @@ def _force_velocity(releases, mp, base, po, act_for, fl_at, *, where) -> dict:
         "n_ecc": n_ecc,
         "notes": notes,
     }
+
+
+def _no_points(skipped, n_trials: int) -> str:
+    """'k of n trials gave no point: 'name' (why); ...' for a refusal's message."""
+    shown = "; ".join(f"{name!r} ({why})" for name, why in skipped[:REASONS_SHOWN])
+    more = len(skipped) - REASONS_SHOWN
+    return (
+        f"{len(skipped)} of {n_trials} trials gave no point"
+        + (f": {shown}" if skipped else "")
+        + (f"; and {more} more" if more > 0 else "")
+    )
 
 
 def _hill_entries(fv, po, base, rng, bootstrap, notes) -> list[Entry]:

@@ -3,6 +3,7 @@ the chapter-2 fit figures and a report beside the thesis's values."""
 
 from __future__ import annotations
 
+import csv
 import math
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from forearm_sim.reporting import figures
 
 MUSCLE_FILE = "muscle.toml"
 ESTIMATE = "estimate.json"
+DIAGNOSTICS = "diagnostics.csv"
 FIGURES = {
     "record": "fig2_2_quick_release.png",
     "fl": "fig2_1_force_length.png",
@@ -28,7 +30,8 @@ FIGURES = {
 
 
 def write(out: Path, result: estimation.Result, session: Session, *, command: str) -> None:
-    """Writes muscle.toml, estimate.json, the figures and report.md into ``out``."""
+    """Writes muscle.toml, estimate.json, diagnostics.csv, the figures and report.md into
+    ``out``."""
     write_muscle_file(
         out / MUSCLE_FILE,
         result.params,
@@ -44,12 +47,24 @@ def write(out: Path, result: estimation.Result, session: Session, *, command: st
             "notes": list(result.notes),
         },
     )
-    _figures(out, result)
-    _record_figure(out, result, session)
-    (out / "report.md").write_text(report(result, session, command=command), encoding="utf-8")
+    write_diagnostics(out / DIAGNOSTICS, result.diagnostics)
+    drawn = [*_figures(out, result), *_record_figure(out, result, session)]
+    (out / "report.md").write_text(
+        report(result, session, command=command, figures=drawn), encoding="utf-8"
+    )
 
 
-def _figures(out: Path, result: estimation.Result) -> None:
+def write_diagnostics(path: Path, diagnostics) -> None:
+    """diagnostics.csv: trial, protocol, used (yes/no), reason; one row per trial."""
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(["trial", "protocol", "used", "reason"])
+        for d in diagnostics:
+            w.writerow([d.trial, d.protocol.value, "yes" if d.used else "no", d.reason])
+
+
+def _figures(out: Path, result: estimation.Result) -> list[str]:
+    """Draws the fit figures the data have; returns the names of those drawn."""
     p = result.params
     pts = result.points
     mvc = pts["mvc"]
@@ -69,7 +84,9 @@ def _figures(out: Path, result: estimation.Result) -> None:
         fl_curve(base),
         out / FIGURES["fl"],
     )
+    drawn = [FIGURES["fl"]]
     if pts["release"] is not None:
+        drawn.append(FIGURES["fv"])
         figures.estimated_force_velocity(
             pts["release"],
             po=p.max_isometric_force,
@@ -82,7 +99,9 @@ def _figures(out: Path, result: estimation.Result) -> None:
         figures.estimated_stiffness_force(
             pts["stiffness"], thesis.FIG2_6_SECF_LINES, pts["secf"], out / FIGURES["stiffness"]
         )
+        drawn.append(FIGURES["stiffness"])
         if pts["secf"] is not None:
+            drawn.append(FIGURES["secf"])
             po_t = thesis.FPL_MAX_ISOMETRIC_FORCE
             figures.estimated_secf(
                 pts["secf"],
@@ -97,20 +116,23 @@ def _figures(out: Path, result: estimation.Result) -> None:
                 ),
                 path=out / FIGURES["secf"],
             )
+    return drawn
 
 
-def _record_figure(out: Path, result: estimation.Result, session: Session) -> None:
-    """Fig. 2.2: the concentric release nearest the middle of the points' velocities."""
+def _record_figure(out: Path, result: estimation.Result, session: Session) -> list[str]:
+    """Fig. 2.2: the concentric release nearest the middle of the points' velocities (none
+    without one); returns the names drawn."""
     rp = result.points["release"]
     if rp is None or rp["force"].size == 0:
-        return
+        return []
     conc = np.flatnonzero(rp["direction"] == "concentric")
     if conc.size == 0:
-        return
+        return []
     k = conc[np.argsort(rp["velocity"][conc])[conc.size // 2]]
     trial = next(t for t in session.trials if t.name == rp["trial"][k])
     point = {key: float(rp[key][k]) for key in ("time", "force", "velocity")}
     figures.quick_release_record(trial, point, out / FIGURES["record"])
+    return [FIGURES["record"]]
 
 
 def _num(value) -> str:
@@ -135,8 +157,10 @@ IDENTIFIABILITY = """\
 """
 
 
-def report(result: estimation.Result, session: Session, *, command: str) -> str:
-    """report.md: every estimate beside the thesis's value."""
+def report(
+    result: estimation.Result, session: Session, *, command: str, figures: list[str] = ()
+) -> str:
+    """report.md: every estimate beside the thesis's value; ``figures``: those drawn."""
     lines = [
         f"# Estimated {result.params.name.upper()} from `{session.folder}`",
         "",
@@ -167,9 +191,8 @@ def report(result: estimation.Result, session: Session, *, command: str) -> str:
         "project's reconstruction).",
         "",
         IDENTIFIABILITY,
-        "Files: `muscle.toml` (use it with `--muscle-file`), `estimate.json`, "
-        + ", ".join(f"`{f}`" for f in FIGURES.values())
-        + ".",
+        f"Files: `{MUSCLE_FILE}` (use it with `--muscle-file`), `{ESTIMATE}`, `{DIAGNOSTICS}` "
+        "(each trial: used or not, and why)" + "".join(f", `{f}`" for f in figures) + ".",
         "",
     ]
     return "\n".join(lines)
