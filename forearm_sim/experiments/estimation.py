@@ -446,16 +446,21 @@ def release_points(
         half = int(round(VERTEX_HALF_WINDOW_S / dt))
         point = None
         trough = "trough" if concentric else "crest"
+        # What ended the window the trough is sought in (messages without parentheses:
+        # a refusal puts each one in parentheses after its trial).
+        when = f" {(t[stop - 1] - tr.release_time) * 1e3:.0f} ms after the step"
         if stop == t.size:
-            ended = "the file ends"
+            ended = "the file ends" + when
         elif not angle_range[0] <= tr.angle[stop] <= angle_range[1]:
             ended = (
-                f"the thumb leaves {math.degrees(angle_range[0]):.0f}-"
-                f"{math.degrees(angle_range[1]):.0f} deg (where F-L is known)"
+                f"the thumb leaves {math.degrees(angle_range[0]):.0f} to "
+                f"{math.degrees(angle_range[1]):.0f} deg{when}, where F-L is known"
             )
         else:
-            ended = f"the force falls below {MIN_LOAD_FRACTION:.0%} of the hold (a slack tendon)"
-        ended += f" {(t[stop - 1] - tr.release_time) * 1e3:.0f} ms after the step"
+            ended = (
+                f"the force falls below {MIN_LOAD_FRACTION:.0%} of the hold{when}, where the "
+                "tendon may be slack"
+            )
         if window.size <= 2 * half:
             why = f"{ended}, before {2 * VERTEX_HALF_WINDOW_S * 1e3:g} ms of force to read"
         else:
@@ -465,7 +470,7 @@ def release_points(
                 k = window[j - half : j + half + 1]
                 c2, c1, c0 = np.polyfit(t[k] - t[window[j]], force[k], 2)
                 vertex = -c1 / (2 * c2)
-                why = f"the force's {trough} is no parabola's vertex within its 20 ms (noise?)"
+                why = f"the force's {trough} is no parabola's vertex within its 20 ms: noise?"
                 if (c2 > 0) == concentric and abs(vertex) < VERTEX_HALF_WINDOW_S:
                     point = (t[window[j]] + vertex, c0 - c1**2 / (4 * c2))
         if point is None:
