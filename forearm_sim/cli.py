@@ -937,7 +937,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="bootstrap resamples for the 95 %% intervals, 0-10000 (default 200; 0: none)",
     )
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed, >= 0 (default 0)")
-    p.add_argument("--max-duration", type=_positive, default=60.0, help="longest trial, s > 0 (60)")
+    p.add_argument(
+        "--max-duration",
+        type=_positive,
+        default=60.0,
+        help="longest trial accepted, s, > 0 (default 60)",
+    )
     _out_options(p)
     p.set_defaults(func=_cmd_estimate)
     p = sub.add_parser("bench", help="measure speed (median µs per muscle step, ...)")

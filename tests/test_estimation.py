@@ -765,11 +765,11 @@ def test_every_result_lists_each_trials_use_in_diagnostics_csv(estimated, sessio
 def test_the_docs_name_every_key_of_estimate_json(estimated):
     data = json.loads((estimated / "estimate.json").read_text())
     doc = (Path(__file__).parents[1] / "docs" / "estimation.md").read_text()
-    bullet = doc[doc.index("* `estimate.json`") :].split("\n* `fig", 1)[0]
+    bullet = doc[doc.index("* `estimate.json`") :].split("\n* `", 1)[0]
     assert isinstance(data, dict)
     for key in data:
         assert f"`{key}`" in bullet, key
-    assert "a list" not in bullet
+    assert bullet.startswith("* `estimate.json`: an object"), bullet
 
 
 def test_the_report_names_only_the_figures_written(copy, capsys, tmp_path):
