@@ -142,6 +142,8 @@ def test_a_fifo_or_a_device_as_an_input_is_refused_at_once(tmp_path):
         (["isometric", "--preset", "fast", "--muscle-file", fifo], "is a named pipe (FIFO)"),
         (["isometric", "--preset", "fast", "--muscle-file", "/dev/zero"], "is a device"),
         (["isometric", "--stim", tmp_path / "folder"], "is a folder, not a file"),
+        (["sweep", fifo], "is a named pipe (FIFO)"),
+        (["sweep", "/dev/zero"], "/dev/zero: is a device"),
     ]
     for args, message in cases:
         run = subprocess.run(

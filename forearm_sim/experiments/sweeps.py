@@ -47,6 +47,8 @@ from pathlib import Path
 import numpy as np
 
 from forearm_sim import registry
+from forearm_sim.errors import InputFileError
+from forearm_sim.io import files
 from forearm_sim.muscle import variation
 from forearm_sim.muscle.parameters import ActivationPreset
 
@@ -166,13 +168,13 @@ def load_spec(spec: str | Path) -> Spec:
     if str(spec) in BUILTIN and not text_path.exists():
         res = resources.files("forearm_sim.data") / "sweeps" / f"{spec}.toml"
         return parse_spec(res.read_text(), source=f"built-in {spec}", fmt="toml")
-    if not text_path.is_file():
+    if not os.path.lexists(text_path):
         raise SpecError(f"{spec}: no such spec file and not a built-in spec ({', '.join(BUILTIN)})")
     fmt = "json" if text_path.suffix.lower() == ".json" else "toml"
-    try:
-        text = text_path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{text_path}: cannot read the spec ({exc})") from None
+    try:  # a regular file of at most MAX_SMALL_BYTES (a FIFO or /dev/zero refused)
+        text = files.read_text(text_path, limit=files.MAX_SMALL_BYTES, what="a sweep spec")
+    except InputFileError as exc:
+        raise SpecError(str(exc)) from None
     return parse_spec(text, source=str(text_path), fmt=fmt)
 
 
