@@ -298,3 +298,25 @@ def test_a_mujoco_warning_ends_a_command_cleanly_without_a_log_file(tmp_path, mo
     assert "forearm-sim: simulation failed: MuJoCo warning mjWARN_BADQVEL" in run.stderr
     assert "Traceback" not in run.stderr
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_an_implausible_estimate_says_so_in_its_notes(session, monkeypatch):
+    """The estimate's muscle file is read by every command, which refuses an implausible
+    muscle: the estimate itself says so, where the values were made."""
+    from forearm_sim.experiments import estimation
+    from forearm_sim.io.session import read_session
+
+    seen = []
+
+    def problems(params):
+        seen.append(params.name)
+        return ["hill_a = 1 N (0.0062 Po) is outside the plausible range 0.01-5 Po"]
+
+    monkeypatch.setattr(estimation.plausibility, "problems", problems)
+    result = estimation.estimate(read_session(session), moment_arm=8.6e-3, bootstrap=0)
+    assert seen == ["fpl"]
+    assert any(
+        n.startswith("the estimated muscle is implausible for a human forearm muscle (hill_a")
+        and "--allow-implausible" in n
+        for n in result.notes
+    )

@@ -62,7 +62,7 @@ from forearm_sim import registry, thesis
 from forearm_sim.errors import ParameterError
 from forearm_sim.experiments.stiffness import recovered_fibre_stiffness
 from forearm_sim.io.session import Protocol, Session, Trial
-from forearm_sim.muscle import curves
+from forearm_sim.muscle import curves, plausibility
 from forearm_sim.muscle.musculotendon import Musculotendon
 from forearm_sim.muscle.parameters import MuscleParameters, Note, Provenance
 
@@ -827,6 +827,14 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file) -> Resu
     params = base.replace(
         **changed, mtu_reference_length=base_mt.reference_mtu_length(), notes=notes_out
     )
+    # The muscle file written is read by every command, which refuses what is
+    # implausible for a human forearm muscle: say so here, where the values were made.
+    for problem in plausibility.problems(params):
+        notes.append(
+            f"the estimated muscle is implausible for a human forearm muscle ({problem}): "
+            "check the session's units and protocols; commands read its muscle file only "
+            "with --allow-implausible"
+        )
     points = {
         "mvc": mp,
         "stiffness": sp,
