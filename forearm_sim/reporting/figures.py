@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 
 TITLE_WIDTH = 48  # characters per title line at the figures' sizes and fonts
@@ -710,6 +711,7 @@ def estimated_force_velocity(points, *, po, a, b, saturation, path: Path) -> Non
         axis.axvline(0, color="k", lw=0.5)
         axis.axhline(0, color="k", lw=0.5)
         axis.set_xlim(vmin, vmax)
+        axis.xaxis.set_major_locator(MaxNLocator(5))  # labels like -0.075 ran together
     ax.set(
         xlabel="CC shortening velocity V (m/s; lengthening < 0)",
         ylabel="Force at Lo (N)",
