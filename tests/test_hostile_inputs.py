@@ -130,6 +130,81 @@ def test_a_bind_mount_is_refused_before_any_work(tmp_path):
     assert time.monotonic() - t < 8, "refused before the subject's trials ran"
 
 
+def test_a_second_path_to_the_session_is_the_session(session, tmp_path):
+    """A bind mount gives a folder a second path that no link or spelling reveals:
+    `estimate /mnt --out S`, /mnt being S, deleted the session (rc 0)."""
+    s, point = tmp_path / "S", tmp_path / "mnt"
+    shutil.copytree(session, s)
+    point.mkdir()
+    before = digest(s)
+    script = (
+        f"mount --bind {s} {point} && {sys.executable} -m forearm_sim.cli estimate {point} "
+        f"--bootstrap 0 --out {s}; echo rc $?"
+    )
+    run = subprocess.run(
+        ["unshare", "--mount", "--map-root-user", "sh", "-c", script],
+        capture_output=True, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    assert "rc 2" in run.stdout, run.stdout + run.stderr
+    assert "which this run reads" in run.stderr
+    assert digest(s) == before
+
+
+def test_a_lock_file_that_is_not_ours_is_refused_and_kept(tmp_path, capsys):
+    """`.OUT.lock` beside OUT was opened through links, truncated, written and removed:
+    a link to an input had the journal written into the input, a user's file of that
+    name was deleted, a link to /dev/zero hung the run."""
+    stim = tmp_path / "stim.csv"
+    stim.write_text("time_s,stimulation\n0,0\n0.2,0.5\n")
+    original = stim.read_bytes()
+    (tmp_path / ".O.lock").symlink_to(stim)
+    args = ("isometric", "--stim", stim, "--max-duration", "1", "--out", tmp_path / "O")
+    rc, err = cli_in_process(capsys, *args)
+    assert rc == 2 and "its lock file" in err and "stim.csv, which this run reads" in err
+    assert stim.read_bytes() == original
+    (tmp_path / ".O.lock").unlink()
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine\n")
+    (tmp_path / ".O.lock").symlink_to(notes)
+    rc, err = cli_in_process(capsys, *args)
+    assert rc == 2 and ".O.lock is not forearm-sim's lock file (a symbolic link)" in err
+    assert notes.read_text() == "mine\n" and (tmp_path / ".O.lock").is_symlink()
+    (tmp_path / ".O.lock").unlink()
+    (tmp_path / ".O.lock").write_text("my notes\n")
+    rc, err = cli_in_process(capsys, *args)
+    assert rc == 2 and "(it holds other text); it is kept" in err
+    assert (tmp_path / ".O.lock").read_text() == "my notes\n"
+    (tmp_path / ".O.lock").unlink()
+    os.link(stim, tmp_path / ".O.lock")  # a hard link: the input by another name
+    rc, err = cli_in_process(capsys, *args)
+    assert rc == 2 and "which this run reads" in err
+    assert stim.read_bytes() == original
+    (tmp_path / ".O.lock").unlink()
+    (tmp_path / ".O.lock").symlink_to("/dev/zero")
+    t = time.monotonic()
+    rc, err = cli_in_process(capsys, *args)
+    assert rc == 2 and time.monotonic() - t < 10
+    assert not (tmp_path / "O").exists()
+
+
+@pytest.mark.parametrize("kind", ["fifo", "zero"])
+def test_a_manifest_that_is_no_file_is_no_manifest(tmp_path, kind):
+    """OUT's manifest.json was read whole: a FIFO there hung the run, /dev/zero filled
+    memory. Neither is a manifest, so OUT is not the tool's and is refused."""
+    out = tmp_path / "O"
+    out.mkdir()
+    if kind == "fifo":
+        os.mkfifo(out / "manifest.json")
+    else:
+        (out / "manifest.json").symlink_to("/dev/zero")
+    run = subprocess.run(
+        [sys.executable, "-m", "forearm_sim.cli", "stimulate", "--muscle", "ecrb", "--out", out],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert run.returncode == 2, run.stderr
+    assert "folder holds files forearm-sim did not write" in run.stderr
+
+
 # --- Input files: regular files within a limit ----------------------------------------
 
 

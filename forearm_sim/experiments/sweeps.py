@@ -445,7 +445,10 @@ class Store:
         self._made_dirs = [p for p in (self.dir, *self.dir.parents) if not p.exists()]
         self.dir.mkdir(parents=True, exist_ok=True)
         self._made_files = [f for f in (self.dir / ".lock",) if not f.exists()]
-        self._lock = open(self.dir / ".lock", "a")  # held until close()
+        lock = self.dir / ".lock"
+        if os.path.lexists(lock) and not (lock.is_file() and not lock.is_symlink()):
+            raise SpecError(f"{lock}: is not a sweep's lock file (not a plain file); move it away")
+        self._lock = open(lock, "a")  # held until close()
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -456,7 +459,9 @@ class Store:
         marker = self.dir / "spec.json"
         if marker.exists():
             try:
-                old = json.loads(marker.read_text())
+                old = json.loads(
+                    files.read_text(marker, limit=files.MAX_SMALL_BYTES, what="a sweep's spec.json")
+                )
                 if not isinstance(old, dict):
                     raise ValueError("not a JSON object")
             except (ValueError, OSError) as exc:
@@ -828,7 +833,10 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
                 # Its HTTP server (health, metrics) is started even so, on 8787, with a
                 # warning on our stderr where another cluster holds that port.
                 scheduler_kwargs={"dashboard_address": ":0"},
-                silence_logs=40,
+                # CRITICAL only: a worker's heartbeat to a scheduler that a SIGTERM has
+                # just closed logs an ERROR with a traceback (seen at load 3); a sample's
+                # own failure reaches the sweep through its future, not through the log.
+                silence_logs=50,
             )
         client = Client(cluster if cluster is not None else scheduler, timeout="20s")
         try:

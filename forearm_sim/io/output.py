@@ -39,12 +39,14 @@ import math
 import os
 import re
 import shutil
+import stat
 import uuid
 from pathlib import Path
 
 import numpy as np
 
 from forearm_sim.errors import OutputFolderError
+from forearm_sim.io import files
 
 # A time (a key ending in _s) is written to 1 ns: no float noise like 1.4499999999998958.
 TIME_DIGITS = 9
@@ -104,9 +106,11 @@ def _sha256(path: Path) -> str:
 
 def read_manifest(out: Path) -> dict | None:
     """``out``'s manifest if it is complete, else None (absent, partial or unreadable)."""
-    try:
-        data = json.loads((Path(out) / MANIFEST).read_text())
-    except (OSError, ValueError):
+    try:  # a regular file within a limit: a FIFO or /dev/zero there is not a manifest
+        data = json.loads(
+            files.read_text(Path(out) / MANIFEST, limit=files.MAX_SMALL_BYTES, what="a manifest")
+        )
+    except (OSError, ValueError):  # InputFileError is a ValueError
         return None
     if not (isinstance(data, dict) and data.get("complete") is True):
         return None
@@ -145,9 +149,23 @@ def _foreign(out: Path) -> str | None:
 @contextlib.contextmanager
 def _lock(path: Path, out: Path):
     """Exclusive lock on ``path`` or an OutputFolderError naming ``out``; yields the open
-    lock file's descriptor (the run's journal, :func:`_journal`)."""
+    lock file's descriptor (the run's journal, :func:`_journal`).
+
+    The lock file must be forearm-sim's own: a new file, or a journal a killed run left.
+    A link (which would have the journal written into its target, an input perhaps), a
+    file of other names (a hard link), a FIFO or device, or a file of other contents is
+    refused, and left as it is."""
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
+        except OSError as exc:
+            why = "a symbolic link" if exc.errno == errno.ELOOP else exc.strerror
+            raise _not_a_lock(path, out, why) from None
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
+            os.close(fd)
+            kind = "a file of other names too" if stat.S_ISREG(st.st_mode) else "no file"
+            raise _not_a_lock(path, out, kind)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -156,17 +174,51 @@ def _lock(path: Path, out: Path):
                 f"{out}: another forearm-sim run is writing to this folder (lock {path})"
             ) from None
         try:
-            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+            if os.stat(path, follow_symlinks=False).st_ino == st.st_ino:
                 break
         except FileNotFoundError:
             pass
         os.close(fd)  # its holder removed the file on finishing: lock the new one
+    try:
+        _journal_entries(fd, path, out)  # refuses a file that is not a journal
+    except BaseException:
+        os.close(fd)
+        raise
     try:
         yield fd
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(path)  # while held, so no one locks the removed file
         os.close(fd)
+
+
+def _not_a_lock(path: Path, out: Path, why) -> OutputFolderError:
+    return OutputFolderError(
+        f"{out}: {path} is not forearm-sim's lock file ({why}); it is kept: move it away, "
+        "or choose another output folder"
+    )
+
+
+MAX_JOURNAL_BYTES = 1 << 16  # a journal holds a few lines of folder names
+
+
+def _journal_entries(fd: int, path: Path, out: Path) -> list[tuple[str, str]]:
+    """The (kind, folder name) lines of the journal ``fd``, read from its start; an
+    OutputFolderError if it holds anything else (it is not ours)."""
+    os.lseek(fd, 0, os.SEEK_SET)
+    text = os.read(fd, MAX_JOURNAL_BYTES + 1)
+    if len(text) > MAX_JOURNAL_BYTES:
+        raise _not_a_lock(path, out, f"over {MAX_JOURNAL_BYTES} bytes")
+    entries = []
+    for line in text.decode(errors="replace").splitlines():
+        try:
+            ((kind, name),) = json.loads(line).items()
+        except (ValueError, AttributeError):
+            raise _not_a_lock(path, out, "it holds other text") from None
+        if kind not in ("scratch", "old") or not isinstance(name, str):
+            raise _not_a_lock(path, out, "it holds other text")
+        entries.append((kind, name))
+    return entries
 
 
 # The lock file is the run's journal: before it makes a folder beside OUT (its scratch,
@@ -183,16 +235,11 @@ def _tidy(fd: int, parent: Path, out: Path) -> None:
     """Removes what a killed run on ``out`` left (its journal, the lock file ``fd``): its
     scratch folder, and an old folder whose swap was cut short (put back if the new one
     never arrived). Then empties the journal."""
-    text = b""
-    while chunk := os.read(fd, 1 << 16):
-        text += chunk
-    entries = []
-    for line in text.decode(errors="replace").splitlines():
-        with contextlib.suppress(ValueError, AttributeError):
-            ((kind, name),) = json.loads(line).items()
-            ours = name == Path(name).name and name.startswith(f".{out.name}.")
-            if kind in ("scratch", "old") and ours:
-                entries.append((kind, parent / name))
+    entries = [
+        (kind, parent / name)
+        for kind, name in _journal_entries(fd, parent / f".{out.name}.lock", out)
+        if name == Path(name).name and name.startswith(f".{out.name}.")
+    ]
     for kind, folder in sorted(entries, key=lambda e: e[0] != "old"):
         if not folder.is_dir() or folder.is_symlink():
             continue
@@ -280,6 +327,27 @@ def _mount_points() -> set[Path]:
     return points
 
 
+def _identity(path) -> tuple[int, int] | None:
+    """``path``'s (device, inode), following links; None if it does not exist."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _chain(path) -> list[tuple[int, int]]:
+    """The identities of ``path`` and of every folder above it, as named and as resolved
+    (those that exist)."""
+    ids = []
+    for q in (Path(os.path.abspath(path)), Path(os.path.realpath(path))):
+        for r in (q, *q.parents):
+            i = _identity(r)
+            if i is not None:
+                ids.append(i)
+    return ids
+
+
 def _package_folders() -> list[Path]:
     """The installed package's folders (its data, models and tasks): inputs of every run."""
     package = Path(__file__).resolve().parents[1]
@@ -310,21 +378,27 @@ def check_folder(out, inputs=()) -> Path:
     given, out = Path(out), Path(os.path.realpath(out))  # a link: its target is swapped
     if out.parent == out:
         raise OutputFolderError(f"{out}: refusing to write results into a filesystem root")
+    # By identity (device, inode), not by name: a second path to a folder (a bind mount,
+    # a link, another spelling, a case-insensitive filesystem) is the same folder.
+    out_id, around_out = _identity(out), set(_chain(given)) | set(_chain(out))
     for p in [*inputs, *_package_folders()]:
-        # Both the path as named and the file it is (a link inside OUT to a file
-        # elsewhere is still the user's link).
-        for q in {Path(os.path.abspath(p)), Path(os.path.realpath(p))}:
-            if q == out or out in q.parents:
-                raise OutputFolderError(
-                    f"{given}: {'is' if q == out else 'holds'} {p}, which this run reads; "
-                    "the results replace the folder's contents: choose an output folder "
-                    "apart from the inputs"
-                )
-            if q in out.parents:
-                raise OutputFolderError(
-                    f"{given}: is inside {p}, which this run reads; choose an output folder "
-                    "apart from the inputs"
-                )
+        p_id = _identity(p)
+        if out_id is not None and out_id in _chain(p):
+            raise OutputFolderError(
+                f"{given}: {'is' if p_id == out_id else 'holds'} {p}, which this run reads; "
+                "the results replace the folder's contents: choose an output folder apart "
+                "from the inputs"
+            )
+        if p_id is not None and p_id in around_out:
+            raise OutputFolderError(
+                f"{given}: is inside {p}, which this run reads; choose an output folder "
+                "apart from the inputs"
+            )
+        if p_id is not None and p_id == _identity(out.parent / f".{out.name}.lock"):
+            raise OutputFolderError(
+                f"{given}: its lock file {out.parent / f'.{out.name}.lock'} is {p}, which "
+                "this run reads; move it away or choose another output folder"
+            )
     if any(s == out or s in out.parents for s in _active):
         return out  # inside an enclosing run's scratch: that run swaps it in
     if os.path.ismount(out) or out in _mount_points():
