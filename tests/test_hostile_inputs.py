@@ -283,7 +283,7 @@ def _file(tmp_path, **changes) -> Path:
          r"plausible range 10-3000 N"),
         (dict(max_isometric_force=1e-300), r"max_isometric_force = 1e-300 N is outside"),
         (dict(hill_a=1e308), r"hill_a = 1e\+308 N \(6.2e\+305 Po\) is outside the plausible "
-         r"range 0.01-5 Po"),
+         r"range 0.05-5 Po"),
         (dict(max_isometric_force=1613.0), r"max_isometric_force / tendon_csa = 191.6 MPa at "
          r"Po is above 100 MPa"),
         (dict(secf_stiffness_passive=2.79), r"secf_stiffness_passive = 2.79 N/m \(0.0004672 "
@@ -317,19 +317,63 @@ def test_allow_implausible_reads_a_deliberate_muscle(tmp_path, capsys):
     assert 0 < peak < 5.0
 
 
-@pytest.mark.parametrize(
-    "changes, message",
-    [
-        (dict(hill_a=1e308), r"its force reaches 0 N of the 161.1 N of its isometric "
-         r"equilibrium \(likely cause: hill_a"),
-        (dict(max_isometric_force=1613.0), r"musculotendon too short for its tendon"),
-    ],
-)  # fmt: skip
-def test_a_muscle_that_cannot_contract_is_refused_even_when_allowed(tmp_path, changes, message):
-    """Before: `isometric` with hill_a 1e308 ended in a MujocoWarningError traceback and a
-    MUJOCO_LOG.TXT; Po x10 failed 0.4 s into the run."""
-    with pytest.raises(InputFileError, match=rf"cannot be simulated: .*{message}"):
-        read_muscle_file(_file(tmp_path, **changes), allow_implausible=True)
+def test_a_muscle_that_cannot_contract_is_refused_even_when_allowed(tmp_path):
+    """A tendon of 0.2 m is plausible, but FPL's body is 0.167 m long at its reference
+    posture: no fibre length fits. Refused when read, naming the fields to check, whatever
+    --allow-implausible says (Po x10 failed this way 0.4 s into a run)."""
+    long_tendon = dict(tendon_slack_length=0.2)
+    assert plausibility.problems(dataclasses.replace(fpl(), **long_tendon)) == []
+    path = _file(tmp_path, **long_tendon)
+    for allow in (False, True):
+        with pytest.raises(
+            InputFileError,
+            match=r"the muscle cannot contract: in 0.5 s of full stimulation at its body's "
+            r"reference length, the .*too short for its tendon.*: its tendon and series "
+            r"elasticity need more length than its body gives or its fibres can shorten by "
+            r"\(check max_isometric_force, tendon_slack_length",
+        ):
+            read_muscle_file(path, allow_implausible=allow)
+
+
+def test_a_muscle_too_slow_to_contract_is_implausible(tmp_path):
+    """b = 0.6 Lo/s with the thesis's a/Po (Vmax 0.7 Lo/s) reached 48 N of 161 N in 0.5 s:
+    the range of Vmax = b Po / a says so; allowed, it reads (and runs slowly)."""
+    path = _file(tmp_path, hill_b=0.6 * fpl().optimal_fiber_length)
+    with pytest.raises(InputFileError, match=r"max_shortening_velocity = 0.01867 m/s \(0.6913 "
+                       r"Lo/s\) is outside the plausible range 1-40 Lo/s"):  # fmt: skip
+        read_muscle_file(path)
+    assert read_muscle_file(path, allow_implausible=True).hill_b == pytest.approx(0.0162, 1e-2)
+
+
+def test_a_muscle_whose_values_are_in_range_contracts(tmp_path):
+    """Every range's ends, one at a time, on FPL: a muscle the ranges call plausible is
+    never refused as one that cannot contract, unless its tendon is too weak for its
+    force (then the message names the tendon's fields)."""
+    import math
+
+    from forearm_sim.io.muscle_file import contraction_problem
+
+    base = fpl()
+    for name, r in plausibility.RANGES.items():
+        if name in ("max_shortening_velocity", "mtu_reference_length", "specific_tension"):
+            continue  # derived, or not used by the simulation
+        for end in (r.low, r.high):
+            value = end * plausibility._per(base, r.per)
+            if name == "hill_a":  # keep Vmax in its range: b moves with a
+                changed = dict(hill_a=value, hill_b=base.hill_b * value / base.hill_a)
+            else:
+                changed = {name: value}
+            try:
+                p = dataclasses.replace(base, **changed)
+            except ValueError:
+                continue  # impossible (e.g. pennation 0.7 rad is allowed, > 1 Ps/Po needed)
+            if plausibility.problems(p):
+                continue  # another range's (a ratio) is crossed by this end
+            problem = contraction_problem(p)
+            if problem is not None:  # the body's length, not a range, decides that
+                assert name == "tendon_slack_length", (name, end, problem)
+                assert "check max_isometric_force, tendon_slack_length" in problem
+            assert math.isfinite(end)
 
 
 @pytest.mark.parametrize("name", ["fpl", "ecrb", "ecrl", "ecu", "fcr", "fcu"])
@@ -350,29 +394,31 @@ def test_every_registered_muscle_is_plausible_with_room_to_spare(name):
         assert plausibility.problems(scaled) == [], factor
 
 
-def test_a_mujoco_warning_ends_a_command_cleanly_without_a_log_file(tmp_path, monkeypatch):
-    """A MuJoCo warning mid-run is 'simulation failed' (rc 1) with MuJoCo's words on
-    stderr, and no MUJOCO_LOG.TXT in the working folder."""
-    code = (
-        "import mujoco, forearm_sim.cli as cli\n"
-        "from forearm_sim.errors import MujocoWarningError\n"
-        "def boom(args):\n"
-        "    m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/>"
-        "<geom size=\"0.1\"/></body></worldbody></mujoco>')\n"
-        "    d = mujoco.MjData(m); d.qvel[:] = 1e20; mujoco.mj_step(m, d)\n"
-        "    raise MujocoWarningError('MuJoCo warning mjWARN_BADQVEL in the step from t=0')\n"
-        "import sys\n"
-        "cli._cmd_info = boom  # a command whose run meets a MuJoCo warning\n"
-        "sys.exit(cli.main(['info']))\n"
-    )
+def test_a_mujoco_warning_ends_a_command_cleanly_without_a_log_file(tmp_path):
+    """hill_a 1e308, read as a deliberate choice, makes MuJoCo warn in the first step of
+    `isometric` (bad qpos): before, a MujocoWarningError traceback and a MUJOCO_LOG.TXT
+    in the working folder; now 'simulation failed' (rc 1) with MuJoCo's words on stderr."""
+    path = _file(tmp_path, hill_a=1e308)
     run = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120
-    )
+        [sys.executable, "-m", "forearm_sim.cli", "isometric", "--preset", "fast",
+         "--muscle-file", str(path), "--allow-implausible", "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, cwd=tmp_path, timeout=300,
+    )  # fmt: skip
     assert run.returncode == 1, run.stderr
-    assert "forearm-sim: MuJoCo warning: Nan, Inf or huge value in QVEL" in run.stderr
-    assert "forearm-sim: simulation failed: MuJoCo warning mjWARN_BADQVEL" in run.stderr
+    assert "forearm-sim: MuJoCo warning: Nan, Inf or huge value in QPOS" in run.stderr
+    assert "forearm-sim: simulation failed: MuJoCo warning mjWARN_BADQPOS" in run.stderr
     assert "Traceback" not in run.stderr
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_read_error_or_a_dangling_link_names_the_file(tmp_path):
+    with pytest.raises(InputFileError, match=r"/proc/self/mem: cannot read: Input/output"):
+        read_muscle_file("/proc/self/mem")
+    (tmp_path / "m.toml").symlink_to(tmp_path / "gone.toml")
+    with pytest.raises(InputFileError, match=r"m.toml: is a symbolic link to .*gone.toml, "
+                       r"which does not exist"):  # fmt: skip
+        read_muscle_file(tmp_path / "m.toml")
 
 
 def test_an_implausible_estimate_says_so_in_its_notes(session, monkeypatch):
@@ -385,7 +431,7 @@ def test_an_implausible_estimate_says_so_in_its_notes(session, monkeypatch):
 
     def problems(params):
         seen.append(params.name)
-        return ["hill_a = 1 N (0.0062 Po) is outside the plausible range 0.01-5 Po"]
+        return ["hill_a = 1 N (0.0062 Po) is outside the plausible range 0.05-5 Po"]
 
     monkeypatch.setattr(estimation.plausibility, "problems", problems)
     result = estimation.estimate(read_session(session), moment_arm=8.6e-3, bootstrap=0)

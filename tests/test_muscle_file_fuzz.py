@@ -1,8 +1,8 @@
 """Fuzz: muscle files a user could write or mangle, through the reader and the CLI.
 
-The property: `forearm-sim info --muscle-file F` exits 0 with a plausible muscle that
-contracts, or 2 with a message naming the file; never a traceback or a hang; and F is
-byte for byte as it was. Profiles as in test_io_fuzz (``HYPOTHESIS_PROFILE=long`` for a
+The property: `forearm-sim isometric --muscle-file F --out OUT` exits 0 with a plausible
+muscle that contracts (OUT written), or 2 with a message naming the file (or, where OUT
+holds F, refusing OUT); never a traceback or a hang; and F is byte for byte as it was. Profiles as in test_io_fuzz (``HYPOTHESIS_PROFILE=long`` for a
 soak run).
 """
 
@@ -80,18 +80,26 @@ def mangled(draw) -> bytes:
     return prefix + data
 
 
-@given(data=mangled())
-def test_fuzz_muscle_files(tmp_path_factory, capsys, data):
-    path = tmp_path_factory.mktemp("fuzz") / "muscle.toml"
+@given(data=mangled(), out=st.sampled_from(["beside", "holds", "holds"]))
+def test_fuzz_muscle_files(tmp_path_factory, capsys, data, out):
+    """Through `isometric`, which writes: --out beside the file (the run goes ahead when
+    the file holds a muscle) or the folder holding it (refused before any work)."""
+    folder = tmp_path_factory.mktemp("fuzz")
+    path = folder / "muscle.toml"
     path.write_bytes(data)
-    rc, err = cli_in_process(capsys, "info", "--muscle-file", path)
-    event(f"rc {rc}")
+    target = folder / "o" if out == "beside" else folder
+    rc, err = cli_in_process(
+        capsys, "isometric", "--preset", "fast", "--muscle-file", path, "--out", target
+    )
+    event(f"rc {rc}, --out {out}")
     assert rc in (0, 2), err
-    if rc == 2:
+    if out == "holds":
+        assert rc == 2 and "muscle.toml, which this run reads" in err, err
+    elif rc == 2:
         assert re.search(rf"{re.escape(str(path))}(, line \d+)?: ", err), err
     else:
-        params = read_muscle_file(path)
-        assert plausibility.problems(params) == []
+        assert plausibility.problems(read_muscle_file(path)) == []
+        assert (target / "summary.json").exists()
     assert path.read_bytes() == data
 
 

@@ -60,6 +60,11 @@ def check_file(path) -> Path:
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
+        if path.is_symlink():
+            target = os.readlink(path)
+            raise InputFileError(
+                path, f"is a symbolic link to {target}, which does not exist"
+            ) from None
         raise InputFileError(path, "does not exist") from None
     except OSError as exc:
         raise InputFileError(path, f"cannot read: {exc.strerror or exc}") from None
@@ -78,7 +83,10 @@ class _Capped(io.RawIOBase):
         return True
 
     def readinto(self, b) -> int:
-        n = self._f.readinto(b)
+        try:
+            n = self._f.readinto(b)
+        except OSError as exc:  # EIO of a failing disk or network filesystem, ...
+            raise InputFileError(self._path, f"cannot read: {exc.strerror or exc}") from None
         self._left -= n
         if self._left < 0:
             raise too_large(self._path, self._limit, self._what)

@@ -148,8 +148,9 @@ def read_muscle_file(path, *, allow_implausible: bool | None = None) -> MusclePa
 
     Args:
         path: The file (see the module docstring for the format).
-        allow_implausible: Read values outside the plausible ranges (the contraction is
-            still checked). None: as the enclosing :func:`implausible_allowed`, else no.
+        allow_implausible: Read values outside the plausible ranges, and a muscle too
+            slow to reach half its force in 0.5 s (one whose integration fails is still
+            refused). None: as the enclosing :func:`implausible_allowed`, else no.
 
     Returns:
         The muscle's parameters (SI units); ``notes`` carry each value's unit,
@@ -239,7 +240,9 @@ def read_muscle_file(path, *, allow_implausible: bool | None = None) -> MusclePa
             + ". The ranges are in docs/muscle-files.md; --allow-implausible reads the file "
             "as it is"
         )
-    _check_contracts(path, params, implausible)
+    problem = contraction_problem(params, slow_ok=allow_implausible)
+    if problem is not None:
+        fail(problem + (f" (likely cause: {'; '.join(implausible)})" if implausible else ""))
     return params
 
 
@@ -248,12 +251,18 @@ _CHECK_DT_S = 5e-4
 _CHECK_DURATION_S = 0.5
 _CHECK_RAMP_S = 0.1
 _CHECK_FORCE_FRACTION = 0.5  # of the isometric equilibrium force at full activation
+_SERIES_FIELDS = (
+    "max_isometric_force, tendon_slack_length, tendon_csa, tendon_line_modulus, "
+    "secf_stiffness_gain, optimal_fiber_length"
+)
+_SPEED_FIELDS = "hill_a, hill_b, secf_stiffness_passive, secf_stiffness_gain"
 
 
-def _check_contracts(path, params: MuscleParameters, implausible: list[str]) -> None:
-    """Refuses a muscle that fails, or exerts too little force, in a full contraction at
-    its body's reference length: such a muscle would fail (or silently exert nothing)
-    in the first run that uses it."""
+def contraction_problem(params: MuscleParameters, *, slow_ok: bool = False) -> str | None:
+    """Why ``params`` cannot contract in its body (None if it can): the integrator fails
+    in a full contraction at the body's reference length, as the first run using the
+    muscle would, or (unless ``slow_ok``) the force stays below half its isometric
+    equilibrium after 0.5 s, so every run would show a muscle that barely pulls."""
     import numpy as np
 
     from forearm_sim.errors import MuscleStateError
@@ -262,22 +271,27 @@ def _check_contracts(path, params: MuscleParameters, implausible: list[str]) -> 
     length = muscle.reference_mtu_length()
     t = np.arange(0.0, _CHECK_DURATION_S, _CHECK_DT_S)
     u = np.clip(t / _CHECK_RAMP_S, 0.0, 1.0)
-    cause = f" (likely cause: {'; '.join(implausible)})" if implausible else ""
-    where = (
-        f"cannot be simulated: in {_CHECK_DURATION_S:g} s of full stimulation at its body's "
-        "reference length, "
-    )
+    where = f"in {_CHECK_DURATION_S:g} s of full stimulation at its body's reference length"
     try:
         force = float(muscle.simulate(t, u, length, relaxed_start=True).force[-1])
         steady = muscle.steady_force(length, 1.0)
     except (MuscleStateError, ValueError) as exc:
-        raise InputFileError(path, f"{where}{exc}{cause}") from None
-    if not (math.isfinite(force) and force >= _CHECK_FORCE_FRACTION * steady):
-        raise InputFileError(
-            path,
-            f"{where}its force reaches {force:.4g} N of the {steady:.4g} N of its isometric "
-            f"equilibrium{cause}",
+        hint = ""
+        if "too short for its tendon" in str(exc):
+            hint = (
+                ": its tendon and series elasticity need more length than its body gives "
+                f"or its fibres can shorten by (check {_SERIES_FIELDS})"
+            )
+        return f"the muscle cannot contract: {where}, the {exc}{hint}"
+    if not math.isfinite(force):
+        return f"the muscle cannot contract: {where}, its force is {force}"
+    if not slow_ok and force < _CHECK_FORCE_FRACTION * steady:
+        return (
+            f"the muscle is too slow to contract: {where} its force reaches only {force:.4g} N "
+            f"of the {steady:.4g} N of its isometric equilibrium (check {_SPEED_FIELDS}); "
+            "--allow-implausible reads it as it is"
         )
+    return None
 
 
 def _value(field: str, value):

@@ -60,13 +60,19 @@ RANGES: dict[str, Range] = {
     "pcsa": Range(1e-5, 5e-3, "m^2", why="0.1-50 cm^2; forearm muscles 1-7 cm^2"),
     "specific_tension": Range(5e4, 2e6, "Pa", why="5-200 N/cm^2; reported 15-100"),
     "pennation_angle": Range(0.0, 0.7, "rad", why="0-40 deg; forearm 0-20 (Lieber 1992)"),
-    "hill_a": Range(0.01, 5.0, "Po", per="max_isometric_force", why="a/Po 0.1-1 (Zajac 1989)"),
+    "hill_a": Range(0.05, 5.0, "Po", per="max_isometric_force", why="a/Po 0.1-1 (Zajac 1989)"),
     "hill_b": Range(0.1, 100.0, "Lo/s", per="optimal_fiber_length", why="thesis 11 Lo/s"),
+    # Vmax = b Po / a (a property of the parameters): a and b within their ranges can still
+    # make a muscle too slow to reach its force in a contraction (b 0.6 Lo/s with the
+    # thesis's a/Po reaches half its force only after 0.5 s).
+    "max_shortening_velocity": Range(
+        1.0, 40.0, "Lo/s", per="optimal_fiber_length", why="b Po / a; 2-20 Lo/s, thesis 12.8"
+    ),
     "eccentric_saturation": Range(1.0, 2.5, "Po", why="Ps/Po 1.3-1.8; thesis 1.72"),
     "secf_stiffness_passive": Range(
         0.005, 50.0, "Po/Lo", per="po_per_lo", why="thesis 0.47 Po/Lo"
     ),
-    "secf_stiffness_gain": Range(0.05, 500.0, "Po/Lo", per="po_per_lo", why="thesis 4.3 Po/Lo"),
+    "secf_stiffness_gain": Range(1.0, 500.0, "Po/Lo", per="po_per_lo", why="thesis 4.3 Po/Lo"),
     "secf_activation_exponent": Range(0.05, 3.0, "1", why="thesis 0.399"),
     "tendon_slack_length": Range(0.005, 0.5, "m", why="forearm tendons 5-30 cm"),
     "tendon_csa": Range(1e-7, 1e-4, "m^2", why="0.1-100 mm^2; forearm 5-20 mm^2"),
