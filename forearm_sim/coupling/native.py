@@ -17,9 +17,16 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import re
+from pathlib import Path
 
 import mujoco
 import numpy as np
+from llvmlite import binding as llvm
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.core import cgutils
+from numba.core.extending import intrinsic
 
 try:
     from mujoco.introspect import ast_nodes, structs
@@ -193,3 +200,124 @@ def find_offsets() -> dict[str, int]:
     data.warning[w].number = 0
     off["d.warning"] = o
     return off
+
+
+# --- reading the structs from native code -----------------------------------------------
+
+
+@intrinsic
+def _address(typingctx, ptr):
+    def codegen(context, builder, signature, args):
+        return builder.ptrtoint(args[0], ir.IntType(64))
+
+    return types.int64(types.voidptr), codegen
+
+
+def _pointer_intrinsic(dtype):
+    @intrinsic
+    def cast(typingctx, address):
+        sig = types.CPointer(dtype)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(sig.return_type))
+
+        return sig, codegen
+
+    return cast
+
+
+_f64p = _pointer_intrinsic(types.float64)
+_i64p = _pointer_intrinsic(types.int64)
+_i32p = _pointer_intrinsic(types.int32)
+
+
+@njit(inline="always")
+def _f64(base, offset, n):
+    return carray(_f64p(_i64p(base + offset)[0]), (n,))
+
+
+@njit(inline="always")
+def _i32(base, offset, n):
+    return carray(_i32p(_i64p(base + offset)[0]), (n,))
+
+
+def _mujoco_library() -> Path:
+    """The MuJoCo library the bindings load (the same loaded copy: dlopen shares it)."""
+    folder = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
+        found = sorted(folder.glob(pattern))
+        if found:
+            return found[0]
+    raise ImportError(f"forearm-sim: no MuJoCo library in {folder} to read the callback slots")
+
+
+_LIBRARY_PATH = _mujoco_library()
+_LIBRARY = ctypes.CDLL(str(_LIBRARY_PATH))
+# The callbacks call mju_warning by name; the JIT links the name against this library
+# when it compiles or loads them from the cache (no process's address is baked in).
+llvm.load_library_permanently(str(_LIBRARY_PATH))
+
+
+@intrinsic(prefer_literal=True)
+def _mju_warning(typingctx, text, actuator):
+    """Calls MuJoCo's ``mju_warning(text, actuator)``: ``text`` a string literal with one
+    ``%d``. It reaches ``mju_user_warning`` if one is set (e.g.
+    ``mujoco.set_mju_user_warning(logging.getLogger("mujoco").warning)``), else MuJoCo
+    prints it to stderr and appends it to ``MUJOCO_LOG.TXT``, as for its own warnings."""
+    if not isinstance(text, types.StringLiteral):
+        return None
+    message = text.literal_value
+
+    def codegen(context, builder, signature, args):
+        char_p = ir.IntType(8).as_pointer()
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [char_p], var_arg=True), "mju_warning"
+        )
+        builder.call(fn, [context.insert_const_string(builder.module, message), args[1]])
+        return context.get_dummy_value()
+
+    return types.void(text, types.int32), codegen
+
+
+# --- the plugin struct MuJoCo registers ---------------------------------------------------
+
+
+def _plugin_members() -> list[str]:
+    """The members of ``mjpPlugin`` in the order MuJoCo's shipped ``mjplugin.h``
+    declares them (``mujoco.introspect`` describes no plugin struct)."""
+    header = Path(mujoco.__file__).parent / "include" / "mujoco" / "mjplugin.h"
+    try:
+        text = header.read_text()
+    except OSError as exc:
+        raise ImportError(f"forearm-sim: cannot read MuJoCo's {header}: {exc}") from None
+    body = re.search(r"struct mjpPlugin_ \{(.*?)\n\}", text, re.S)
+    if body is None:
+        raise ImportError(f"forearm-sim: no struct mjpPlugin_ in {header}")
+    code = re.sub(r"//[^\n]*", "", body.group(1))
+    return [f or v for f, v in re.findall(r"\(\s*\*\s*(\w+)\s*\)\s*\(|(\w+)\s*(?:\[\w*\])?;", code)]
+
+
+_CALL = ctypes.c_void_p  # a function pointer
+_PLUGIN_LAYOUT = [
+    ("name", ctypes.c_char_p),
+    ("nattribute", ctypes.c_int),
+    ("attributes", ctypes.c_void_p),
+    ("capabilityflags", ctypes.c_int),
+    ("needstage", ctypes.c_int),
+    *(
+        (name, _CALL)
+        for name in (
+            "nstate nsensordata init destroy copy reset compute advance visualize "
+            "actuator_act_dot sdf_distance sdf_gradient sdf_staticdistance sdf_attribute sdf_aabb"
+        ).split()
+    ),
+]
+if _plugin_members() != [name for name, _ in _PLUGIN_LAYOUT]:
+    raise ImportError(
+        f"forearm-sim: MuJoCo {mujoco.__version__}'s mjpPlugin has the members "
+        f"{_plugin_members()}, forearm-sim registers {[n for n, _ in _PLUGIN_LAYOUT]}"
+    )
+
+
+class _MjpPlugin(ctypes.Structure):
+    _fields_ = _PLUGIN_LAYOUT
