@@ -1,6 +1,8 @@
 """The coupling's names before its split into modules (issue 30), kept for the code and the
 scripts that import them from here: :mod:`~forearm_sim.coupling.plugin` (the plugin's entry
-points and registration), :mod:`~forearm_sim.coupling.native` (struct layouts),
+points and registration), :mod:`~forearm_sim.coupling.instance` (an instance's memory, its
+parts found by name, the muscle step), :mod:`~forearm_sim.coupling.messages` (the
+plugin's warnings), :mod:`~forearm_sim.coupling.native` (struct layouts),
 :mod:`~forearm_sim.coupling.layout` (how a model stores a muscle),
 :mod:`~forearm_sim.coupling.muscles` (the Python view of a model's muscles),
 :mod:`~forearm_sim.coupling.editing` (model and spec editing),
@@ -10,7 +12,6 @@ points and registration), :mod:`~forearm_sim.coupling.native` (struct layouts),
 # ruff: noqa: F401
 
 from forearm_sim.coupling.checks import (
-    MAX_TIMESTEP,
     STEP_CODE,
     STEP_OK,
     STEP_PLUGIN,
@@ -34,6 +35,10 @@ from forearm_sim.coupling.editing import (
     muscle_numeric,
     reference_path_length,
     remove_muscle,
+)
+from forearm_sim.coupling.instance import (
+    MAX_TIMESTEP,
+    hill_rate,
 )
 from forearm_sim.coupling.layout import (
     ACT_BAD_LAYOUT,
@@ -79,15 +84,17 @@ from forearm_sim.coupling.muscles import (
     muscle,
     muscle_names,
     muscles_of,
+    numeric_name,
 )
 from forearm_sim.coupling.native import (
     _LIBRARY,
 )
 from forearm_sim.coupling.plugin import (
+    MISSING_PLUGIN_HINT,
     PLUGIN_NAME,
     PLUGIN_SLOT,
-    hill_force,
-    hill_rate,
+    explain_missing_plugin,
+    register,
 )
 from forearm_sim.coupling.readings import (
     TIME_OFFSET,

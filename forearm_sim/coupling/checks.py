@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from forearm_sim.coupling.instance import MAX_TIMESTEP
 from forearm_sim.coupling.layout import (
     _CODE_TEXT,
     ACT_BAD_STIMULATION,
@@ -51,10 +52,6 @@ def check_plugin(model: mujoco.MjModel) -> None:
     """Raises :class:`RuntimeError` with :func:`plugin_problem`'s reason, if any."""
     if problem := plugin_problem(model):
         raise RuntimeError(f"model {model_name(model)!r}: {problem}")
-
-
-MAX_TIMESTEP = 0.016
-"""The longest timestep the coupled muscle follows the joint at, s (docs/mujoco.md)."""
 
 
 def timestep_problem(dt: float) -> str | None:
@@ -132,7 +129,7 @@ class StepGuard:
         self.key = (muscles_of(model), data)
         self._slots = at(model.plugin, instances).astype(np.int64)
         self._timestep = model._address + _M_TIMESTEP
-        self._codes = at(data.ctrl, [h.rate_ids[0] for h in muscles_of(model)]).astype(np.int64)
+        self._codes = np.array([h.code_address(data, model) for h in muscles_of(model)], np.int64)
         self._none = np.zeros(0, np.int64)
         self._warnings = data._address + WARNING_OFFSET
         self._time = data._address + TIME_OFFSET
@@ -175,13 +172,13 @@ def check_codes(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     """The part of :func:`check` that reads the muscles' codes of the last step (a task
     checks the plugin and the timestep before it steps)."""
     for h in muscles_of(model):
-        code = int(data.ctrl[h.rate_ids[0]])
+        code = h.code(data, model)
         if code != ACT_OK:
             raise _error(code, h, model, data)
 
 
 def _error(code, h, model, data):
-    u = float(data.ctrl[h.stimulation_id])
+    u = float(data.ctrl[h.stimulation_ctrl])
     if code == ACT_BAD_STIMULATION:
         return ValueError(STIMULATION_MESSAGE.format(name=h.name, value=u))
     if code == ACT_RK4:

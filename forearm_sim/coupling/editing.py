@@ -11,14 +11,10 @@ import numpy as np
 
 from forearm_sim.coupling.layout import (
     _RK4,
-    MARK,
     N_PARAMS,
     NUMERIC_PREFIX,
     NUMERIC_SIZE,
     RK4_MESSAGE,
-    ROLE_ACTIVATION,
-    ROLE_CC,
-    ROLE_FORCE,
     encode,
     tag,
 )
@@ -28,6 +24,7 @@ from forearm_sim.coupling.muscles import (
     HillActuator,
     _Layout,
     muscles_of,
+    numeric_name,
 )
 from forearm_sim.coupling.plugin import PLUGIN_NAME
 from forearm_sim.muscle.musculotendon import Musculotendon
@@ -43,7 +40,8 @@ def muscle_numeric(
             muscle's length is its ``reference_mtu_length()``; other joints at 0.
     """
     offset = length_offset(model, name, muscle, reference_qpos=reference_qpos)
-    return np.concatenate([[N_PARAMS, tag(name)], encode(np.append(muscle.packed, offset))])
+    bare = numeric_name(model, name)[1]
+    return np.concatenate([[N_PARAMS, tag(bare)], encode(np.append(muscle.packed, offset))])
 
 
 def reference_path_length(
@@ -65,8 +63,17 @@ def length_offset(
 ) -> float:
     """Musculotendon length minus MuJoCo tendon length, m: the muscle has its
     ``reference_mtu_length()`` where its path has :func:`reference_path_length`."""
-    path = reference_path_length(model, name, reference_qpos=reference_qpos)
+    path = reference_path_length(model, _tendon_of(model, name), reference_qpos=reference_qpos)
     return muscle.reference_mtu_length() - path
+
+
+def _tendon_of(model, name):
+    """The tendon muscle ``name`` acts on (its activation actuator's), else tendon ``name``."""
+    try:
+        i = model.actuator(f"{name}_activation").id
+    except KeyError:
+        return name
+    return model.tendon(int(model.actuator_trnid[i, 0])).name
 
 
 def attach(
@@ -101,7 +108,7 @@ def attach(
         raise ValueError(RK4_MESSAGE)
     try:
         for name, muscle in muscles.items():
-            layout = _Layout.of(model, name)
+            layout = _Layout.of(model, name, check_parameters=False)
             gear = model.actuator_gear[layout.force_id]
             if gear[0] != 1.0 or np.any(gear[1:] != 0.0):
                 raise ValueError(
@@ -114,7 +121,6 @@ def attach(
             model.numeric_data[adr : adr + NUMERIC_SIZE] = muscle_numeric(
                 model, name, muscle, reference_qpos=posture
             )
-            layout.write_ids(model)
             _KNOWN_MUSCLES[muscle.packed.tobytes()] = muscle
     finally:  # the muscles written before a failure are new too
         _REGISTRY.forget(model)
@@ -140,13 +146,9 @@ def attach_spec(
     attach(model, muscles, reference_qpos=reference_qpos, postures=postures)
     for name in muscles:
         layout = _Layout.of(model, name)
-        spec.numeric(NUMERIC_PREFIX + name).data = model.numeric_data[
+        spec.numeric(numeric_name(model, name)[0]).data = model.numeric_data[
             layout.numeric_adr : layout.numeric_adr + NUMERIC_SIZE
         ]
-        for i in (layout.force_id, layout.activation_id, layout.cc_id):
-            actuator = spec.actuator(model.actuator(i).name)
-            actuator.dynprm = model.actuator_dynprm[i]
-            actuator.biasprm = model.actuator_biasprm[i]
     _REGISTRY.forget(model)
 
 
@@ -165,13 +167,12 @@ def add_muscle(spec: mujoco.MjSpec, name: str, *, tendon: str | None = None) -> 
                 gaintype=mujoco.mjtGain.mjGAIN_AFFINE,
                 gainprm=[0, 0, 1] + [0] * 7,
                 dyntype=user_dyn,
-                dynprm=[MARK, ROLE_FORCE] + [0] * 8,
-                biasprm=[MARK, ROLE_FORCE] + [0] * 8,
+                actearly=True,
             ),
         ),
         ("_stimulation", dict(ctrlrange=[0, 1], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE)),
-        ("_activation", dict(actdim=1, dynprm=[MARK, ROLE_ACTIVATION] + [0] * 8)),
-        ("_cc_length", dict(dyntype=user_dyn, dynprm=[MARK, ROLE_CC] + [0] * 8)),
+        ("_activation", dict(actdim=1)),
+        ("_cc_length", dict(dyntype=user_dyn)),
     ):
         a = spec.add_actuator()
         a.name = name + suffix
@@ -198,14 +199,13 @@ def make_plugin_instance(spec: mujoco.MjSpec, actuator) -> None:
 def remove_muscle(spec: mujoco.MjSpec, name: str) -> None:
     """Removes a Hill muscle from a spec: its four actuators, its numeric and, where the
     generator added it, its ``<name>_force`` sensor (the tendon stays: a path without a
-    muscle). The inverse of :func:`add_muscle`. The muscles after it in the spec move to
-    other actuator ids: after compiling they refuse to step until :func:`attach` gives
-    them their parameters again (the last muscle, or all but the first, needs no attach).
+    muscle). The inverse of :func:`add_muscle`. The other muscles step on unchanged: the
+    plugin finds each muscle's parts by name when a data is made.
 
     Raises:
         ValueError: the spec has no muscle ``name``.
     """
-    if spec.numeric(NUMERIC_PREFIX + name) is None:
+    if spec.actuator(name + "_activation") is None or spec.numeric(NUMERIC_PREFIX + name) is None:
         raise ValueError(f"the spec has no muscle {name!r} (no numeric {NUMERIC_PREFIX}{name})")
     for suffix in ("", "_stimulation", "_activation", "_cc_length"):
         spec.delete(spec.actuator(name + suffix))

@@ -3,53 +3,50 @@
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import weakref
 
 import mujoco
 import numpy as np
 
+from forearm_sim.coupling.instance import B_STATUS
 from forearm_sim.coupling.layout import (
     _CODE_TEXT,
     ACT_BAD_LAYOUT,
+    H_NPARAMS,
     H_PARAMS,
-    MARK,
-    NDYN,
+    H_TAG,
     NUMERIC_PREFIX,
     NUMERIC_SIZE,
-    P_CC,
-    P_FORCE,
-    P_MARK,
-    P_NUMERIC,
-    P_ROLE,
-    P_STIM,
-    P_TAG,
-    ROLE_ACTIVATION,
-    ROLE_CC,
-    ROLE_FORCE,
     decode,
     tag,
 )
-from forearm_sim.coupling.plugin import PLUGIN_NAME
+from forearm_sim.coupling.plugin import _POOL, PLUGIN_NAME, POOL_SIZE
 from forearm_sim.errors import MuscleStateError
 from forearm_sim.muscle.musculotendon import N_PARAMS, MuscleState, Musculotendon, force_kernel
 
 
 @dataclasses.dataclass
 class HillActuator:
-    """One Hill muscle of a compiled model.
+    """One Hill muscle of a compiled model, its parts found by name.
 
     Attributes:
-        name: Muscle name (the tendon's name).
+        name: Muscle name (its force actuator's; ``<name>_activation`` is the plugin
+            instance, ``<name>_stimulation`` and ``<name>_cc_length`` the other parts).
         muscle: The musculotendon, if it was attached in this process (else None: the
             model came from elsewhere; its packed parameters are in ``packed``).
-        tendon_id: Id of the tendon.
+        tendon_id: Id of the tendon the muscle acts on.
         force_id, stimulation_id: Ids of the force actuator and of the stimulation actuator
             (whose ctrl is the neural stimulation u; the state lives in the rate actuators).
         rate_ids: Ids of the activation and CC-length actuators.
         act_adr: Addresses of activation and CC length in ``act``.
         length_offset: Muscle length minus MuJoCo tendon length, m.
         packed: Packed parameters, shape (N_PARAMS,).
+        stimulation_ctrl: Index of the stimulation in ``ctrl`` (``actuator_ctrladr``: an
+            actuator with several controls before it moves it off the actuator's id).
+        force_out: Index of the force in ``actuator_force`` (``actuator_outadr``).
+        instance: The plugin instance (``mjData.plugin_data[instance]`` is its block).
     """
 
     name: str
@@ -61,6 +58,9 @@ class HillActuator:
     act_adr: tuple[int, int]
     length_offset: float
     packed: np.ndarray = dataclasses.field(repr=False)
+    stimulation_ctrl: int = -1
+    force_out: int = -1
+    instance: int = -1
 
     def mtu_length(self, data: mujoco.MjData) -> float:
         """The muscle's musculotendon length at the data's posture, m."""
@@ -76,39 +76,99 @@ class HillActuator:
             return 0.0
         return force_kernel(self.packed, s.activation, s.cc_length, self.mtu_length(data))
 
+    def code_address(self, data: mujoco.MjData, model: mujoco.MjModel | None = None) -> int:
+        """Address of the ACT_* code the last forward left in this data (a float64 in the
+        instance's block: the plugin writes nothing outside it, its rates and force).
+
+        A data unpickled by MuJoCo's bindings holds the pickled data's ``plugin_data``
+        until a callback finds its own block; with ``model`` given, a forward (which
+        changes no state) finds it here.
+
+        Raises:
+            MuscleStateError: the data has no block for the muscle.
+        """
+        block = _block_address(data, self.instance)
+        if block == 0 and model is not None:
+            mujoco.mj_forward(model, data)
+            block = _block_address(data, self.instance)
+        if block == 0:
+            raise MuscleStateError(
+                f"muscle {self.name} has no plugin block in this data (an unpickled data "
+                "before its first forward: call mujoco.mj_forward)"
+            )
+        return block + 8 * B_STATUS
+
+    def code(self, data: mujoco.MjData, model: mujoco.MjModel | None = None) -> int:
+        """The ACT_* code of the last forward (ACT_OK: it stepped)."""
+        return int(ctypes.c_double.from_address(self.code_address(data, model)).value)
+
+
+def _block_address(data: mujoco.MjData, instance: int) -> int:
+    """The address of the block of plugin instance ``instance`` in ``data``, 0 if the
+    data's plugin_data does not name one of its own in the pool."""
+    value = int(data.plugin_data[instance])
+    k = value & 0xFFFFFFFF
+    if value >> 32 != _POOL[0] or not 1 <= k < POOL_SIZE or _POOL[2 * k] != data._address:
+        return 0
+    return int(_POOL[2 * k + 1])
+
 
 _KNOWN_MUSCLES: dict[bytes, Musculotendon] = {}  # packed bytes -> the attached muscle
 
 
-def _actuator(model, name, *, dyntype=None, biastype=None):
+def _actuator(model, muscle, name, *, dyntype=None, biastype=None):
     try:
         i = model.actuator(name).id
     except KeyError:
-        raise ValueError(f"model has no actuator {name!r}") from None
+        raise ValueError(f"muscle {muscle}: model has no actuator {name!r}") from None
     if dyntype is not None and model.actuator_dyntype[i] != dyntype:
-        raise ValueError(f"actuator {name!r} must have dyntype {dyntype.name}")
+        raise ValueError(f"muscle {muscle}: actuator {name!r} must have dyntype {dyntype.name}")
     if biastype is not None and model.actuator_biastype[i] != biastype:
-        raise ValueError(f"actuator {name!r} must have biastype {biastype.name}")
+        raise ValueError(f"muscle {muscle}: actuator {name!r} must have biastype {biastype.name}")
     return i
 
 
-def _numeric(model, name):
-    key = NUMERIC_PREFIX + name
-    try:
-        nid = model.numeric(key).id
-    except KeyError:
-        raise ValueError(
-            f"model has no custom numeric {key!r}: build it with coupling.add_muscle or "
-            "regenerate it (scripts/generate_models.py)"
-        ) from None
+def numeric_name(model: mujoco.MjModel, name: str) -> tuple[str, str]:
+    """(the numeric's name, the muscle's name without a prefix) for muscle ``name``:
+    ``forearm_sim:<name>``, or with a prefix P that an attach gave every element
+    (muscle ``P<rest>``), ``P forearm_sim:<rest>``.
+
+    Raises:
+        ValueError: the model has no such numeric (named).
+    """
+    for k in range(len(name) + 1):
+        key = name[:k] + NUMERIC_PREFIX + name[k:]
+        try:
+            model.numeric(key)
+        except KeyError:
+            continue
+        return key, name[k:]
+    raise ValueError(
+        f"muscle {name}: model has no custom numeric {NUMERIC_PREFIX + name!r} (its "
+        "parameters): build it with coupling.add_muscle or regenerate the model "
+        "(scripts/generate_models.py)"
+    )
+
+
+def _numeric(model, name, check=True):
+    key, bare = numeric_name(model, name)
+    nid = model.numeric(key).id
     size = int(model.numeric_size[nid])
     if size != NUMERIC_SIZE:
         raise ValueError(
-            f"custom numeric {key!r} has size {size}, expected {NUMERIC_SIZE} "
+            f"muscle {name}: custom numeric {key!r} has size {size}, expected {NUMERIC_SIZE} "
             f"({N_PARAMS} parameters in this forearm-sim, header and length offset): "
             "regenerate the model"
         )
-    return nid, int(model.numeric_adr[nid])
+    adr = int(model.numeric_adr[nid])
+    header = model.numeric_data[adr : adr + H_PARAMS]
+    if (
+        check
+        and header[H_NPARAMS] != 0.0
+        and (header[H_NPARAMS] != N_PARAMS or header[H_TAG] != tag(bare))
+    ):
+        raise MuscleStateError(f"muscle {name} {_CODE_TEXT[ACT_BAD_LAYOUT]}")
+    return nid, adr
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,22 +185,21 @@ class _Layout:
     cc_id: int
 
     @classmethod
-    def of(cls, model, name):
-        nid, adr = _numeric(model, name)
-        try:
-            tid = model.tendon(name).id
-        except KeyError:
-            raise ValueError(f"model has no tendon {name!r}") from None
+    def of(cls, model, name, *, check_parameters=True):
+        nid, adr = _numeric(model, name, check_parameters)
         user_dyn, none = mujoco.mjtDyn.mjDYN_USER, mujoco.mjtBias.mjBIAS_NONE
+        activation = _actuator(model, name, f"{name}_activation")
+        if model.actuator_trntype[activation] != mujoco.mjtTrn.mjTRN_TENDON:
+            raise ValueError(f"muscle {name}: actuator {name}_activation must act on a tendon")
         layout = cls(
             name=name,
             numeric_id=nid,
             numeric_adr=adr,
-            tendon_id=tid,
-            force_id=_actuator(model, name, dyntype=user_dyn, biastype=none),
-            stimulation_id=_actuator(model, f"{name}_stimulation"),
-            activation_id=_actuator(model, f"{name}_activation"),
-            cc_id=_actuator(model, f"{name}_cc_length", dyntype=user_dyn),
+            tendon_id=int(model.actuator_trnid[activation, 0]),
+            force_id=_actuator(model, name, name, dyntype=user_dyn, biastype=none),
+            stimulation_id=_actuator(model, name, f"{name}_stimulation"),
+            activation_id=activation,
+            cc_id=_actuator(model, name, f"{name}_cc_length", dyntype=user_dyn),
         )
         if model.actuator_delay[layout.stimulation_id] != 0.0:
             raise ValueError(
@@ -152,53 +211,20 @@ class _Layout:
                 f"actuator {name}_activation must be an instance of the plugin {PLUGIN_NAME!r} "
                 "(a model of an older forearm-sim: regenerate it)"
             )
-        if not model.nu == model.nout == model.nactuator:
-            raise ValueError(
-                f"model has {model.nu} controls and {model.nout} force outputs for "
-                f"{model.nactuator} actuators; the Hill muscles need one of each per actuator"
-            )
-        if not layout.activation_id < layout.cc_id:
-            raise ValueError(f"actuator {name}_activation must come before {name}_cc_length")
         if model.actuator_gaintype[layout.force_id] != mujoco.mjtGain.mjGAIN_AFFINE:
             raise ValueError(f"actuator {name!r} must have gaintype affine (gainprm 0 0 1)")
-        for i in (layout.force_id, layout.activation_id, layout.cc_id):
-            if model.actuator_trnid[i, 0] != tid:
-                raise ValueError(f"actuator {model.actuator(i).name!r} must act on tendon {name!r}")
+        if not model.actuator_actearly[layout.force_id]:
+            raise ValueError(
+                f'actuator {name!r} must have actearly="true" (its next act carries the '
+                "muscle's stiffness to implicitfast): regenerate the model"
+            )
+        for i in (layout.force_id, layout.cc_id):
+            if model.actuator_trnid[i, 0] != layout.tendon_id:
+                raise ValueError(
+                    f"actuator {model.actuator(i).name!r} must act on the tendon of "
+                    f"{name}_activation ({model.tendon(layout.tendon_id).name!r})"
+                )
         return layout
-
-    def dynprm(self):
-        row = np.zeros(NDYN)
-        row[[P_MARK, P_ROLE, P_NUMERIC, P_FORCE, P_STIM, P_CC, P_TAG]] = [
-            MARK,
-            ROLE_ACTIVATION,
-            self.numeric_id,
-            self.force_id,
-            self.stimulation_id,
-            self.cc_id,
-            tag(self.name),
-        ]
-        return row
-
-    def write_ids(self, model):
-        """Writes the marks and ids the native callback reads into the model."""
-        model.actuator_dynprm[self.activation_id] = self.dynprm()
-        model.actuator_dynprm[self.cc_id, :2] = [MARK, ROLE_CC]
-        model.actuator_biasprm[self.force_id, :3] = [MARK, ROLE_FORCE, self.activation_id]
-        model.actuator_dynprm[self.force_id, :3] = [MARK, ROLE_FORCE, self.activation_id]
-
-    def ids_match(self, model) -> bool:
-        return bool(
-            np.array_equal(model.actuator_dynprm[self.activation_id], self.dynprm())
-            and np.array_equal(model.actuator_dynprm[self.cc_id, :2], [MARK, ROLE_CC])
-            and np.array_equal(
-                model.actuator_biasprm[self.force_id, :3],
-                [MARK, ROLE_FORCE, self.activation_id],
-            )
-            and np.array_equal(
-                model.actuator_dynprm[self.force_id, :3],
-                [MARK, ROLE_FORCE, self.activation_id],
-            )
-        )
 
     def actuator(self, model) -> HillActuator:
         data = model.numeric_data[self.numeric_adr : self.numeric_adr + NUMERIC_SIZE]
@@ -217,13 +243,24 @@ class _Layout:
             ),
             length_offset=float(values[N_PARAMS]),
             packed=packed,
+            stimulation_ctrl=int(model.actuator_ctrladr[self.stimulation_id]),
+            force_out=int(model.actuator_outadr[self.force_id]),
+            instance=int(model.actuator_plugin[self.activation_id]),
         )
 
 
+ACTIVATION_SUFFIX, DELAY_SUFFIX = "_activation", "_delay"
+
+
+def _plugin_actuators(model) -> list[int]:
+    return [int(i) for i in np.flatnonzero(model.actuator_plugin >= 0)]
+
+
 def muscle_names(model: mujoco.MjModel) -> list[str]:
-    """Names of the muscles a model carries (its ``forearm_sim:<name>`` numerics)."""
-    names = (model.numeric(i).name for i in range(model.nnumeric))
-    return [n[len(NUMERIC_PREFIX) :] for n in names if n.startswith(NUMERIC_PREFIX)]
+    """Names of the muscles a model carries: its plugin actuators named
+    ``<muscle>_activation``, in actuator order."""
+    names = (model.actuator(i).name for i in _plugin_actuators(model))
+    return [n[: -len(ACTIVATION_SUFFIX)] for n in names if n.endswith(ACTIVATION_SUFFIX)]
 
 
 @dataclasses.dataclass
@@ -254,12 +291,7 @@ class _Registry:
             return e.muscles
         muscles = []
         for name in muscle_names(model):
-            layout = _Layout.of(model, name)
-            if not layout.ids_match(model):
-                raise MuscleStateError(
-                    f"muscle {name} {_CODE_TEXT[ACT_BAD_LAYOUT]} (model {model_name(model)!r})"
-                )
-            muscles.append(layout.actuator(model))
+            muscles.append(_Layout.of(model, name).actuator(model))
 
         def forget(ref, addr=addr):
             current = self._entries.get(addr)
@@ -274,9 +306,15 @@ class _Registry:
         forearm-sim's plugin (muscles and delay lines), cached with the model's entry."""
         tables = self.tables(model)
         if "instances" not in tables:
-            instance = model.actuator_plugin
-            ours = np.flatnonzero((instance >= 0) & (model.actuator_dynprm[:, P_MARK] == MARK))
-            tables["instances"] = (ours, instance[ours].copy())
+            ours = np.array(
+                [
+                    i
+                    for i in _plugin_actuators(model)
+                    if model.actuator(i).name.endswith((ACTIVATION_SUFFIX, DELAY_SUFFIX))
+                ],
+                dtype=np.int64,
+            )
+            tables["instances"] = (ours, model.actuator_plugin[ours].copy())
         return tables["instances"]
 
     def tables(self, model) -> dict:
@@ -306,7 +344,8 @@ def muscles_of(model: mujoco.MjModel) -> list[HillActuator]:
     """The muscles a model carries (empty if none).
 
     Raises:
-        MuscleStateError: the model's muscle ids do not match their names.
+        ValueError, MuscleStateError: a muscle's parts are missing, of the wrong kind, or
+            its numeric holds another muscle's parameters (the message names it).
     """
     return _REGISTRY.lookup(model)
 

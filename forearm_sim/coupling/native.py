@@ -47,6 +47,16 @@ MODEL_POINTERS = {  # field -> the C type of its elements, as the kernels read t
     "actuator_plugin": "int",
     "actuator_actnum": "int",
     "actuator_group": "int",
+    "actuator_ctrladr": "int",
+    "actuator_outadr": "int",
+    "actuator_trntype": "int",
+    "actuator_dyntype": "int",
+    "actuator_gaintype": "int",
+    "actuator_biastype": "int",
+    "actuator_actearly": "mjtBool",
+    "actuator_gear": "mjtNum",
+    "name_actuatoradr": "int",
+    "name_numericadr": "int",
 }
 DATA_POINTERS = {
     "act": "mjtNum",
@@ -56,9 +66,19 @@ DATA_POINTERS = {
     "actuator_force": "mjtNum",
     "act_dot": "mjtNum",
 }
-MODEL_SIZES = ("nu", "nout", "na", "ntendon", "nnumeric", "nnumericdata")  # mjtSize
+MODEL_SIZES = (  # mjtSize
+    "nu",
+    "nout",
+    "na",
+    "ntendon",
+    "nnumeric",
+    "nnumericdata",
+    "nactuator",
+    "nnames",
+    "nplugin",
+)
 MODEL_SCALARS = {"opt.timestep": "mjtNum", "opt.integrator": "int", "opt.disableactuator": "int"}
-DATA_SCALARS = {"time": "mjtNum"}
+DATA_SCALARS = {"time": "mjtNum", "nplugin": "int"}
 
 # C value types of MuJoCo's structs -> ctypes; what each element type must be in numpy.
 _VALUES = {
@@ -73,7 +93,7 @@ _VALUES = {
     "uintptr_t": ctypes.c_size_t,
     "uint64_t": ctypes.c_uint64,
 }
-_NUMPY = {"mjtNum": np.float64, "int": np.int32, "mjtSize": np.int64}
+_NUMPY = {"mjtNum": np.float64, "int": np.int32, "mjtSize": np.int64, "mjtBool": np.bool_}
 
 _PROBE = """
 <mujoco>
@@ -199,6 +219,17 @@ def find_offsets() -> dict[str, int]:
     _check("mjData.warning", number.value == 12345)
     data.warning[w].number = 0
     off["d.warning"] = o
+    # mjModel.names: the names, each ending in NUL (the bindings give them as bytes).
+    decl, o = _field("mjModel", "names")
+    _element_type("mjModel", "names", decl, "char")
+    held = ctypes.c_void_p.from_address(model._address + o).value
+    _check("mjModel.names", ctypes.string_at(held, model.nnames) == model.names)
+    off["m.names"] = o
+    # mjData.plugin_data: one uintptr_t per plugin instance, the instance's own memory
+    # (the probe has no plugin; forearm_sim.coupling.plugin checks it on one that has).
+    decl, o = _field("mjData", "plugin_data")
+    _element_type("mjData", "plugin_data", decl, "uintptr_t")
+    off["d.plugin_data"] = o
     return off
 
 
@@ -227,6 +258,7 @@ def _pointer_intrinsic(dtype):
 
 
 _f64p = _pointer_intrinsic(types.float64)
+_u8p = _pointer_intrinsic(types.uint8)
 _i64p = _pointer_intrinsic(types.int64)
 _i32p = _pointer_intrinsic(types.int32)
 
@@ -239,6 +271,17 @@ def _f64(base, offset, n):
 @njit(inline="always")
 def _i32(base, offset, n):
     return carray(_i32p(_i64p(base + offset)[0]), (n,))
+
+
+@njit(inline="always")
+def _u8(base, offset, n):
+    return carray(_u8p(_i64p(base + offset)[0]), (n,))
+
+
+@njit(inline="always")
+def _i64(address, n):
+    """The int64 array of ``n`` at ``address`` (e.g. mjData.plugin_data: uintptr_t)."""
+    return carray(_i64p(address), (n,))
 
 
 def _mujoco_library() -> Path:
@@ -277,6 +320,88 @@ def _mju_warning(typingctx, text, actuator):
         return context.get_dummy_value()
 
     return types.void(text, types.int32), codegen
+
+
+@intrinsic(prefer_literal=True)
+def _mju_warning_s(typingctx, text, name):
+    """Calls ``mju_warning(text, name)``: ``text`` a string literal with one ``%s``,
+    ``name`` the address (int64) of a NUL-terminated string (a name in mjModel.names)."""
+    if not isinstance(text, types.StringLiteral):
+        return None
+    message = text.literal_value
+
+    def codegen(context, builder, signature, args):
+        char_p = ir.IntType(8).as_pointer()
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [char_p], var_arg=True), "mju_warning"
+        )
+        pointer = builder.inttoptr(args[1], char_p)
+        builder.call(fn, [context.insert_const_string(builder.module, message), pointer])
+        return context.get_dummy_value()
+
+    return types.void(text, types.int64), codegen
+
+
+@intrinsic
+def _mju_malloc(typingctx, nbytes):
+    """MuJoCo's ``mju_malloc(nbytes)``, as an address (0 if it failed)."""
+
+    def codegen(context, builder, signature, args):
+        void_p = ir.IntType(8).as_pointer()
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(void_p, [ir.IntType(64)]), "mju_malloc"
+        )
+        return builder.ptrtoint(builder.call(fn, [args[0]]), ir.IntType(64))
+
+    return types.int64(types.int64), codegen
+
+
+@intrinsic
+def _mju_free(typingctx, address):
+    """MuJoCo's ``mju_free`` of an address from :func:`_mju_malloc`."""
+
+    def codegen(context, builder, signature, args):
+        void_p = ir.IntType(8).as_pointer()
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [void_p]), "mju_free"
+        )
+        builder.call(fn, [builder.inttoptr(args[0], void_p)])
+        return context.get_dummy_value()
+
+    return types.void(types.int64), codegen
+
+
+@intrinsic
+def _cas(typingctx, address, expected, value):
+    """Atomically: if the int64 at ``address`` is ``expected``, writes ``value``; returns 1
+    if it did, else 0 (LLVM's cmpxchg, sequentially consistent)."""
+
+    def codegen(context, builder, signature, args):
+        pointer = builder.inttoptr(args[0], ir.IntType(64).as_pointer())
+        result = builder.cmpxchg(pointer, args[1], args[2], "seq_cst", "seq_cst")
+        return builder.zext(builder.extract_value(result, 1), ir.IntType(64))
+
+    return types.int64(types.int64, types.int64, types.int64), codegen
+
+
+def _global_address(symbol: str):
+    """An intrinsic giving the address the JIT links ``symbol`` to (registered with
+    ``llvm.add_symbol`` before any code using it is compiled or loaded from the cache:
+    cached code names the symbol, not a process's address)."""
+
+    @intrinsic
+    def address(typingctx):
+        def codegen(context, builder, signature, args):
+            module = builder.module
+            variable = module.globals.get(symbol)
+            if variable is None:
+                variable = ir.GlobalVariable(module, ir.IntType(64), symbol)
+                variable.linkage = "external"
+            return builder.ptrtoint(variable, ir.IntType(64))
+
+        return types.int64(), codegen
+
+    return address
 
 
 # --- the plugin struct MuJoCo registers ---------------------------------------------------
