@@ -4,6 +4,7 @@ its data made, naming the muscle. And what a step may touch: mj_forward changes 
 ctrl stays the user's, a timestep the coupling cannot follow is warned at the first step."""
 
 import logging
+import os
 import re
 import subprocess
 import sys
@@ -378,3 +379,33 @@ def test_the_hand_written_two_muscle_example_of_the_docs_loads_and_steps():
     callbacks.check(model, data)
     assert -data.actuator_force[flexor.force_out] > 50.0
     assert data.qpos[0] > 0.05  # the flexor (coef -0.008) turns the hinge positive
+
+
+def test_a_step_allocates_nothing():
+    """Was four heap allocations per muscle step (the parameter decode, the step's three
+    outputs)."""
+    code = """
+        import mujoco
+        from numba.core.runtime import rtsys
+        from forearm_sim import models
+        from forearm_sim.coupling import callbacks
+        m = models.load_wrist()
+        d = mujoco.MjData(m)
+        callbacks.initialize(m, d)
+        for h in callbacks.muscles_of(m):
+            d.ctrl[h.stimulation_ctrl] = 0.6
+        for _ in range(10):
+            mujoco.mj_step(m, d)
+        before = rtsys.get_allocation_stats()
+        for _ in range(200):
+            mujoco.mj_step(m, d)
+        after = rtsys.get_allocation_stats()
+        callbacks.check(m, d)
+        print(after.alloc - before.alloc, after.free - before.free)
+    """
+    env = {**os.environ, "NUMBA_NRT_STATS": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, env=env
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["0", "0"]
