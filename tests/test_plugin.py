@@ -223,8 +223,18 @@ def test_a_copied_muscle_without_its_numeric_is_refused_naming_it():
             "has no actuator <muscle>_stimulation",
         ),
         ('<general name="fpl" tendon="fpl"', '<general name="fpl" tendon="fpl" gear="2"', "gear 1"),
+        (
+            'tendon="fpl" actdim="1"/>',
+            'tendon="fpl"/>',
+            "must act on a tendon with actdim 1",
+        ),
+        (
+            '<numeric name="forearm_sim:fpl"',
+            '<numeric name="forearm_sim_fpl"',
+            "has no custom numeric forearm_sim:<muscle>",
+        ),
     ],
-    ids=["no actearly", "no cc actuator", "no stimulation", "gear 2"],
+    ids=["no actearly", "no cc actuator", "no stimulation", "gear 2", "no actdim", "no numeric"],
 )
 def test_missing_or_wrong_parts_are_refused_at_load_naming_the_muscle(old, new, said):
     xml = _edited(_thumb_xml(), old, new)
