@@ -513,6 +513,78 @@ def test_an_mvc_cut_short_while_its_torque_still_rises_is_refused(copy, capsys, 
     )
 
 
+def _one_trial(copy: Path, folder: Path, trial: str) -> Path:
+    """``folder`` made a session of ``copy``'s trial ``trial`` alone (its file, its row)."""
+    lines = (copy / "trials.csv").read_text().splitlines()
+    header = next(s for s in lines if s.startswith("trial,"))
+    row = next(s for s in lines if s.startswith(f"{trial},"))
+    folder.mkdir()
+    (folder / "trials.csv").write_text(f"{header}\n{row}\n")
+    shutil.copy(copy / row.split(",")[1], folder)
+    return folder / row.split(",")[1]
+
+
+def _wobbled(path: Path, amplitude: float, hz: float, phase: float) -> None:
+    """The torque of ``path`` times 1 + amplitude sin(2 pi hz t + phase)."""
+    _rewrite(
+        path,
+        lambda h, rows: [
+            [r[0], r[1], r[2] * (1 + amplitude * math.sin(2 * math.pi * hz * r[0] + phase)), r[3]]
+            for r in rows
+        ],
+    )
+
+
+def test_an_mvc_whose_effort_wobbles_reads_at_any_phase_and_frequency(copy, tmp_path):
+    """Real MVCs fluctuate by a few percent. The plateau check (1 % over 0.1 s) refused a
+    whole MVC wobbling by +-1.5 % at 2 Hz ("1.7 % above the 100 ms before"); every
+    +-2.5 % wobble at 1-4 Hz, at any phase, must read."""
+    one = tmp_path / "one"
+    path = _one_trial(copy, one, "mvc_30deg")
+    original = path.read_text()
+    cases = [(0.015, 2.0, 4.99)] + [
+        (0.025, hz, phase)
+        for hz in (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)
+        for phase in np.linspace(0, 2 * math.pi, 12, endpoint=False)
+    ]
+    for amplitude, hz, phase in cases:
+        path.write_text(original)
+        _wobbled(path, amplitude, hz, phase)
+        (trial,) = read_session(one).trials  # raises on a refusal
+        assert trial.name == "mvc_30deg"
+
+
+def test_the_reported_wobbling_mvc_is_estimated(copy, capsys, tmp_path):
+    """The reviewer's case through estimate: mvc_30deg.csv times
+    1 + 0.015 sin(2 pi 2 t + 4.99) was refused as cut short."""
+    _wobbled(copy / "mvc_30deg.csv", 0.015, 2.0, 4.99)
+    rc, err = _estimate_rc(capsys, copy, tmp_path / "out")
+    assert rc == 0, err
+
+
+def test_a_slower_muscles_short_mvc_is_refused_naming_both_causes(copy, capsys, tmp_path):
+    """`subject --changes hill_b=-0.8` (a slower muscle) records 0.7 s MVCs too short for
+    it to reach its plateau: at 990b7a4 its session was estimated with Po 10 % low; it is
+    refused, and the message may not blame a cut recording alone."""
+    from forearm_sim.io.output import write_csv
+
+    base = registry.muscle("fpl").musculotendon()
+    changes = subject._absolute(base, {"hill_b": -0.8})  # as subject.write_session
+    rec = subject.mvc_trial(30.0, changes=changes)
+    rng = np.random.default_rng(0)
+    write_csv(copy / "mvc_30deg.csv", subject._measured(rec, rng, subject.NOISE_TORQUE_NM))
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        "mvc_30deg.csv",
+        "column 'torque_Nm'",
+        "still rising at the end of the recording",
+        "the MVC did not reach its plateau: the recording was cut short, or the contraction "
+        "was too short for this muscle",
+    )
+
+
 def test_a_trial_file_cut_mid_line_is_refused_as_cut_short(copy, capsys, tmp_path):
     f = copy / "qr_0.75Nm_30deg_0.60.csv"
     text = f.read_text()
@@ -563,6 +635,43 @@ def test_one_recording_named_by_two_rows_is_refused_naming_both(copy, capsys, tm
         f"trials.csv, line {lines[second]}, column 'file'",
         f"is the file of trial {first!r} (line {lines[first]})",
         "one file per trial",
+    )
+
+
+def test_a_copy_of_one_recording_over_another_is_refused_naming_both(copy, capsys, tmp_path):
+    """`cp` of a trial file over another is one recording twice, yet another inode."""
+    first, second = "st_0.25Nm_03deg_stretch_1", "st_0.25Nm_03deg_stretch_2"
+    shutil.copyfile(copy / f"{first}.csv", copy / f"{second}.csv")
+    lines = _index_lines(copy)
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        f"trials.csv, line {lines[second]}, column 'file'",
+        f"trial file '{second}.csv' has the same contents as trial {first!r}'s "
+        f"(line {lines[first]})",
+        "one recording per trial",
+    )
+
+
+def test_a_trials_csv_leading_out_of_the_session_is_refused(copy, capsys, tmp_path):
+    """Trial files must resolve inside the session folder; its index must too (a link to
+    a folder inside it reads)."""
+    inside = copy / "meta" / "trials.csv"
+    inside.parent.mkdir()
+    (copy / "trials.csv").rename(inside)
+    (copy / "trials.csv").symlink_to(inside)
+    assert len(read_session(copy).trials) == 203
+    outside = tmp_path / "elsewhere.csv"
+    inside.rename(outside)
+    (copy / "trials.csv").unlink()
+    (copy / "trials.csv").symlink_to(outside)
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        f"{copy / 'trials.csv'}: leads out of the session folder (a link to {outside.resolve()})",
+        "the index must lie inside the folder",
     )
 
 
@@ -704,6 +813,60 @@ def test_an_implausible_moment_arm_is_refused_by_the_force_it_implies(
     assert rc == 2 and not out.exists(), err
     assert f"over the moment arm {mm} mm implies a maximal force of {force}" in err, err
     assert "outside the range plausible for a human FPL (30-600 N" in err, err
+
+
+def _scale_mvcs(folder: Path, factor: float) -> None:
+    for f in folder.glob("mvc_*.csv"):
+        _rewrite(f, lambda h, rows: [[r[0], r[1], factor * r[2], r[3]] for r in rows])
+
+
+def _estimate_json(out: Path) -> dict:
+    return json.loads((out / "estimate.json").read_text())
+
+
+def test_a_po_outside_the_plausible_range_is_estimated_with_allow_implausible(
+    copy, capsys, tmp_path
+):
+    """MVCs 4.5 times the subject's (6.2 N m, Po 725 N at 8.6 mm): refused, naming
+    --allow-implausible, which reads the session as it is and notes the force."""
+    _scale_mvcs(copy, 4.5)
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        "implies a maximal force of 725 N, outside the range plausible for a human FPL",
+        "--allow-implausible reads the session as it is",
+    )
+    out = tmp_path / "allowed"
+    rc, err = _estimate_rc(capsys, copy, out, "--allow-implausible")
+    assert rc == 0, err
+    result = _estimate_json(out)
+    po = next(e["value"] for e in result["estimates"] if e["name"] == "max_isometric_force")
+    assert po == pytest.approx(725, rel=0.02)
+    assert any("725 N, outside" in n and "--allow-implausible" in n for n in result["notes"])
+
+
+def test_torques_beyond_10_nm_are_read_with_allow_implausible(copy, capsys, tmp_path):
+    """The 10 N m limit is a judgement (a unit error is likely), not an impossibility:
+    --allow-implausible reads MVCs of 11 N m, in the library as in the CLI."""
+    from forearm_sim.io.muscle_file import implausible_allowed
+
+    _scale_mvcs(copy, 8.0)
+    _refused(
+        capsys,
+        tmp_path,
+        copy,
+        "column 'torque_Nm'",
+        "is beyond 10 N m",
+        "--allow-implausible reads the session as it is",
+    )
+    with pytest.raises(InputFileError, match="is beyond 10 N m"):
+        read_session(copy)
+    assert len(read_session(copy, allow_implausible=True).trials) == 203
+    with implausible_allowed():
+        assert len(read_session(copy).trials) == 203
+    rc, err = _estimate_rc(capsys, copy, tmp_path / "allowed", "--allow-implausible")
+    assert rc == 0, err
 
 
 @pytest.mark.parametrize("noise", [0.05, 0.2])

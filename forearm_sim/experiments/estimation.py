@@ -61,7 +61,7 @@ from scipy import optimize, signal
 from forearm_sim import registry, thesis
 from forearm_sim.errors import ParameterError
 from forearm_sim.experiments.stiffness import recovered_fibre_stiffness
-from forearm_sim.io.session import Protocol, Session, Trial
+from forearm_sim.io.session import Protocol, Session, Trial, implausible_allowed
 from forearm_sim.muscle import curves, plausibility
 from forearm_sim.muscle.musculotendon import Musculotendon
 from forearm_sim.muscle.parameters import MuscleParameters, Note, Provenance
@@ -572,6 +572,7 @@ def estimate(
     bootstrap: int = BOOTSTRAP,
     seed: int = 0,
     muscle_file=None,
+    allow_implausible: bool | None = None,
 ) -> Result:
     """The subject's muscle from a session (see the module docstring).
 
@@ -582,20 +583,28 @@ def estimate(
             start from instead of the registered one (geometry kept).
         bootstrap: Resamples for the confidence intervals (0: none).
         seed: The bootstrap's seed.
+        allow_implausible: Estimate from MVCs whose largest force lies outside
+            :data:`PLAUSIBLE_PO_N` (noted in the result; else refused), and read
+            ``muscle_file`` as it is; None: as the command's ``--allow-implausible``
+            (:func:`forearm_sim.io.session.implausible_allowed`).
 
     Raises:
         EstimationError: what cannot be identified, naming the session's index and the
             protocol; a fit that did not converge.
     """
     try:
-        return _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file)
+        return _estimate(
+            session, moment_arm, muscle, bootstrap, seed, muscle_file, allow_implausible
+        )
     except EstimationError as exc:
         if str(session.index) in str(exc):
             raise
         raise EstimationError(f"{session.index}: {exc}") from None
 
 
-def _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file) -> Result:
+def _estimate(
+    session, moment_arm, muscle, bootstrap, seed, muscle_file, allow_implausible
+) -> Result:
     if not (math.isfinite(moment_arm) and 1e-4 <= moment_arm <= 0.1):
         raise ParameterError(
             f"moment_arm must be in [0.1, 100] mm, got {moment_arm * 1e3!r} mm", "moment_arm"
@@ -614,7 +623,7 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file) -> Resu
     if muscle_file is not None:
         from forearm_sim.io.muscle_file import read_muscle_file
 
-        own = read_muscle_file(muscle_file)
+        own = read_muscle_file(muscle_file, allow_implausible=allow_implausible)
         if own.name != entry.name:
             raise ParameterError(
                 f"muscle_file {str(muscle_file)!r} holds {own.name}, not {entry.name}",
@@ -643,14 +652,19 @@ def _estimate(session, moment_arm, muscle, bootstrap, seed, muscle_file) -> Resu
     mp = mvc_points(mvc, r)
     largest = float(mp["force_N"].max())
     if not PLAUSIBLE_PO_N[0] <= largest <= PLAUSIBLE_PO_N[1]:  # before a fit fails on it
-        raise EstimationError(
-            f"{where}: protocol mvc: the MVCs' largest torque, {largest * r:.3g} N m, over the "
-            f"moment arm {r * 1e3:g} mm implies a maximal force of {largest:.4g} N, outside "
-            f"the range plausible for a human FPL ({PLAUSIBLE_PO_N[0]:g}-"
-            f"{PLAUSIBLE_PO_N[1]:g} N; the thesis's subject: {thesis.FPL_MAX_ISOMETRIC_FORCE:g}"
-            f" N, 1.39 N m over {thesis.FPL_IP_MOMENT_ARM * 1e3:g} mm): is the moment arm "
-            "right (--moment-arm-mm, in mm)?"
+        implausible = (
+            f"the MVCs' largest torque, {largest * r:.3g} N m, over the moment arm "
+            f"{r * 1e3:g} mm implies a maximal force of {largest:.4g} N, outside the range "
+            f"plausible for a human FPL ({PLAUSIBLE_PO_N[0]:g}-{PLAUSIBLE_PO_N[1]:g} N; the "
+            f"thesis's subject: {thesis.FPL_MAX_ISOMETRIC_FORCE:g} N, 1.39 N m over "
+            f"{thesis.FPL_IP_MOMENT_ARM * 1e3:g} mm)"
         )
+        if not implausible_allowed(allow_implausible):
+            raise EstimationError(
+                f"{where}: protocol mvc: {implausible}: is the moment arm right "
+                "(--moment-arm-mm, in mm)? --allow-implausible reads the session as it is"
+            )
+        notes.append(f"protocol mvc: {implausible}; read as it is (--allow-implausible)")
     po, peak, ws, wl = fit_force_length(mp, base, r=r, theta_ref=theta_ref)
     fl_ref = fl_reference_from_peak(peak, r=r, lo=lo, theta_ref=theta_ref)
 

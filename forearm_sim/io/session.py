@@ -38,8 +38,10 @@ from __future__ import annotations
 import csv
 import dataclasses
 import enum
+import hashlib
 import math
 import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -180,11 +182,16 @@ class Session:
         return [self.index, *(t.path for t in self.trials)]
 
 
-def read_session(folder, *, max_duration: float = tables.MAX_DURATION_S) -> Session:
+def read_session(
+    folder, *, max_duration: float = tables.MAX_DURATION_S, allow_implausible: bool | None = None
+) -> Session:
     """Reads ``folder/trials.csv`` and every trial file it names, checking each.
 
     Args:
         max_duration: The longest trial accepted, s (``--max-duration``).
+        allow_implausible: Read torques beyond :data:`MAX_TORQUE_NM` as they are (else
+            refused as a unit error); None: as the command's ``--allow-implausible``
+            (:func:`implausible_allowed`).
 
     Raises:
         InputFileError: naming the file, line and column of the first problem: a missing
@@ -201,9 +208,17 @@ def read_session(folder, *, max_duration: float = tables.MAX_DURATION_S) -> Sess
         raise InputFileError(folder, "is not a session folder (no such folder)")
     if not os.path.lexists(index):
         raise InputFileError(index, "missing: a session folder needs an index of its trials")
+    real = folder.resolve()
+    if real not in index.resolve().parents:  # as its trial files must
+        raise InputFileError(
+            index,
+            f"leads out of the session folder (a link to {index.resolve()}): the index must "
+            "lie inside the folder, as its trial files must, so the session moves as one",
+        )
     rows = _read_index(index)
+    allowed = implausible_allowed(allow_implausible)
     trials = []
-    names, by_file = set(), {}
+    names, by_file, sizes = set(), {}, {}
     for line, row in rows:  # names and files first: a duplicate is the index's error
         if row["trial"] in names:
             raise InputFileError(
@@ -231,11 +246,47 @@ def read_session(folder, *, max_duration: float = tables.MAX_DURATION_S) -> Sess
                 column="file",
             )
         by_file[key] = (row["trial"], row["file"], line)
+        inside = (
+            not Path(row["file"]).is_absolute() and real in (folder / row["file"]).resolve().parents
+        )
+        if stat.S_ISREG(st.st_mode) and inside:  # else _read_trial refuses it unread
+            sizes.setdefault(st.st_size, []).append((folder / row["file"], row, line))
+    _check_copies(index, sizes)
     for line, row in rows:
-        trials.append(_read_trial(folder, index, line, row, max_duration))
+        trials.append(_read_trial(folder, index, line, row, max_duration, allowed))
     if not trials:
         raise InputFileError(index, "lists no trials")
     return Session(folder, tuple(trials))
+
+
+def _check_copies(index: Path, sizes: dict) -> None:
+    """One recording per trial by content too: a file copied over another (``cp``) is the
+    same recording under two names. Only files of one size can be equal, so the others are
+    not read here; a file that cannot be read is _read_trial's to name."""
+    for same_size in sizes.values():
+        if len(same_size) < 2:
+            continue
+        seen = {}
+        for path, row, line in same_size:
+            digest = hashlib.sha256()
+            try:
+                with files.open_binary(path, limit=files.MAX_TABLE_BYTES, what="a table") as f:
+                    while chunk := f.read(1 << 20):
+                        digest.update(chunk)
+            except (OSError, InputFileError):
+                continue
+            key = digest.digest()
+            if key in seen:
+                trial, first = seen[key]
+                raise InputFileError(
+                    index,
+                    f"trial file {row['file']!r} has the same contents as trial {trial!r}'s "
+                    f"(line {first}): one recording per trial (a copy of a recording is no "
+                    "repeat of it)",
+                    line=line,
+                    column="file",
+                )
+            seen[key] = (row["trial"], line)
 
 
 def _read_index(index: Path) -> list[tuple[int, dict]]:
@@ -291,7 +342,9 @@ def _number(index, line, row, column) -> float | None:
     return None if text == "" else tables.cell_number(index, text, line, column)
 
 
-def _read_trial(folder: Path, index: Path, line: int, row: dict, max_duration: float) -> Trial:
+def _read_trial(
+    folder: Path, index: Path, line: int, row: dict, max_duration: float, allowed: bool
+) -> Trial:
     try:
         protocol = Protocol(row["protocol"])
     except ValueError:
@@ -353,7 +406,7 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict, max_duration: f
                 index, f"must be >= 0, got {values[column]:g}", line=line, column=column
             )
     for column in ("hold_torque_Nm", "step_torque_Nm"):
-        if values[column] is not None and values[column] > MAX_TORQUE_NM:
+        if values[column] is not None and values[column] > MAX_TORQUE_NM and not allowed:
             raise InputFileError(
                 index,
                 TORQUE_UNITS.format(what=f"{values[column]:g} N m", limit=MAX_TORQUE_NM),
@@ -412,7 +465,7 @@ def _read_trial(folder: Path, index: Path, line: int, row: dict, max_duration: f
                 raise table.error("must be a finite number", row=int(bad[0]), column=column)
     torque = table.columns["torque_Nm"]
     k = int(np.argmax(np.abs(torque)))
-    if abs(torque[k]) > MAX_TORQUE_NM:
+    if abs(torque[k]) > MAX_TORQUE_NM and not allowed:
         raise table.error(
             TORQUE_UNITS.format(what=f"|torque| {abs(torque[k]):g} N m", limit=MAX_TORQUE_NM),
             row=k,
@@ -465,8 +518,21 @@ MAX_TORQUE_NM = 10.0
 TORQUE_UNITS = (
     "{what} is beyond {limit:g} N m, and a human FPL's maximal torque at the IP joint is "
     "about 1-2 N m (the thesis's 1.39 N m): is the torque in N mm (1000 times) or N cm (100 "
-    "times)? Torques are in N m"
+    "times)? Torques are in N m (--allow-implausible reads the session as it is)"
 )
+
+
+def implausible_allowed(given: bool | None = None) -> bool:
+    """Whether values outside the plausible ranges are read as they are: ``given``, or
+    where None, the command's ``--allow-implausible`` (the CLI sets it for the whole
+    command, as :func:`forearm_sim.io.muscle_file.implausible_allowed`)."""
+    if given is not None:
+        return bool(given)
+    from forearm_sim.io import muscle_file
+
+    # The context variable behind muscle_file.implausible_allowed(): one deliberate
+    # choice covers the command's muscle file and its session alike.
+    return muscle_file._allow_implausible.get()
 
 
 def _cut_short(exc: InputFileError) -> InputFileError:
@@ -503,10 +569,17 @@ STEP_REACHED = 0.5  # a quick release's torque must go at least half-way to its 
 RELEASE_AFTER_S = 0.05  # s a quick release's file must cover after the step
 STRETCH_AFTER_S = 0.003  # s after a stretch's ramp: the static window's end
 # An MVC's plateau: its last PLATEAU_S may not average more than PLATEAU_RISE above the
-# PLATEAU_S before (a torque still rising at the end is a contraction cut short: half of
-# the virtual subject's 0.7 s MVC ends 1.6 % below its plateau, rising 3 % per 0.1 s).
-PLATEAU_S = 0.1
-PLATEAU_RISE = 0.01
+# PLATEAU_S before. A torque still rising at the end is a plateau not reached: the virtual
+# subject's 0.7 s MVC at 30 deg cut at 0.35 s (half) reads 248 %, at 0.45 s 31 % (its best
+# 0.2 s 2.9 % below the plateau), at 0.5 s 11 % (1.0 %), at 0.55 s 3.7 % (0.4 %); whole,
+# 0.1-0.2 %. The slower muscle of `subject --changes hill_b=-0.8` ends its 0.7 s MVCs at
+# 8.6-10 % (estimated, they gave Po 10 % low). Effort wobbles: a sinusoid of amplitude A
+# moves the two windows' means apart by at most 1.45 A (at 2.5 Hz for 0.15 s windows,
+# less at any other frequency), so a whole MVC wobbling by +-2.5 % at 1-4 Hz, any phase,
+# reads at most 3.9 % (+-4 %: 5.8 %). Real MVCs fluctuate by a few percent: a 1 % limit
+# over 0.1 s windows refused a +-1.5 % wobble at 2 Hz.
+PLATEAU_S = 0.15
+PLATEAU_RISE = 0.06
 # A hold's torque noise (per sample, over the samples before the step or ramp) may be at
 # most this fraction of the hold. On the virtual subject's 0.2 N m holds, 10 times its
 # noise reads 6-11 % and Hill's a comes out 8 % high; 15 times, 9-17 % and 11 %; 25 times,
@@ -592,18 +665,22 @@ def movement_onset(trial: Trial) -> Onset | None:
 def _check_plateau(trial: Trial, table: tables.Table) -> None:
     """An MVC's torque must have reached its plateau by the end of the recording."""
     t, torque = trial.time, trial.torque
-    n = int(round(PLATEAU_S / float(np.median(np.diff(t)))))
-    if n < 1 or torque.size < 2 * n:
-        return  # shorter than the windows: the estimate refuses it as too short
+    # A recording shorter than the two windows is judged by its two halves (one shorter
+    # than the estimate's 0.2 s plateau window is refused there).
+    n = min(int(round(PLATEAU_S / float(np.median(np.diff(t))))), torque.size // 2)
+    if n < 2:
+        return
     last, before = float(torque[-n:].mean()), float(torque[-2 * n : -n].mean())
     noise = 6.0 * _noise(torque[-2 * n :]) * math.sqrt(2.0 / n)  # of the means' difference
-    if last - before > PLATEAU_RISE * abs(last) + noise:
+    if last - before > PLATEAU_RISE * abs(before) + noise:
+        ms = n * float(np.median(np.diff(t))) * 1e3
+        above = f"{100 * (last / before - 1):.1f} %" if before > 0 else f"{last - before:.3g} N m"
         raise table.error(
-            f"the torque is still rising at the end of the recording: its last "
-            f"{PLATEAU_S * 1e3:g} ms average {last:.4g} N m, {100 * (last / before - 1):.1f} % "
-            f"above the {PLATEAU_S * 1e3:g} ms before (a plateau holds within "
-            f"{100 * PLATEAU_RISE:g} %), so the MVC's plateau is not in the file: was the "
-            "recording cut short?",
+            f"the torque is still rising at the end of the recording: its last {ms:.0f} ms "
+            f"average {last:.4g} N m, {above} above the {ms:.0f} ms before (a plateau holds "
+            f"within {100 * PLATEAU_RISE:g} %, effort fluctuations included), so the MVC did "
+            "not reach its plateau: the recording was cut short, or the contraction was too "
+            "short for this muscle",
             row=torque.size - 1,
             column="torque_Nm",
         )
