@@ -1,7 +1,8 @@
 """Fuzz (issue 29): mutated sessions through ``read_session`` and ``forearm-sim estimate``.
 
 A session of the virtual subject (11 MVCs, 32 quick releases at two efforts, 4 stretches:
-estimated in about 0.3 s) is copied and mutated the ways a lab's files go wrong:
+estimated in about 0.3 s; written with a manifest, as `forearm-sim subject` writes it) is
+copied as it is or mutated the ways a lab's files go wrong:
 ``trials.csv`` and trial files truncated at any byte, columns and rows duplicated or
 dropped, cells made empty, NaN, huge or not numbers, units swapped (N mm, radians, ms),
 a byte-order mark, CRLF line ends, trial paths that are missing, outside the folder, a
@@ -11,10 +12,15 @@ The property: ``read_session`` returns a session or raises an InputFileError nam
 file of the session; ``estimate`` (``forearm_sim.cli.main``, in-process) exits 0 with a
 result (diagnostics.csv listing every trial) or 2 with a message naming the session or an
 option; no other exception, no example over its deadline, and no input file changed
-(every file's bytes and every link's target hashed before and after).
+(every file's bytes and every link's target hashed before and after). Half of the
+estimates write beside the session; the others give ``--out`` a spelling that overlaps it
+(``.`` run inside the session, the session itself, a folder inside it, ``session/..``, a
+link to it), which must exit 2 naming ``--out`` as holding or lying inside what the run
+reads, before any work: an ``--out`` beside the session could never change it, so that
+alone would not test the property.
 
-``SESSION_FUZZ_EXAMPLES`` sets the examples per test (default 40: about 30 s here with the
-session's recording).
+``SESSION_FUZZ_EXAMPLES`` sets the examples per test (default 40, twice that for the
+estimate's: about 30 s here with the session's recording).
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ from hypothesis import strategies as st
 from forearm_sim.cli import main
 from forearm_sim.errors import InputFileError
 from forearm_sim.experiments import subject
+from forearm_sim.io.output import run_output
 from forearm_sim.io.session import read_session
 
 EXAMPLES = int(os.environ.get("SESSION_FUZZ_EXAMPLES", "40"))
@@ -55,23 +62,32 @@ BAD_CELLS = ["", " ", "nan", "inf", "-inf", "1e308", "-1e308", "abc", "1,5", '"0
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory) -> Path:
-    """The small session, checked to estimate (rc 0), which also warms the imports up."""
+    """The small session, checked to estimate (rc 0), which also warms the imports up. It
+    is written as `forearm-sim subject --out` writes, with a complete manifest: the tool
+    would take such a folder for its own results and replace it, were --out not checked
+    against the run's inputs (the issue's `estimate S --out S`)."""
     full = tmp_path_factory.mktemp("full")
     subject.write_session(full, seed=2)
-    small = tmp_path_factory.mktemp("small")
-    lines = (full / "trials.csv").read_text().splitlines()
-    kept = [s for s in lines[2:] if s.startswith(KEEP)]
-    (small / "trials.csv").write_text("\n".join([*lines[:2], *kept]) + "\n")
-    for s in kept:
-        shutil.copy(full / s.split(",")[1], small)
+    small = tmp_path_factory.mktemp("small") / "s"
+    with run_output(small, command="forearm-sim subject (the fuzz's small session)") as d:
+        lines = (full / "trials.csv").read_text().splitlines()
+        kept = [s for s in lines[2:] if s.startswith(KEEP)]
+        (d / "trials.csv").write_text("\n".join([*lines[:2], *kept]) + "\n")
+        for s in kept:
+            shutil.copy(full / s.split(",")[1], d)
+    assert (small / "manifest.json").is_file()
     rc, err = _estimate(small, tmp_path_factory.mktemp("warm") / "out")
     assert rc == 0, err
     return small
 
 
-def _estimate(folder: Path, out: Path) -> tuple[int, str]:
+def _estimate(folder, out, *, cwd: Path | None = None) -> tuple[int, str]:
     err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+    with (
+        contextlib.redirect_stderr(err),
+        contextlib.redirect_stdout(io.StringIO()),
+        contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext(),
+    ):
         try:
             rc = main(["estimate", str(folder), "--out", str(out), "--bootstrap", "0"])
         except SystemExit as exc:  # argparse's own refusals
@@ -234,7 +250,7 @@ def mutated(draw, base: Path) -> tuple[Path, dict, list[str]]:
     folder = root / "s"
     shutil.copytree(base, folder)
     done = []
-    for _ in range(draw(st.integers(1, 3))):
+    for _ in range(draw(st.integers(0, 3))):  # 0: the session as written, manifest valid
         target = draw(st.sampled_from(["index", "trial", "trial", "repoint"]))
         if target == "repoint":
             repoint(folder, draw)
@@ -258,6 +274,10 @@ FUZZ = settings(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 
+# Half of the estimate's examples overlap --out with the session (refused at once): twice
+# the examples keep as many estimates beside it.
+FUZZ_OUT = settings(FUZZ, max_examples=2 * EXAMPLES)
+
 
 def _names_the_session(message: str, folder: Path) -> bool:
     return str(folder) in message
@@ -279,15 +299,42 @@ def test_read_session_returns_or_names_a_file_of_the_session(base, data):
         shutil.rmtree(folder.parent)
 
 
-@FUZZ
+# --out spellings that hold or lie inside the session (the issue's `estimate S --out S`
+# and `cd S; estimate . --out .` deleted the whole session).
+OVERLAPS = ("dot", "itself", "inside", "parent", "link")
+
+
+def _out(folder: Path, case: str) -> tuple[str, str, Path | None]:
+    """(SESSION, --out, the working folder) as ``case`` spells them."""
+    root = folder.parent
+    if case == "link":
+        (root / "link").symlink_to(folder, target_is_directory=True)
+    return {
+        "sibling": (str(folder), str(root / "out"), None),
+        "dot": (".", ".", folder),
+        "itself": (str(folder), str(folder), None),
+        "inside": (str(folder), str(folder / "x"), None),
+        "parent": (str(folder), f"{folder}/..", None),
+        "link": (str(folder), str(root / "link"), None),
+    }[case]
+
+
+@FUZZ_OUT
 @given(data=st.data())
 def test_estimate_exits_0_or_2_naming_the_place_and_changes_no_input(base, data):
     folder, before, ops = data.draw(mutated(base))
+    case = data.draw(st.one_of(st.just("sibling"), st.sampled_from(OVERLAPS)), label="out")
+    session, given, cwd = _out(folder, case)
     out = folder.parent / "out"
     try:
-        rc, err = _estimate(folder, out)
+        rc, err = _estimate(session, given, cwd=cwd)
+        assert "Traceback" not in err, (ops, case, err)
+        assert _fingerprint(folder) == before, (ops, case, rc, err)
+        if case != "sibling":
+            assert rc == 2, (ops, case, rc, err)
+            assert f"{given}: " in err and "which this run reads" in err, (ops, case, err)
+            return
         assert rc in (0, 2), (ops, rc, err)
-        assert "Traceback" not in err, (ops, err)
         if rc == 2:
             assert _names_the_session(err, folder) or "--" in err, (ops, err)
             assert not out.exists(), ops
