@@ -673,6 +673,10 @@ def test_a_trials_csv_leading_out_of_the_session_is_refused(copy, capsys, tmp_pa
         f"{copy / 'trials.csv'}: leads out of the session folder (a link to {outside.resolve()})",
         "the index must lie inside the folder",
     )
+    (copy / "trials.csv").unlink()
+    (copy / "trials.csv").symlink_to("trials.csv")  # a loop: named, no traceback
+    with pytest.raises(InputFileError, match="trials.csv"):
+        read_session(copy)
 
 
 def test_a_duplicated_column_in_trials_csv_is_refused(copy, capsys, tmp_path):

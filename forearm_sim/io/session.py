@@ -208,11 +208,12 @@ def read_session(
         raise InputFileError(folder, "is not a session folder (no such folder)")
     if not os.path.lexists(index):
         raise InputFileError(index, "missing: a session folder needs an index of its trials")
-    real = folder.resolve()
-    if real not in index.resolve().parents:  # as its trial files must
+    # realpath, not resolve(): a loop of links raises no RuntimeError (files names it).
+    real, target = Path(os.path.realpath(folder)), Path(os.path.realpath(index))
+    if real not in target.parents:  # as its trial files must
         raise InputFileError(
             index,
-            f"leads out of the session folder (a link to {index.resolve()}): the index must "
+            f"leads out of the session folder (a link to {target}): the index must "
             "lie inside the folder, as its trial files must, so the session moves as one",
         )
     rows = _read_index(index)
@@ -247,7 +248,8 @@ def read_session(
             )
         by_file[key] = (row["trial"], row["file"], line)
         inside = (
-            not Path(row["file"]).is_absolute() and real in (folder / row["file"]).resolve().parents
+            not Path(row["file"]).is_absolute()
+            and real in Path(os.path.realpath(folder / row["file"])).parents
         )
         if stat.S_ISREG(st.st_mode) and inside:  # else _read_trial refuses it unread
             sizes.setdefault(st.st_size, []).append((folder / row["file"], row, line))
