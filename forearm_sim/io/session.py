@@ -195,7 +195,8 @@ def read_session(
 
     Raises:
         InputFileError: naming the file, line and column of the first problem: a missing
-            index or trial file, a file named by two rows (by any path or link), a
+            index or trial file, an index leading out of the folder, a file named by two
+            rows (by any path or link) or copied over another (the same bytes), a
             duplicated column, an unknown protocol or direction, a missing or non-numeric
             condition, time that does not increase, torque of the wrong sign (a flexor's
             hold must read positive) or of an implausible size (a unit error), a file cut
