@@ -661,8 +661,9 @@ def _implausible_option(parser) -> None:
     parser.add_argument(
         "--allow-implausible",
         action="store_true",
-        help="read a muscle file whose values lie outside the plausible ranges of a human "
-        "forearm muscle (docs/muscle-files.md; default: refused, naming each value)",
+        help="read a muscle file (and, for estimate, a session) whose values lie outside "
+        "the plausible ranges of a human forearm muscle (docs/muscle-files.md, "
+        "docs/estimation.md; default: refused, naming each value)",
     )
 
 

@@ -951,3 +951,33 @@ def test_the_report_names_only_the_figures_written(copy, capsys, tmp_path):
     assert "fig2_1_force_length.png" in named and "fig2_6_stiffness_force.png" not in named
     for name in named:
         assert (out / name).is_file(), name
+
+
+def test_a_session_in_newton_millimetres_read_as_it_is_gets_no_scipy_message(
+    copy, capsys, tmp_path
+):
+    """Every torque x1000 (N mm), read deliberately with --allow-implausible: scipy's
+    "Initial guess is outside of provided bounds" (the base muscle's a below a Po 1000x
+    larger) no longer leaks; the run ends in a result or in a refusal of ours."""
+    for f in copy.glob("*.csv"):
+        if f.name == "trials.csv":
+            continue
+        _rewrite(f, lambda h, rows: [[*r[:2], 1000 * r[2], *r[3:]] for r in rows])
+
+    def scale(lines):
+        k = next(i for i, s in enumerate(lines) if s.startswith("trial,"))  # the header
+        header = lines[k].split(",")
+        cols = [header.index(c) for c in ("hold_torque_Nm", "step_torque_Nm") if c in header]
+        out = lines[: k + 1]
+        for s in lines[k + 1 :]:
+            cells = s.split(",")
+            for i in cols:
+                if cells[i]:
+                    cells[i] = repr(1000 * float(cells[i]))
+            out.append(",".join(cells))
+        return out
+
+    _edit_index(copy, scale)
+    rc, err = _estimate_rc(capsys, copy, tmp_path / "o", "--allow-implausible")
+    assert rc in (0, 2), err
+    assert "Initial guess" not in err, err

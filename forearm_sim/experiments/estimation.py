@@ -507,6 +507,9 @@ def fit_hill(points: dict, po: float, base: MuscleParameters, *, fit_saturation:
     p0 = [base.hill_a, base.hill_b] + ([base.eccentric_saturation] if fit_saturation else [])
     lo = [1e-3 * po, 1e-4] + ([1.0 + 1e-6] if fit_saturation else [])
     hi = [100.0 * po, 100.0] + ([10.0] if fit_saturation else [])
+    # The base muscle's a may lie outside the bounds of this Po (a session read with
+    # --allow-implausible): start inside them (scipy refuses otherwise, in its words).
+    p0 = [min(max(x, 1.000001 * low), 0.999999 * high) for x, low, high in zip(p0, lo, hi)]
     fit = optimize.least_squares(
         residual, p0, bounds=(lo, hi), x_scale=[po, 0.1] + ([0.1] if fit_saturation else [])
     )
