@@ -46,8 +46,6 @@ _LAZY = {
     "muscle": ("forearm_sim.muscle", None),  # callable: muscle("fpl") is muscle.by_name
     "registry": ("forearm_sim.registry", None),
     "models": ("forearm_sim.models", None),
-    "load_model": ("forearm_sim.models", "load"),
-    "register_plugin": ("forearm_sim.coupling.plugin", "register"),
     "tasks": ("forearm_sim.tasks", None),
     "experiments": ("forearm_sim.experiments", None),
 }

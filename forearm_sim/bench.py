@@ -82,11 +82,16 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
     out = {}
     rig = Rig.thumb(load="medium", activation="methods")
     rig.model.opt.timestep = 5e-4
-    stim = rig.muscles["fpl"].stimulation_ctrl
+    stim = rig.muscles["fpl"].stimulation_id
 
     def hill_setup():
         rig.reset({"ip": 0.3})
         rig.data.ctrl[stim] = 0.6
+
+    out["hill_ms_per_sim_s"] = _ms_per_sim_s(
+        rig.model, rig.data, hill_setup, seconds=seconds, repeats=repeats
+    )
+    rig.close()
 
     spec = _without_hill(mjcf.thumb_spec(load="medium"))
     muscle = spec.add_actuator()
@@ -105,11 +110,9 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
         nd.qpos[0] = 0.3
         nd.ctrl[nid] = 0.6
 
-    hill, native_ms, ratio = _interleaved(
-        (rig.model, rig.data, hill_setup), (native, nd, native_setup), seconds, repeats
+    out["native_ms_per_sim_s"] = _ms_per_sim_s(
+        native, nd, native_setup, seconds=seconds, repeats=repeats
     )
-    out["hill_ms_per_sim_s"], out["native_ms_per_sim_s"] = hill, native_ms
-    rig.close()
     plain = _without_hill(mjcf.thumb_spec(load="medium")).compile()
     plain.opt.timestep = 5e-4
     pd = mujoco.MjData(plain)
@@ -121,71 +124,8 @@ def mujoco_coupling(seconds: float = 1.0, repeats: int = 5) -> dict:
         )
     finally:
         mujoco.set_mjcb_control(previous)
-    out["hill_over_native"] = ratio
-    out.update(hill_over_native_wrist(seconds=seconds, repeats=repeats))
+    out["hill_over_native"] = out["hill_ms_per_sim_s"] / out["native_ms_per_sim_s"]
     return out
-
-
-def _interleaved(first, second, seconds, repeats):
-    """(median ms per simulated s of ``first``, of ``second``, median of the per-repeat
-    ratios first / second): each a (model, data, setup), timed in turn so that load
-    from other processes falls on both alike."""
-    a, b = [], []
-    for _ in range(repeats):
-        a.append(_ms_per_sim_s(*first, seconds=seconds, repeats=1))
-        b.append(_ms_per_sim_s(*second, seconds=seconds, repeats=1))
-    ratios = np.array(a) / np.array(b)
-    return float(np.median(a)), float(np.median(b)), float(np.median(ratios))
-
-
-def hill_over_native_wrist(seconds: float = 1.0, repeats: int = 5) -> dict:
-    """The free wrist at 0.5 ms steps with its five Hill muscles stimulated at u = 0.6,
-    against the same wrist with MuJoCo's native ``<muscle>`` on the same five tendons
-    (each at its muscle's Po, the Hill muscles removed), interleaved."""
-    import mujoco
-
-    from forearm_sim import models as mjcf
-    from forearm_sim import registry
-    from forearm_sim.coupling import callbacks
-
-    names = registry.names(registry.Model.WRIST)
-    hill = mjcf.spec_from_file(mjcf.path(mjcf.WRIST)).compile()
-    hill.opt.timestep = 5e-4
-    hd = mujoco.MjData(hill)
-    hs = callbacks.muscles_of(hill)
-
-    def hill_setup():
-        mujoco.mj_resetData(hill, hd)
-        callbacks.initialize(hill, hd)
-        for h in hs:
-            hd.ctrl[h.stimulation_ctrl] = 0.6
-
-    spec = mjcf.spec_from_file(mjcf.path(mjcf.WRIST))
-    for name in names:
-        callbacks.remove_muscle(spec, name)
-        muscle = spec.add_actuator()
-        muscle.name = f"{name}_native"
-        muscle.target = name
-        muscle.trntype = mujoco.mjtTrn.mjTRN_TENDON
-        po = registry.parameters(name).max_isometric_force
-        muscle.set_to_muscle(tausmooth=0.0, force=po, range=[0.75, 1.05])
-    native = spec.compile()  # MuJoCo computes each muscle's lengthrange
-    native.opt.timestep = 5e-4
-    nd = mujoco.MjData(native)
-    ctrl = [native.actuator_ctrladr[native.actuator(f"{n}_native").id] for n in names]
-
-    def native_setup():
-        mujoco.mj_resetData(native, nd)
-        nd.ctrl[ctrl] = 0.6
-
-    h_ms, n_ms, ratio = _interleaved(
-        (hill, hd, hill_setup), (native, nd, native_setup), seconds, repeats
-    )
-    return {
-        "hill_wrist_ms_per_sim_s": h_ms,
-        "native_wrist_ms_per_sim_s": n_ms,
-        "hill_over_native_wrist": ratio,
-    }
 
 
 def run_over_bare_loop(seconds: float = 1.0, repeats: int = 7) -> dict:
@@ -201,7 +141,7 @@ def run_over_bare_loop(seconds: float = 1.0, repeats: int = 7) -> dict:
     from forearm_sim.experiments.mujoco_runs import maximal_stimulation
 
     rig = Rig.thumb(load="medium", activation="methods", timestep=5e-4)
-    stim = rig.muscles["fpl"].stimulation_ctrl
+    stim = rig.muscles["fpl"].stimulation_id
     n = int(round(seconds / rig.model.opt.timestep))
     u = stimulation_schedule(
         *maximal_stimulation(seconds), rig.muscles["fpl"].muscle.activation.delay
@@ -299,7 +239,7 @@ def rollout_speedup(trials: int = 64, seconds: float = 1.0, repeats: int = 3) ->
         states.append(s)
     states = np.array(states)
     control = np.zeros((1, n, model.nu))
-    control[..., rig.muscles["fpl"].stimulation_ctrl] = 1.0
+    control[..., rig.muscles["fpl"].stimulation_id] = 1.0
 
     timings = {}
     results = {}
@@ -423,7 +363,7 @@ def wrist_muscles(seconds: float = 1.0, repeats: int = 5) -> dict:
     from forearm_sim.coupling import callbacks
 
     def wrist(keep):
-        spec = mjcf.spec_from_file(mjcf.path(mjcf.WRIST))
+        spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
         for name in registry.names(registry.Model.WRIST):
             if name not in keep:
                 callbacks.remove_muscle(spec, name)
@@ -442,7 +382,7 @@ def wrist_muscles(seconds: float = 1.0, repeats: int = 5) -> dict:
             mujoco.mj_resetData(model, data)
             callbacks.initialize(model, data)
             for h in hs:
-                data.ctrl[h.stimulation_ctrl] = 0.6
+                data.ctrl[h.stimulation_id] = 0.6
 
         out[f"{key}_ms_per_sim_s"] = _ms_per_sim_s(
             model, data, setup, seconds=seconds, repeats=repeats

@@ -53,7 +53,7 @@ def thumb_spec(*, load: Load = "none") -> mujoco.MjSpec:
     """
     if load not in LOADS:
         raise ValueError(f"unknown load {load!r}; choose one of {', '.join(LOADS)}")
-    spec = spec_from_file(path(THUMB))
+    spec = mujoco.MjSpec.from_file(str(path(THUMB)))
     body = spec.body("load")
     body.explicitinertial = True
     body.mass = LOADS[load]
@@ -69,27 +69,7 @@ def load_thumb(*, load: Load = "none") -> mujoco.MjModel:
 
 def compiled(name: str) -> mujoco.MjModel:
     """A compiled shipped model by file name, e.g. ``compiled("wrist.xml")``."""
-    return load(path(name))
-
-
-def load(file: str | Path) -> mujoco.MjModel:
-    """A model file (MJCF) compiled, the Hill muscles' plugin registered first (importing
-    this module registers it); :func:`forearm_sim.coupling.plugin.explain_missing_plugin`
-    adds what to import to MuJoCo's "plugin forearm_sim.hill not found", should the
-    plugin be missing all the same (a second copy of MuJoCo's library)."""
-    try:
-        return mujoco.MjModel.from_xml_path(str(file))
-    except ValueError as exc:
-        raise _callbacks.explain_missing_plugin(exc) from None
-
-
-def spec_from_file(file: str | Path) -> mujoco.MjSpec:
-    """A model file as an editable spec (as :func:`load`: the plugin registered, its
-    absence explained)."""
-    try:
-        return mujoco.MjSpec.from_file(str(file))
-    except ValueError as exc:
-        raise _callbacks.explain_missing_plugin(exc) from None
+    return mujoco.MjModel.from_xml_path(str(path(name)))
 
 
 def load_wrist() -> mujoco.MjModel:

@@ -193,19 +193,20 @@
   </equality>
 
   <actuator>
-    <!-- FPL as a Hill muscle (forearm_sim.coupling.plugin; docs/mujoco.md): the plugin
-         instance "fpl_activation" finds its parts by name when a data is made. "fpl"
-         carries the force -F (a pull shortens the tendon), written by the plugin; the
+    <!-- FPL as a Hill muscle (forearm_sim.coupling.callbacks): "fpl" carries the force -F (a
+         pull shortens the tendon), written by the plugin instance "fpl_activation"; the
          neural stimulation u in [0, 1] is the ctrl of "fpl_stimulation"; the state
          (activation, CC length) is the act of "fpl_activation" and "fpl_cc_length". The
-         force's velocity gain (its next act, actearly: -K dt / 2, K the muscle step's
-         stiffness; its act is held at 0) makes implicitfast integrate it implicitly. The
-         parameters are the custom numeric "forearm_sim:fpl". -->
+         force's velocity gain (its act = -K dt / 2, K the muscle step's stiffness) makes
+         implicitfast integrate it implicitly. The parameters are the custom numeric
+         "forearm_sim:fpl". -->
     <general name="fpl" tendon="fpl" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" actearly="true"/>
+             dyntype="user" dynprm="19960314.0 1.0 2.0" biasprm="19960314.0 1.0 2.0"/>
     <general name="fpl_stimulation" tendon="fpl" gainprm="0" ctrlrange="0 1"/>
-    <plugin name="fpl_activation" instance="fpl_activation" tendon="fpl" actdim="1"/>
-    <general name="fpl_cc_length" tendon="fpl" dyntype="user" gainprm="0"/>
+    <plugin name="fpl_activation" instance="fpl_activation" tendon="fpl" actdim="1"
+            dynprm="19960314.0 2.0 4.0 0.0 1.0 3.0 1478507013.0"/>
+    <general name="fpl_cc_length" tendon="fpl" dyntype="user" gainprm="0"
+             dynprm="19960314.0 3.0"/>
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
               ctrlrange="-0.17453292519943295 1.7453292519943295"/>

@@ -674,38 +674,48 @@
     <!-- ECRB as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml;
          parameters in the custom numeric "forearm_sim:ecrb". -->
     <general name="ecrb" tendon="ecrb" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" actearly="true"/>
+             dyntype="user" dynprm="19960314.0 1.0 2.0" biasprm="19960314.0 1.0 2.0"/>
     <general name="ecrb_stimulation" tendon="ecrb" gainprm="0" ctrlrange="0 1"/>
-    <plugin name="ecrb_activation" instance="ecrb_activation" tendon="ecrb" actdim="1"/>
-    <general name="ecrb_cc_length" tendon="ecrb" dyntype="user" gainprm="0"/>
+    <plugin name="ecrb_activation" instance="ecrb_activation" tendon="ecrb" actdim="1"
+            dynprm="19960314.0 2.0 14.0 0.0 1.0 3.0 1503180372.0"/>
+    <general name="ecrb_cc_length" tendon="ecrb" dyntype="user" gainprm="0"
+             dynprm="19960314.0 3.0"/>
     <!-- ECRL as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml;
          parameters in the custom numeric "forearm_sim:ecrl". -->
     <general name="ecrl" tendon="ecrl" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" actearly="true"/>
+             dyntype="user" dynprm="19960314.0 1.0 6.0" biasprm="19960314.0 1.0 6.0"/>
     <general name="ecrl_stimulation" tendon="ecrl" gainprm="0" ctrlrange="0 1"/>
-    <plugin name="ecrl_activation" instance="ecrl_activation" tendon="ecrl" actdim="1"/>
-    <general name="ecrl_cc_length" tendon="ecrl" dyntype="user" gainprm="0"/>
+    <plugin name="ecrl_activation" instance="ecrl_activation" tendon="ecrl" actdim="1"
+            dynprm="19960314.0 2.0 15.0 4.0 5.0 7.0 1042324307.0"/>
+    <general name="ecrl_cc_length" tendon="ecrl" dyntype="user" gainprm="0"
+             dynprm="19960314.0 3.0"/>
     <!-- ECU as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml;
          parameters in the custom numeric "forearm_sim:ecu". -->
     <general name="ecu" tendon="ecu" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" actearly="true"/>
+             dyntype="user" dynprm="19960314.0 1.0 10.0" biasprm="19960314.0 1.0 10.0"/>
     <general name="ecu_stimulation" tendon="ecu" gainprm="0" ctrlrange="0 1"/>
-    <plugin name="ecu_activation" instance="ecu_activation" tendon="ecu" actdim="1"/>
-    <general name="ecu_cc_length" tendon="ecu" dyntype="user" gainprm="0"/>
+    <plugin name="ecu_activation" instance="ecu_activation" tendon="ecu" actdim="1"
+            dynprm="19960314.0 2.0 16.0 8.0 9.0 11.0 1608674574.0"/>
+    <general name="ecu_cc_length" tendon="ecu" dyntype="user" gainprm="0"
+             dynprm="19960314.0 3.0"/>
     <!-- FCR as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml;
          parameters in the custom numeric "forearm_sim:fcr". -->
     <general name="fcr" tendon="fcr" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" actearly="true"/>
+             dyntype="user" dynprm="19960314.0 1.0 14.0" biasprm="19960314.0 1.0 14.0"/>
     <general name="fcr_stimulation" tendon="fcr" gainprm="0" ctrlrange="0 1"/>
-    <plugin name="fcr_activation" instance="fcr_activation" tendon="fcr" actdim="1"/>
-    <general name="fcr_cc_length" tendon="fcr" dyntype="user" gainprm="0"/>
+    <plugin name="fcr_activation" instance="fcr_activation" tendon="fcr" actdim="1"
+            dynprm="19960314.0 2.0 17.0 12.0 13.0 15.0 1136674548.0"/>
+    <general name="fcr_cc_length" tendon="fcr" dyntype="user" gainprm="0"
+             dynprm="19960314.0 3.0"/>
     <!-- FCU as a Hill muscle: force, stimulation and state actuators as in thumb_ip.xml;
          parameters in the custom numeric "forearm_sim:fcu". -->
     <general name="fcu" tendon="fcu" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" actearly="true"/>
+             dyntype="user" dynprm="19960314.0 1.0 18.0" biasprm="19960314.0 1.0 18.0"/>
     <general name="fcu_stimulation" tendon="fcu" gainprm="0" ctrlrange="0 1"/>
-    <plugin name="fcu_activation" instance="fcu_activation" tendon="fcu" actdim="1"/>
-    <general name="fcu_cc_length" tendon="fcu" dyntype="user" gainprm="0"/>
+    <plugin name="fcu_activation" instance="fcu_activation" tendon="fcu" actdim="1"
+            dynprm="19960314.0 2.0 18.0 16.0 17.0 19.0 1571083095.0"/>
+    <general name="fcu_cc_length" tendon="fcu" dyntype="user" gainprm="0"
+             dynprm="19960314.0 3.0"/>
     <position name="flexion_motor" joint="flexion" kp="50" dampratio="1" group="3"
               ctrlrange="-1.2217304763960306 1.2217304763960306"/>
   </actuator>

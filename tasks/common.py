@@ -142,7 +142,7 @@ class MusclePhysics(mujoco.Physics):
         return self.muscle_reading(name).force
 
     def set_stimulation(self, name, u) -> None:
-        self.data.ctrl[callbacks.muscle(self.model.ptr, name).stimulation_ctrl] = u
+        self.data.ctrl[callbacks.muscle(self.model.ptr, name).stimulation_id] = u
 
     def initialize_muscles(self, activation: float | Mapping[str, float] = 0.0) -> None:
         """Every muscle at equilibrium at ``activation`` (one value, or muscle name ->
@@ -150,7 +150,7 @@ class MusclePhysics(mujoco.Physics):
         callbacks.initialize(self.model.ptr, self.data.ptr, activation=activation)
         by_muscle = callbacks.activations(self.model.ptr, activation)
         for h in self.muscles():
-            self.data.ctrl[h.stimulation_ctrl] = by_muscle[h.name]
+            self.data.ctrl[h.stimulation_id] = by_muscle[h.name]
 
     def delay_line(self, name) -> np.ndarray:
         """The stimulations in flight for a muscle, oldest first (a view into ``act``).
@@ -273,7 +273,7 @@ class MuscleTask(base.Task):
             joints = [model.name2id(j, "joint") for j in self.joints]
             plan = self._plan_of = _Plan(
                 muscles=muscles,
-                stimulation=np.array([h.stimulation_ctrl for h in hs]),
+                stimulation=np.array([h.stimulation_id for h in hs]),
                 push=DelayLine.pusher([physics.delay_span(m) for m in self.muscles]),
                 read=callbacks.Reader(hs),
                 qpos=model.jnt_qposadr[joints].copy(),

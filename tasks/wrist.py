@@ -78,11 +78,12 @@ def make_physics(*, changes=None, muscle_file=None) -> Physics:
     such a mapping (:func:`~forearm_sim.coupling.simulation.model_muscles`); ``muscle_file``:
     a muscle file whose muscle replaces the wrist muscle of its name, geometry kept
     (:func:`forearm_sim.coupling.simulation.model_muscles`)."""
+    import mujoco
 
     muscles = model_muscles(
         registry.Model.WRIST, changes=changes, changed="ecrb", muscle_file=muscle_file
     )
-    spec = mjcf.spec_from_file(mjcf.path(mjcf.WRIST))
+    spec = mujoco.MjSpec.from_file(str(mjcf.path(mjcf.WRIST)))
     add_delay_lines(spec, muscles)
     physics = Physics.from_xml_string(spec.to_xml())
     attach_muscles(physics.model.ptr, muscles)

@@ -287,6 +287,22 @@ def test_registry_holds_models_weakly_and_checks_the_model_at_an_address():
     assert callbacks.muscles_of(plain) == []
 
 
+def test_ids_out_of_range_are_refused_natively_and_raised(thumb):
+    thumb.reset()
+    act = thumb.muscles["fpl"].rate_ids[0]
+    thumb.model.actuator_dynprm[act, callbacks.P_CC] = 99  # no actuator 99
+    thumb.data.ctrl[thumb.muscles["fpl"].stimulation_id] = 1.0
+    before = thumb.data.act.copy()
+    mujoco.mj_step(thumb.model, thumb.data)
+    np.testing.assert_array_equal(thumb.data.act, before)  # inert, nothing written out of range
+    assert thumb.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL].lastinfo == act
+    with pytest.raises(MuscleStateError, match="muscle fpl does not match its model"):
+        callbacks.check(thumb.model, thumb.data)
+
+
+# --- item 4: resets and MuJoCo warnings --------------------------------------------------------
+
+
 def test_a_zeroed_state_is_reinitialised_at_rest_not_left_dead(thumb):
     thumb.reset({"ip": 0.3})
     steps(thumb, 100, 1.0)
@@ -445,37 +461,30 @@ _NO_FORCE = {
         "cannot be integrated with RK4 and exerts no force; use implicitfast",
         "cannot be integrated with RK4",
     ),
-    "timestep 0": ("needs a timestep > 0 and at most 0.016 s", "opt.timestep must be > 0"),
-    "timestep < 0": ("needs a timestep > 0 and at most 0.016 s", "opt.timestep must be > 0"),
-    "timestep 30 ms": ("needs a timestep > 0 and at most 0.016 s", "at most 0.016 s, got 0.03"),
+    "timestep 0": ("needs a timestep > 0 and exerts no force", "opt.timestep must be > 0"),
+    "timestep < 0": ("needs a timestep > 0 and exerts no force", "opt.timestep must be > 0"),
 }
 
 
 @pytest.mark.parametrize("setting", list(_NO_FORCE))
 def test_a_setting_the_muscle_cannot_step_is_warned_by_mujoco_and_raised(thumb, setting, caplog):
-    """RK4 or a timestep <= 0 or above 16 ms set after attach under a plain mj_step: the
-    muscle exerts no force, MuJoCo's mjWARN_BADCTRL counts it and mju_warning says why
-    once, at the first count, as MuJoCo's own mj_warning does (issue 20, item 5: nothing
-    was printed; issue 30: 30 ms stepped on without a word)."""
+    """RK4 or a timestep <= 0 set after attach under a plain mj_step: the muscle exerts no
+    force, MuJoCo's mjWARN_BADCTRL counts it and mju_warning says why once, at the first
+    count, as MuJoCo's own mj_warning does (issue 20, item 5: nothing was printed)."""
     thumb.reset({"ip": 0.3})
     h = thumb.muscles["fpl"]
     if setting == "rk4":
         thumb.model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     else:
-        thumb.model.opt.timestep = {"timestep 0": 0.0, "timestep < 0": -1e-3}.get(setting, 0.03)
+        thumb.model.opt.timestep = 0.0 if setting == "timestep 0" else -1e-3
     said, raised = _NO_FORCE[setting]
-    previous = mujoco.get_mju_user_warning()  # another test (the CLI's) may have reset it
-    mujoco.set_mju_user_warning(logging.getLogger("mujoco").warning)
-    try:
-        with caplog.at_level(logging.WARNING, logger="mujoco"):
-            for _ in range(3):
-                thumb.data.ctrl[h.stimulation_ctrl] = 0.8
-                mujoco.mj_step(thumb.model, thumb.data)
-    finally:
-        mujoco.set_mju_user_warning(previous)
+    with caplog.at_level(logging.WARNING, logger="mujoco"):
+        for _ in range(3):
+            thumb.data.ctrl[h.stimulation_id] = 0.8
+            mujoco.mj_step(thumb.model, thumb.data)
     messages = [r.getMessage() for r in caplog.records if r.name == "mujoco"]
     assert len(messages) == 1, messages
-    assert messages[0].startswith("forearm-sim: the Hill muscle fpl ")
+    assert messages[0].startswith(f"forearm-sim: the Hill muscle of actuator {h.rate_ids[0]} ")
     assert said in messages[0]
     warning = thumb.data.warning[mujoco.mjtWarning.mjWARN_BADCTRL]
     assert warning.number == 3 * (4 if setting == "rk4" else 1)  # RK4: four stages a step
@@ -500,7 +509,7 @@ def test_without_a_warning_handler_mujoco_prints_the_muscles_warning(tmp_path):
         [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, cwd=tmp_path
     )
     assert out.returncode == 0, out.stderr
-    assert "WARNING: forearm-sim: the Hill muscle fpl cannot" in out.stderr
+    assert "WARNING: forearm-sim: the Hill muscle of actuator" in out.stderr
     assert "cannot be integrated with RK4" in (tmp_path / "MUJOCO_LOG.TXT").read_text()
     assert "force 0.0" in out.stdout
 

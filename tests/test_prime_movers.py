@@ -389,13 +389,11 @@ def test_per_muscle_activations_and_removals_refuse_what_is_not_there(tmp_path):
     assert [h.name for h in callbacks.muscles_of(spec.compile())] == [
         "ecrb", "ecrl", "ecu", "fcr"
     ]  # fmt: skip
-    callbacks.remove_muscle(spec, "ecrl")  # one before others: found by name, they step on
-    model = spec.compile()
-    assert [h.name for h in callbacks.muscles_of(model)] == ["ecrb", "ecu", "fcr"]
-    data = mujoco.MjData(model)
-    callbacks.initialize(model, data)
-    mujoco.mj_step(model, data)
-    callbacks.check(model, data)
+    callbacks.remove_muscle(spec, "ecrl")  # one before others: they must be attached again
+    from forearm_sim.errors import MuscleStateError
+
+    with pytest.raises(MuscleStateError, match="does not match its model"):
+        callbacks.muscles_of(spec.compile())
     only = _stroke_file(tmp_path / "only.csv", {"emg_ecu": lambda u: u}, drop_unnamed=True)
     with pytest.raises(InputFileError, match="normalise raw EMG.*per-muscle columns"):
         bh.load_stroke(only, emg_max=1e-3)

@@ -110,7 +110,7 @@ class Rig:
         callbacks.initialize(self.model, self.data, activation=activation)
         by_muscle = callbacks.activations(self.model, activation)
         for name, h in self.muscles.items():
-            self.data.ctrl[h.stimulation_ctrl] = by_muscle[name]
+            self.data.ctrl[h.stimulation_id] = by_muscle[name]
         mujoco.mj_forward(self.model, self.data)
 
     def joint(self, name: str) -> tuple[int, int]:
@@ -270,17 +270,17 @@ class _Series:
         for h in self.muscles:
             state[f"{h.name}_activation"] = at(d.act, h.act_adr[0])
             state[f"{h.name}_cc_length_m"] = at(d.act, h.act_adr[1])
-            step[f"{h.name}_stimulation"] = at(d.ctrl, h.stimulation_ctrl)
+            step[f"{h.name}_stimulation"] = at(d.ctrl, h.stimulation_id)
             step[f"{h.name}_ten_length"] = at(d.ten_length, h.tendon_id)
-        self.motors = [m.actuator(i).name for i in range(m.nactuator)]
+        self.motors = [m.actuator(i).name for i in range(m.nu)]
         self.motors = [name for name in self.motors if name.endswith("_motor")]
         for name in self.motors:
-            step[f"{name}_torque_Nm"] = at(d.actuator_force, m.actuator_outadr[m.actuator(name).id])
+            step[f"{name}_torque_Nm"] = at(d.actuator_force, m.actuator(name).id)
         self.n_state = len(state)
         self.index = {key: i for i, key in enumerate([*state, *step])}
         self.sources = np.array([*state.values(), *step.values()], dtype=np.int64)
         self.width = self.sources.size
-        self.codes = np.array([h.code_address(d, m) for h in self.muscles], dtype=np.int64)
+        self.codes = np.array([at(d.ctrl, h.rate_ids[0]) for h in self.muscles], dtype=np.int64)
         self.warnings = d._address + callbacks.WARNING_OFFSET
         self.nwarning = len(d.warning)
 
@@ -398,7 +398,7 @@ def run(
     t_end = _step_ends(float(d.time), dt, n + 1)
     names = list(stimulation)
     targets = np.array(
-        [d.ctrl.ctypes.data + 8 * rig.muscles[name].stimulation_ctrl for name in names],
+        [d.ctrl.ctypes.data + 8 * rig.muscles[name].stimulation_id for name in names],
         dtype=np.int64,
     )
     values = np.empty((n + 1, len(names)))

@@ -169,14 +169,13 @@ def _thumb_xml(entry: registry.MuscleEntry, c: CentroidSet) -> str:
   </equality>
 
   <actuator>
-    <!-- FPL as a Hill muscle (forearm_sim.coupling.plugin; docs/mujoco.md): the plugin
-         instance "fpl_activation" finds its parts by name when a data is made. "fpl"
-         carries the force -F (a pull shortens the tendon), written by the plugin; the
+    <!-- FPL as a Hill muscle (forearm_sim.coupling.callbacks): "fpl" carries the force -F (a
+         pull shortens the tendon), written by the plugin instance "fpl_activation"; the
          neural stimulation u in [0, 1] is the ctrl of "fpl_stimulation"; the state
          (activation, CC length) is the act of "fpl_activation" and "fpl_cc_length". The
-         force's velocity gain (its next act, actearly: -K dt / 2, K the muscle step's
-         stiffness; its act is held at 0) makes implicitfast integrate it implicitly. The
-         parameters are the custom numeric "forearm_sim:fpl". -->
+         force's velocity gain (its act = -K dt / 2, K the muscle step's stiffness) makes
+         implicitfast integrate it implicitly. The parameters are the custom numeric
+         "forearm_sim:fpl". -->
 {_muscle_actuators(n)}
     <!-- Torque motor: position servo on the IP joint for imposed rotations. -->
     <position name="ip_motor" joint="ip" kp="2" dampratio="1" group="3"
@@ -441,13 +440,17 @@ def _plugin_extension(names) -> str:
 
 
 def _muscle_actuators(name: str) -> str:
-    """The four actuators of a Hill muscle (see :mod:`forearm_sim.coupling.plugin`), tied
-    together by their names: the plugin finds them by name when a data is made."""
+    """The four actuators of a Hill muscle (see :mod:`forearm_sim.coupling.callbacks`); the ids in
+    the activation actuator's dynprm are filled by :func:`_fill_muscles`."""
+    from forearm_sim.coupling.callbacks import MARK, ROLE_CC
+
     return f"""    <general name="{name}" tendon="{name}" gaintype="affine" gainprm="0 0 1"
-             dyntype="user" actearly="true"/>
+             dyntype="user" dynprm="@BIASPRM:{name}@" biasprm="@BIASPRM:{name}@"/>
     <general name="{name}_stimulation" tendon="{name}" gainprm="0" ctrlrange="0 1"/>
-    <plugin name="{name}_activation" instance="{name}_activation" tendon="{name}" actdim="1"/>
-    <general name="{name}_cc_length" tendon="{name}" dyntype="user" gainprm="0"/>"""
+    <plugin name="{name}_activation" instance="{name}_activation" tendon="{name}" actdim="1"
+            dynprm="@DYNPRM:{name}@"/>
+    <general name="{name}_cc_length" tendon="{name}" dyntype="user" gainprm="0"
+             dynprm="{MARK!r} {ROLE_CC!r}"/>"""
 
 
 def _muscle_numeric(name: str) -> str:
@@ -474,11 +477,15 @@ def _fill_muscles(xml: str, entries) -> str:
     empty = xml
     for name in (e.name for e in entries):
         empty = empty.replace(f"@NUMERIC:{name}@", _numbers(np.zeros(callbacks.NUMERIC_SIZE)))
+        empty = empty.replace(f"@DYNPRM:{name}@", "0").replace(f"@BIASPRM:{name}@", "0")
     model = mujoco.MjModel.from_xml_string(empty)
     attach_muscles(model, {e.name: e.musculotendon() for e in entries})
     for h in callbacks.muscles_of(model):
         nid = model.numeric(callbacks.NUMERIC_PREFIX + h.name).id
         adr = model.numeric_adr[nid]
         numeric = model.numeric_data[adr : adr + callbacks.NUMERIC_SIZE]
+        dynprm = model.actuator_dynprm[h.rate_ids[0]]
         xml = xml.replace(f"@NUMERIC:{h.name}@", _numbers(numeric))
+        xml = xml.replace(f"@DYNPRM:{h.name}@", _numbers(dynprm[: callbacks.P_TAG + 1]))
+        xml = xml.replace(f"@BIASPRM:{h.name}@", _numbers(model.actuator_biasprm[h.force_id, :3]))
     return xml

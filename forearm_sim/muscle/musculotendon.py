@@ -376,14 +376,8 @@ def extrapolated_step_kernel(p, a_prev, l_prev, u, l_start, l_end, dt, out):
             dF/dl_end of this step (the chain through both half steps), the iterations
             are those of the three solves.
     """
-    extrapolated_step_into(p, a_prev, l_prev, u, l_start, l_end, dt, out, np.empty(N_OUT),
-                           np.empty(N_OUT))  # fmt: skip
-
-
-@njit(cache=True)
-def extrapolated_step_into(p, a_prev, l_prev, u, l_start, l_end, dt, out, half, full):
-    """:func:`extrapolated_step_kernel` with the half and full steps' outputs in the
-    caller's ``half`` and ``full`` (N_OUT,): no allocation (the MuJoCo plugin's step)."""
+    half = np.empty(N_OUT)
+    full = np.empty(N_OUT)
     # Warm starts: each solve from where the one before points (the iterations per
     # step fell from 16.7 to 10.6 on a moving, varying contraction at 0.5 ms; same roots).
     l_mid = 0.5 * (l_start + l_end)
