@@ -644,3 +644,28 @@ def test_a_sweep_refused_by_a_running_one_takes_nothing_away(tmp_path, capsys):
     assert rc == 2 and "are not finite" in err
     assert not (tmp_path / "new" / "t").exists()
     assert (tmp_path / "new" / "other.txt").read_text() == "another run's"
+
+
+def test_a_sweep_leaves_its_process_environment_as_it_was(tmp_path):
+    """Dask's nanny set MALLOC_TRIM_THRESHOLD_, the BLAS thread counts, PYTHONHASHSEED and
+    __DASK_PARENT_PID in the environment of the process that ran the sweep, and left them
+    to every later subprocess of a notebook or test session."""
+    code = (
+        "import os\n"
+        "from forearm_sim.cli import main\n"
+        "if __name__ == '__main__':\n"
+        "    before = dict(os.environ)\n"
+        f"    assert main(['sweep', {str(_spec_file(tmp_path))!r}, '--out', "
+        f"{str(tmp_path / 'out')!r}, '--workers', '1']) == 0\n"
+        "    changed = sorted(k for k in set(before) | set(os.environ)\n"
+        "                     if before.get(k) != os.environ.get(k))\n"
+        "    print('changed', changed)\n"
+    )
+    script = tmp_path / "run.py"
+    script.write_text(code)
+    env = {k: v for k, v in os.environ.items() if k not in ("MALLOC_TRIM_THRESHOLD_",
+           "PYTHONHASHSEED", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}  # fmt: skip
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         cwd=tmp_path, env=env, timeout=300)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert "changed []" in run.stdout, run.stdout

@@ -810,6 +810,17 @@ def _quiet_resource_tracker() -> None:
         sys.warnoptions.remove(option)
 
 
+def _restore_environment(environ: dict) -> None:
+    """Puts this process's environment back as it was before a local cluster started.
+    Dask's nanny sets its workers' variables in the parent's own environment and leaves
+    them (MALLOC_TRIM_THRESHOLD_, OMP/MKL/OPENBLAS_NUM_THREADS=1, PYTHONHASHSEED,
+    __DASK_PARENT_PID): every later subprocess of a notebook or test session that ran a
+    sweep inherited them (one thread for BLAS, a fixed hash seed, malloc trimming)."""
+    for key in set(os.environ) - set(environ):
+        del os.environ[key]
+    os.environ.update(environ)
+
+
 def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResult:
     from dask.distributed import Client, LocalCluster, as_completed
 
@@ -823,6 +834,7 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
     evaluated = 0
     if todo:
         cluster = None
+        environ = dict(os.environ)  # restored below: see _restore_environment
         if scheduler is None:
             _quiet_resource_tracker()
             cluster = LocalCluster(
@@ -869,6 +881,7 @@ def _run(spec, store, x, workers, scheduler, progress, start_time) -> SweepResul
             client.close()
             if cluster is not None:
                 cluster.close()
+            _restore_environment(environ)
     y = np.concatenate([done[s] for s in starts])
     return SweepResult(
         spec=spec,
@@ -1022,18 +1035,22 @@ def throughput(spec: Spec, *, workers: int, samples_count: int = 1024) -> float:
 
     x = samples(spec)[:samples_count]
     spec_json = json.dumps(spec.canonical())
-    with LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-        silence_logs=40,
-    ) as cluster, Client(cluster) as client:  # fmt: skip
-        addresses = list(client.scheduler_info()["workers"])
-        wait([client.submit(evaluate_batch, spec_json, 0, x[:4], workers=[a], pure=False)
-              for a in addresses])  # fmt: skip
-        t0 = time.perf_counter()
-        futures = [
-            client.submit(evaluate_batch, spec_json, s, x[s : s + spec.batch], pure=False)
-            for s in range(0, len(x), spec.batch)
-        ]
-        wait(futures)
-        elapsed = time.perf_counter() - t0
+    environ = dict(os.environ)
+    try:
+        with LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=40,
+        ) as cluster, Client(cluster) as client:  # fmt: skip
+            addresses = list(client.scheduler_info()["workers"])
+            wait([client.submit(evaluate_batch, spec_json, 0, x[:4], workers=[a], pure=False)
+                  for a in addresses])  # fmt: skip
+            t0 = time.perf_counter()
+            futures = [
+                client.submit(evaluate_batch, spec_json, s, x[s : s + spec.batch], pure=False)
+                for s in range(0, len(x), spec.batch)
+            ]
+            wait(futures)
+            elapsed = time.perf_counter() - t0
+    finally:
+        _restore_environment(environ)
     return len(x) / elapsed
