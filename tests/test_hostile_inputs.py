@@ -22,7 +22,7 @@ from forearm_sim.io.muscle_file import read_muscle_file, write_muscle_file
 from forearm_sim.io.output import check_folder, run_output
 from forearm_sim.muscle import plausibility
 from forearm_sim.muscle.parameters import fpl
-from tests.conftest import cli_in_process
+from conftest import cli_in_process
 
 
 def digest(folder: Path) -> dict[str, str]:

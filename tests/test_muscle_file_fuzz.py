@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from forearm_sim.io.muscle_file import read_muscle_file, write_muscle_file
 from forearm_sim.muscle import plausibility
 from forearm_sim.muscle.parameters import fpl
-from tests.conftest import cli_in_process
+from conftest import cli_in_process
 
 settings.register_profile(
     "ci", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
